@@ -1,0 +1,25 @@
+"""Shared test fixtures: where the read-only ../shared material lives (tests skip without it)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def shared_dir() -> Path | None:
+    """The project's read-only ``shared/`` folder (``$DMPCTL_SHARED`` or ``../shared``), if present."""
+    candidate = Path(os.environ.get("DMPCTL_SHARED", REPO_ROOT.parent / "shared"))
+    return candidate if candidate.is_dir() else None
+
+
+@pytest.fixture
+def shared() -> Path:
+    """The shared folder; the test is skipped cleanly where it is absent."""
+    path = shared_dir()
+    if path is None:
+        pytest.skip("../shared is not present on this machine")
+    return path
