@@ -1,0 +1,609 @@
+"""The task file: what a user writes in ``tasks/*.yaml``, as pydantic models.
+
+A task is two ordered lists of steps, one per arm. Each step is taught once (by a person in the
+viewer, by the scripted teacher along ``teach.waypoints``, or imported from a CSV), learned as
+its own set of DMPs, and executed from wherever the arm is, to a goal defined relative to a
+tracked object (the world or an object of ``scene.objects``) plus offsets. The arms run their
+sequences independently; ``wait_for`` makes a step start only after a step of the other arm has
+finished (the cut waits for the eggplant to be placed).
+
+Field checks live on the models; checks that relate fields to each other (unknown objects,
+unknown steps, waits that deadlock, finger names, ranges that depend on the joint) run in
+:meth:`Task._check_consistency` and report every problem with the key path where it is, so that
+:mod:`dmpctl.task.loading` can name the file and line.
+
+Conventions (as everywhere in dmpctl): SI units, angles in rad except the keys ending in
+``_deg``; quaternions (w, x, y, z); ``rpy_deg`` are fixed-axis roll, pitch, yaw about the
+frame's x, y, z (R = Rz(yaw) Ry(pitch) Rx(roll)).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    StringConstraints,
+    WithJsonSchema,
+    model_validator,
+)
+
+TASK_FORMAT_VERSION = 1
+SIDES = ("left", "right")
+# The robot contract's names (mirrored from dmpctl.robot, which imports MuJoCo: keep in sync).
+FINGERS = ("thumb", "index", "middle", "ring", "little")
+FINGER_JOINTS = tuple(f"{finger}_j{k}" for finger in FINGERS for k in range(3))  # 15, contract order
+ARM_JOINTS = tuple(f"a{k}" for k in range(1, 8))
+WORLD = "world"
+
+# Finger ranges (rad) of the DLR-HIT II as modelled (dmpctl/robot/darias.py, from the guide):
+# abduction ±15°, proximal flexion 0–85°, medial flexion 0–65°. A test keeps them in sync.
+FINGER_JOINT_RANGE = {0: (-math.radians(15), math.radians(15)), 1: (0.0, math.radians(85)), 2: (0.0, math.radians(65))}
+FINGER_JOINT_ROLE = {0: "abduction", 1: "proximal flexion", 2: "medial flexion"}
+MAX_FINGER_OFFSET = 0.5  # rad: larger "offsets" are a different grasp: teach it instead
+MAX_POSITION_OFFSET = 0.10  # m per axis, same reason
+TEACH_DURATION_RANGE = (10.0, 18.0)  # s, a demonstration's length in the paper (section 5.3)
+
+_FINGER_KEY = re.compile(r"^(?:(?P<side>left|right)_)?(?P<finger>thumb|index|middle|ring|little)(?:_j(?P<joint>\d+))?$")
+
+
+class TaskConsistencyError(Exception):
+    """Cross-field problems of a task, each with the key path (pydantic ``loc`` style) it is at.
+
+    Not a ValueError on purpose: pydantic lets it through untouched, with its locations.
+    """
+
+    def __init__(self, problems: list[tuple[tuple[str | int, ...], str]]):
+        self.problems = problems
+        super().__init__("; ".join(f"{'.'.join(map(str, loc))}: {msg}" for loc, msg in problems))
+
+
+class StrictModel(BaseModel):
+    """Unknown keys are mistakes (a typo must not be silently ignored); no NaN or infinity."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True)
+
+
+Name = Annotated[
+    str,
+    StringConstraints(pattern=r"^[a-z][a-z0-9_]*$", max_length=48),
+    Field(description="lower-case name: letters, digits and _, starting with a letter"),
+]
+BodyName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z_][A-Za-z0-9_.\-]*$", max_length=100)]
+Vec3 = tuple[float, float, float]
+Quat = Annotated[
+    tuple[float, float, float, float],
+    Field(description="unit quaternion (w, x, y, z); normalized when its norm is within 1 % of 1"),
+]
+
+
+def _ordered(bounds: tuple[float, float]) -> tuple[float, float]:
+    if bounds[0] > bounds[1]:
+        raise ValueError(f"lower bound {bounds[0]:g} is above upper bound {bounds[1]:g}")
+    return bounds
+
+
+Interval = Annotated[tuple[float, float], AfterValidator(_ordered), Field(description="[low, high]")]
+
+
+def _finger_value(value: Any) -> float | tuple[float, float, float]:
+    """A finger entry is one number (rad) or, for a whole finger, three: [j0, j1, j2]."""
+    if isinstance(value, bool):
+        raise ValueError(f"expected a number (rad) or [j0, j1, j2], got {value!r}")
+    if isinstance(value, (int, float)):
+        number = float(value)
+        if not math.isfinite(number):
+            raise ValueError("must be a finite number")
+        return number
+    if isinstance(value, (list, tuple)) and len(value) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        numbers = tuple(float(v) for v in value)
+        if not all(map(math.isfinite, numbers)):
+            raise ValueError("must be finite numbers")
+        return numbers  # type: ignore[return-value]
+    raise ValueError(f"expected a number (rad) or three numbers [j0, j1, j2], got {value!r}")
+
+
+def _finger_key(key: str) -> str:
+    match = _FINGER_KEY.match(key)
+    if match is None or (match["joint"] is not None and match["joint"] not in "0123"):
+        raise ValueError(
+            f"unknown finger joint {key!r} (expected a finger: {', '.join(FINGERS)}; "
+            "or a joint like index_j1: j0 abduction, j1 proximal, j2 medial flexion)"
+        )
+    if match["joint"] == "3":
+        raise ValueError(f"{key!r} is the distal joint, coupled 1:1 to j2: set {key[:-1]}2 instead")
+    return key
+
+
+FingerKey = Annotated[str, AfterValidator(_finger_key)]
+FingerValue = Annotated[
+    Any,
+    BeforeValidator(_finger_value),
+    WithJsonSchema(
+        {"anyOf": [{"type": "number"}, {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}]}
+    ),
+]
+FingerMap = Annotated[
+    dict[FingerKey, FingerValue],
+    Field(
+        description=(
+            "finger joints in rad: a finger name sets both flexions (j1, j2) to one value or all "
+            "three joints from [j0, j1, j2]; a joint name (index_j1, or left_index_j1 in a step "
+            "of the left arm) sets one joint and wins over its finger's entry; others stay 0"
+        )
+    ),
+]
+
+
+def finger_vector(fingers: dict[str, Any]) -> np.ndarray:
+    """The 15 actuated finger joints (contract order) that a finger map describes; unset ones are 0."""
+    vector = np.zeros(len(FINGER_JOINTS))
+    for key, value in sorted(fingers.items(), key=lambda item: _FINGER_KEY.match(item[0])["joint"] is not None):
+        match = _FINGER_KEY.match(key)
+        base = FINGERS.index(match["finger"]) * 3
+        if match["joint"] is not None:
+            vector[base + int(match["joint"])] = value
+        elif isinstance(value, tuple):
+            vector[base : base + 3] = value
+        else:
+            vector[base + 1 : base + 3] = value
+    return vector
+
+
+def rpy_to_quat(rpy_deg: Vec3) -> np.ndarray:
+    """Quaternion (w, x, y, z) of fixed-axis roll, pitch, yaw in degrees: R = Rz Ry Rx."""
+    half = np.radians(np.asarray(rpy_deg, dtype=float)) / 2
+    (cr, cp, cy), (sr, sp, sy) = np.cos(half), np.sin(half)
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Scene
+
+
+class Placement(StrictModel):
+    """Where ``--randomize`` may put an object: world x, y (m) and yaw (deg) drawn uniformly."""
+
+    x: Interval
+    y: Interval
+    yaw_deg: Interval = (0.0, 0.0)
+
+
+class Workspace(StrictModel):
+    """The table area (world, m) that every placement, given or random, must stay inside."""
+
+    x: Interval = (0.30, 0.80)
+    y: Interval = (-0.35, 0.35)
+
+
+class TrackedObject(StrictModel):
+    """An object whose pose is tracked (motion capture in the paper): goals can be relative to it."""
+
+    body: BodyName = Field(description="the MuJoCo body whose pose is the object's frame")
+    description: str = ""
+    randomize: Placement | None = Field(None, description="bounds for --randomize; absent: never moved at random")
+
+
+class Scene(StrictModel):
+    model: str | None = Field(
+        None, description="MuJoCo scene file, relative to the task file; absent: the Darias scene dmpctl ships"
+    )
+    table_height: float = Field(0.75, ge=0.0, le=2.0, description="world z of the table top (m)")
+    workspace: Workspace = Workspace()
+    objects: dict[Name, TrackedObject] = Field(min_length=1)
+
+
+# --------------------------------------------------------------------------------------------
+# Postures
+
+
+class ArmPosture(StrictModel):
+    """Overrides of the keyframe for one side: some arm joints (rad) and a hand shape."""
+
+    joints: dict[str, float] = Field(default_factory=dict, description="a1 … a7 (or left_a1 …) in rad")
+    hand: Name | None = Field(None, description="a name of hand_shapes (or 'open')")
+    holding: Name | None = Field(
+        None, description="an object of scene.objects that starts in this hand (the knife), held by friction only"
+    )
+
+
+class InitialPosture(StrictModel):
+    keyframe: str = Field("home", description="keyframe of the scene the robot starts in")
+    left: ArmPosture = ArmPosture()
+    right: ArmPosture = ArmPosture()
+
+
+# --------------------------------------------------------------------------------------------
+# Steps
+
+
+class DmpSettings(StrictModel):
+    """How a step's demonstration becomes DMPs (keys left out inherit from ``defaults.dmp``)."""
+
+    n_basis: int = Field(30, ge=3, le=300, description="Gaussian kernels per DMP")
+    orientation: Literal["so3", "components"] = Field(
+        "so3",
+        description="so3: one orientation DMP on the rotation group (Ude 2014); components: 4 DMPs "
+        "on the quaternion's components, renormalized (the paper)",
+    )
+    forcing_scaling: Literal["goal_distance", "none"] = Field(
+        "goal_distance",
+        description="goal_distance: forcing term scaled by (g - y0) as in Ijspeert 2013; none: the "
+        "demonstrated shape is kept whatever the start and goal (needed for repeated strokes, "
+        "whose start is close to their goal)",
+    )
+
+
+class GoalOffset(StrictModel):
+    """Added to the learned goal (section 5.4): a position offset presses, a finger offset squeezes."""
+
+    position: Vec3 = Field((0.0, 0.0, 0.0), description="m, along the goal frame's axes")
+    fingers: FingerMap = Field(default_factory=dict)
+
+
+class Goal(StrictModel):
+    frame: str = Field(description="'world' or a tracked object: the goal moves with that object")
+    rotate_with_frame: bool = Field(
+        True, description="the goal orientation turns with the frame (false: only its position follows)"
+    )
+    offset: GoalOffset = GoalOffset()
+
+
+class Waypoint(StrictModel):
+    """A pose the scripted teacher drags the hand to, then holds for ``dwell`` seconds."""
+
+    frame: str | None = Field(None, description="'world' or a tracked object; absent: the step's goal frame")
+    position: Vec3 = Field(description="m, in the waypoint's frame")
+    rpy_deg: Vec3 | None = Field(None, description="orientation, fixed-axis roll, pitch, yaw (deg)")
+    quat: Quat | None = None
+    hand: Name | None = Field(None, description="hand shape to close to on the way; absent: unchanged")
+    duration: float = Field(gt=0.0, le=18.0, description="s to get here from the previous pose")
+    dwell: float = Field(0.0, ge=0.0, le=10.0, description="s to stay here")
+
+    @model_validator(mode="after")
+    def _one_orientation(self) -> Waypoint:
+        if self.rpy_deg is not None and self.quat is not None:
+            raise ValueError("give the orientation either as rpy_deg or as quat, not both")
+        if self.quat is not None:
+            norm = math.sqrt(sum(c * c for c in self.quat))
+            if abs(norm - 1.0) > 0.01:
+                raise ValueError(f"quat {list(self.quat)} is not a unit quaternion (norm {norm:.3f})")
+            self.quat = tuple(c / norm for c in self.quat)  # type: ignore[assignment]
+        return self
+
+    def quaternion(self) -> np.ndarray | None:
+        """The waypoint's orientation as (w, x, y, z), or None when it keeps the current one."""
+        if self.quat is not None:
+            return np.array(self.quat)
+        if self.rpy_deg is not None:
+            return rpy_to_quat(self.rpy_deg)
+        return None
+
+
+class Teach(StrictModel):
+    """What the scripted teacher needs; the demonstration lasts the sum of durations and dwells."""
+
+    waypoints: list[Waypoint] = Field(min_length=1)
+
+    @property
+    def duration(self) -> float:
+        return sum(w.duration + w.dwell for w in self.waypoints)
+
+    @model_validator(mode="after")
+    def _human_duration(self) -> Teach:
+        low, high = TEACH_DURATION_RANGE
+        if not low <= self.duration <= high:
+            raise ValueError(
+                f"the demonstration would last {self.duration:g} s (durations + dwells); "
+                f"a taught step takes {low:g}-{high:g} s"
+            )
+        return self
+
+
+class Step(StrictModel):
+    name: Name
+    description: str = ""
+    goal: Goal
+    dmp: DmpSettings | None = Field(None, description="overrides of defaults.dmp")
+    speed: float | None = Field(
+        None, gt=0.05, le=5.0, description="execution speed relative to the demonstration (2: twice as fast)"
+    )
+    duration: float | None = Field(None, gt=0.2, le=120.0, description="execution time in s, instead of speed")
+    repeat: int = Field(1, ge=1, le=20, description="how many times the step is executed in a row")
+    wait_for: list[Name] = Field(
+        default_factory=list, description="steps of the other arm that must have finished before this step starts"
+    )
+    teach: Teach | None = Field(None, description="waypoints for the scripted teacher; absent: teach it in the viewer")
+
+    @model_validator(mode="after")
+    def _speed_or_duration(self) -> Step:
+        if self.speed is not None and self.duration is not None:
+            raise ValueError("give either speed or duration, not both")
+        return self
+
+
+class Arms(StrictModel):
+    left: list[Step] = Field(default_factory=list)
+    right: list[Step] = Field(default_factory=list)
+
+    def of(self, side: str) -> list[Step]:
+        return getattr(self, side)
+
+
+class Defaults(StrictModel):
+    dmp: DmpSettings = DmpSettings()
+    speed: float = Field(2.0, gt=0.05, le=5.0, description="the paper ran about 2x faster than taught")
+
+
+class TeacherSettings(StrictModel):
+    """How human the scripted teacher is (shared/guides/simulation.md has the recipe)."""
+
+    seed: int = Field(0, ge=0)
+    timing_jitter: float = Field(0.12, ge=0.0, le=0.3, description="random relative change of each duration")
+    tremor: float = Field(0.0005, ge=0.0, le=0.005, description="m, amplitude of an 8-10 Hz tremor")
+    drift: float = Field(0.003, ge=0.0, le=0.02, description="m, slow drift of the hand")
+
+
+# --------------------------------------------------------------------------------------------
+# The task
+
+
+class Task(StrictModel):
+    """A task file (``tasks/*.yaml``)."""
+
+    version: Literal[1] = Field(description="format version of the task file")
+    name: Name = Field(description="the task's name; recordings and primitives carry it")
+    description: str = ""
+    scene: Scene
+    initial_posture: InitialPosture = InitialPosture()
+    hand_shapes: dict[Name, FingerMap] = Field(
+        default_factory=dict, description="named hand shapes (absolute finger joints, rad); 'open' is all zeros unless given"
+    )
+    defaults: Defaults = Defaults()
+    teacher: TeacherSettings = TeacherSettings()
+    arms: Arms
+
+    # -- queries used by record / learn / run ----------------------------------------------
+
+    def steps(self, side: str) -> list[Step]:
+        return self.arms.of(side)
+
+    def step(self, side: str, name: str) -> Step:
+        for step in self.arms.of(side):
+            if step.name == name:
+                return step
+        known = ", ".join(s.name for s in self.arms.of(side)) or "none"
+        raise KeyError(f"no step {name!r} in arm {side} (known: {known})")
+
+    def hand_shape(self, name: str) -> np.ndarray:
+        """The 15 finger joints of a named shape (contract order)."""
+        if name == "open" and "open" not in self.hand_shapes:
+            return np.zeros(len(FINGER_JOINTS))
+        return finger_vector(self.hand_shapes[name])
+
+    def finger_offset(self, side: str, step_name: str) -> np.ndarray:
+        """The 15 finger goal offsets of a step (rad, contract order)."""
+        return finger_vector(self.step(side, step_name).goal.offset.fingers)
+
+    def speed_of(self, step: Step) -> float | None:
+        """The step's speed factor (None when a duration is given instead)."""
+        return None if step.duration is not None else step.speed
+
+    # -- cross-field checks -----------------------------------------------------------------
+
+    @model_validator(mode="after")
+    def _check_consistency(self) -> Task:
+        problems: list[tuple[tuple[str | int, ...], str]] = []
+        self._check_scene(problems)
+        self._check_shapes(problems)
+        self._check_posture(problems)
+        for side in SIDES:
+            self._check_arm(side, problems)
+        if not problems:
+            self._check_deadlock(problems)
+        if problems:
+            raise TaskConsistencyError(problems)
+        self._resolve_defaults()
+        return self
+
+    def _check_scene(self, problems: list) -> None:
+        if WORLD in self.scene.objects:
+            problems.append((("scene", "objects", WORLD), "'world' is reserved for the world frame: name the object otherwise"))
+        bodies: dict[str, str] = {}
+        for name, obj in self.scene.objects.items():
+            if obj.body in bodies:
+                problems.append(
+                    (("scene", "objects", name, "body"), f"body {obj.body!r} is already tracked as {bodies[obj.body]!r}")
+                )
+            bodies.setdefault(obj.body, name)
+            if obj.randomize is not None:
+                for axis in ("x", "y"):
+                    low, high = getattr(obj.randomize, axis)
+                    w_low, w_high = getattr(self.scene.workspace, axis)
+                    if low < w_low or high > w_high:
+                        problems.append(
+                            (
+                                ("scene", "objects", name, "randomize", axis),
+                                f"[{low:g}, {high:g}] leaves the workspace's {axis} range [{w_low:g}, {w_high:g}]",
+                            )
+                        )
+                yaw_low, yaw_high = obj.randomize.yaw_deg
+                if yaw_low < -180 or yaw_high > 180:
+                    problems.append(
+                        (("scene", "objects", name, "randomize", "yaw_deg"), "yaw bounds must lie within [-180, 180] deg")
+                    )
+
+    def _known_frames(self) -> str:
+        return ", ".join([WORLD, *self.scene.objects])
+
+    def _check_frame(self, frame: str, loc: tuple, problems: list) -> None:
+        if frame != WORLD and frame not in self.scene.objects:
+            problems.append((loc, f"unknown object {frame!r} (known: {self._known_frames()})"))
+
+    def _check_shape_name(self, name: str | None, loc: tuple, problems: list) -> None:
+        if name is not None and name != "open" and name not in self.hand_shapes:
+            known = ", ".join(["open", *(n for n in self.hand_shapes if n != "open")])
+            problems.append((loc, f"unknown hand shape {name!r} (known: {known})"))
+
+    def _check_fingers(self, fingers: dict, loc: tuple, side: str | None, absolute: bool, problems: list) -> None:
+        """Side prefixes must match the arm; shapes within the hand's ranges; offsets small."""
+        for key, value in fingers.items():
+            match = _FINGER_KEY.match(key)
+            if match["side"] is not None and match["side"] != side:
+                where = "hand shapes are shared by both hands" if side is None else f"this is a step of the {side} arm"
+                problems.append((loc + (key,), f"{key!r} names a joint of the {match['side']} hand, but {where}: write {key.split('_', 1)[1]!r}"))
+                continue
+            if match["joint"] is not None:
+                entries = [(int(match["joint"]), value, key)]
+            elif isinstance(value, tuple):
+                entries = [(k, v, f"{key}_j{k}") for k, v in enumerate(value)]
+            else:
+                entries = [(1, value, f"{key}_j1"), (2, value, f"{key}_j2")]
+            for joint, number, label in entries:
+                if absolute:
+                    low, high = FINGER_JOINT_RANGE[joint]
+                    if not low - 1e-9 <= number <= high + 1e-9:
+                        problems.append(
+                            (
+                                loc + (key,),
+                                f"{label} = {number:g} rad is outside the {FINGER_JOINT_ROLE[joint]} range "
+                                f"[{low:.3f}, {high:.3f}] rad ({math.degrees(low):.0f}..{math.degrees(high):.0f} deg)",
+                            )
+                        )
+                        break
+                elif abs(number) > MAX_FINGER_OFFSET:
+                    problems.append(
+                        (loc + (key,), f"offset {number:g} rad of {label} exceeds ±{MAX_FINGER_OFFSET} rad: teach that grasp instead")
+                    )
+                    break
+
+    def _check_shapes(self, problems: list) -> None:
+        for name, fingers in self.hand_shapes.items():
+            self._check_fingers(fingers, ("hand_shapes", name), None, True, problems)
+
+    def _check_posture(self, problems: list) -> None:
+        for side in SIDES:
+            posture: ArmPosture = getattr(self.initial_posture, side)
+            self._check_shape_name(posture.hand, ("initial_posture", side, "hand"), problems)
+            if posture.holding is not None and posture.holding not in self.scene.objects:
+                problems.append(
+                    (("initial_posture", side, "holding"), f"unknown object {posture.holding!r} (known: {', '.join(self.scene.objects)})")
+                )
+            for joint, value in posture.joints.items():
+                short = joint.removeprefix(f"{side}_")
+                if short not in ARM_JOINTS:
+                    problems.append(
+                        (("initial_posture", side, "joints", joint), f"unknown arm joint {joint!r} (expected a1 … a7 or {side}_a1 … {side}_a7)")
+                    )
+                elif abs(value) > math.radians(170):
+                    problems.append((("initial_posture", side, "joints", joint), f"{value:g} rad is beyond the LWR's ±170 deg"))
+
+    def _check_arm(self, side: str, problems: list) -> None:
+        steps = self.arms.of(side)
+        other = SIDES[1 - SIDES.index(side)]
+        other_names = [s.name for s in self.arms.of(other)]
+        seen: dict[str, int] = {}
+        for index, step in enumerate(steps):
+            loc = ("arms", side, index)
+            if step.name in seen:
+                problems.append((loc + ("name",), f"duplicate step name {step.name!r} (also arms.{side}[{seen[step.name]}])"))
+            seen.setdefault(step.name, index)
+            self._check_frame(step.goal.frame, loc + ("goal", "frame"), problems)
+            for axis, value in zip("xyz", step.goal.offset.position):
+                if abs(value) > MAX_POSITION_OFFSET:
+                    problems.append(
+                        (loc + ("goal", "offset", "position"), f"{axis} offset {value:g} m exceeds ±{MAX_POSITION_OFFSET} m: teach that goal instead")
+                    )
+            self._check_fingers(step.goal.offset.fingers, loc + ("goal", "offset", "fingers"), side, False, problems)
+            for k, awaited in enumerate(step.wait_for):
+                if awaited not in other_names:
+                    own = any(s.name == awaited for s in steps)
+                    hint = f"; {awaited!r} is a step of this arm, whose steps run in order anyway" if own else ""
+                    known = ", ".join(other_names) or "none"
+                    problems.append((loc + ("wait_for", k), f"unknown step {awaited!r} of the {other} arm (known: {known}){hint}"))
+            if step.teach is not None:
+                for k, waypoint in enumerate(step.teach.waypoints):
+                    wloc = loc + ("teach", "waypoints", k)
+                    if waypoint.frame is not None:
+                        self._check_frame(waypoint.frame, wloc + ("frame",), problems)
+                    self._check_shape_name(waypoint.hand, wloc + ("hand",), problems)
+                    frame = waypoint.frame or step.goal.frame
+                    if frame == WORLD and waypoint.position[2] < self.scene.table_height:
+                        problems.append(
+                            (wloc + ("position",), f"z = {waypoint.position[2]:g} m is below the table top ({self.scene.table_height:g} m)")
+                        )
+                    if frame != WORLD and any(abs(c) > 1.0 for c in waypoint.position):
+                        problems.append((wloc + ("position",), "more than 1 m from its object: is the frame right?"))
+
+    def _check_deadlock(self, problems: list) -> None:
+        """A step starts after its predecessor in its arm and after the steps it waits for.
+
+        These "finished before" relations must have no cycle, or both arms wait forever.
+        """
+        index = {(side, s.name): i for side in SIDES for i, s in enumerate(self.arms.of(side))}
+        before: dict[tuple[str, str], list[tuple[str, str, int | None]]] = {}
+        for side in SIDES:
+            other = SIDES[1 - SIDES.index(side)]
+            steps = self.arms.of(side)
+            for i, step in enumerate(steps):
+                needs = [(side, steps[i - 1].name, None)] if i else []
+                needs += [(other, awaited, k) for k, awaited in enumerate(step.wait_for)]
+                before[(side, step.name)] = needs
+        state: dict[tuple[str, str], int] = {}  # 1 visiting, 2 done
+        path: list[tuple[str, str, int | None]] = []
+
+        def visit(node: tuple[str, str]) -> list | None:
+            state[node] = 1
+            for side, name, wait_index in before[node]:
+                path.append((node[0], node[1], wait_index))
+                target = (side, name)
+                if state.get(target) == 1:
+                    return path[next(i for i, p in enumerate(path) if (p[0], p[1]) == target) :]
+                if state.get(target) is None:
+                    cycle = visit(target)
+                    if cycle:
+                        return cycle
+                path.pop()
+            state[node] = 2
+            return None
+
+        for node in before:
+            if state.get(node) is None and (cycle := visit(node)):
+                first = next(i for i, c in enumerate(cycle) if c[2] is not None)
+                cycle = cycle[first:] + cycle[:first]  # start at a wait: that is where the user acts
+                side, name, wait_index = cycle[0]
+                loc = ("arms", side, index[(side, name)], "wait_for", wait_index)
+                problems.append((loc, f"deadlock: {_chain(cycle)}"))
+                return
+
+    def _resolve_defaults(self) -> None:
+        """Fill what steps leave out from ``defaults``: afterwards every step has dmp and speed."""
+        for side in SIDES:
+            for step in self.arms.of(side):
+                given = {} if step.dmp is None else {k: getattr(step.dmp, k) for k in step.dmp.model_fields_set}
+                step.dmp = self.defaults.dmp.model_copy(update=given)
+                if step.speed is None and step.duration is None:
+                    step.speed = self.defaults.speed
+
+
+def _chain(cycle: list[tuple[str, str, int | None]]) -> str:
+    """Words for a cycle: 'left.a waits for right.b, which comes after right.c, which waits for left.a'."""
+    text = f"{cycle[0][0]}.{cycle[0][1]}"
+    for i, (_, _, wait_index) in enumerate(cycle):
+        side, name, _ = cycle[(i + 1) % len(cycle)]
+        text += f"{', which' if i else ''} {'waits for' if wait_index is not None else 'comes after'} {side}.{name}"
+    return text
