@@ -7,9 +7,12 @@ Heavy libraries (mujoco, pinocchio, rerun, matplotlib) are imported inside the c
 from __future__ import annotations
 
 import functools
+import math
 import sys
 from collections.abc import Callable
-from typing import TypeVar
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, TypeVar
 
 import typer
 
@@ -53,6 +56,140 @@ def version() -> None:
     from dmpctl import __version__
 
     typer.echo(__version__)
+
+
+@app.command()
+@user_errors
+def schema() -> None:
+    """Print the JSON Schema of task files (for editors: completion and checks while typing)."""
+    import json
+
+    from dmpctl.task.schema import Task
+
+    document = {"$schema": "https://json-schema.org/draft/2020-12/schema", **Task.model_json_schema()}
+    typer.echo(json.dumps(document, indent=2))
+
+
+@app.command()
+@user_errors
+def validate(
+    tasks: Annotated[list[Path], typer.Argument(help="task files (YAML) to check", show_default=False)],
+) -> None:
+    """Check task files without moving anything; print what each task does."""
+    from dmpctl.task.loading import load_task, summary
+
+    problems = []
+    for path in tasks:
+        try:
+            typer.echo(summary(load_task(path)))
+        except DmpctlError as error:
+            problems.append(str(error))
+    if problems:
+        raise DmpctlError("\n".join(problems))
+
+
+class GapPolicy(str, Enum):
+    refuse = "refuse"
+    trim = "trim"
+    retime = "retime"
+
+
+def _numbers(text: str, count: int, option: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != count or not all(map(math.isfinite, values)):
+        raise DmpctlError(f"{option} {text!r}: expected {count} numbers separated by commas")
+    return values
+
+
+def _object_pose(text: str, known: list[str]) -> tuple[str, tuple[float, ...]]:
+    """``name=x,y,z[,yaw_deg]`` -> (name, (x, y, z, qw, qx, qy, qz))."""
+    from dmpctl.task.schema import rpy_to_quat
+
+    name, _, numbers = text.partition("=")
+    if not numbers:
+        raise DmpctlError(f"--object {text!r}: expected NAME=x,y,z or NAME=x,y,z,yaw_deg")
+    if name not in known:
+        raise DmpctlError(f"--object {text!r}: unknown object {name!r} (known: {', '.join(known)})")
+    parts = numbers.removesuffix("deg").split(",")
+    values = _numbers(",".join(parts), len(parts), f"--object {name}") if len(parts) in (3, 4) else None
+    if values is None:
+        raise DmpctlError(f"--object {text!r}: expected NAME=x,y,z or NAME=x,y,z,yaw_deg")
+    yaw = values[3] if len(values) == 4 else 0.0
+    return name, (*values[:3], *rpy_to_quat((0.0, 0.0, yaw)))
+
+
+@app.command("import")
+@user_errors
+def import_command(
+    csv: Annotated[Path, typer.Argument(help="CSV with columns t,x,y,z[,vx,vy,vz] (s, m, m/s)", show_default=False)],
+    task: Annotated[Path, typer.Option(help="the task file the step belongs to", show_default=False)],
+    arm: Annotated[str, typer.Option(help="left or right", show_default=False)],
+    step: Annotated[str, typer.Option(help="the step's name in that arm", show_default=False)],
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="default: the task's recording of the step")] = None,
+    quat: Annotated[str, typer.Option(help="constant TCP orientation w,x,y,z (the CSV has none)")] = "1,0,0,0",
+    hand: Annotated[str, typer.Option(help="constant hand shape, a name of the task's hand_shapes")] = "open",
+    origin: Annotated[str, typer.Option(help="world position x,y,z (m) of the CSV's frame")] = "0,0,0",
+    rpy: Annotated[str, typer.Option(help="world orientation roll,pitch,yaw (deg) of the CSV's frame")] = "0,0,0",
+    objects: Annotated[
+        list[str] | None,
+        typer.Option("--object", help="where an object was during the demonstration: NAME=x,y,z[,yaw_deg] (repeatable)"),
+    ] = None,
+    gaps: Annotated[GapPolicy, typer.Option(help="what to do where samples are missing (position jumps)")] = GapPolicy.refuse,
+    max_speed: Annotated[float, typer.Option(help="m/s; faster steps between samples are jumps")] = 2.0,
+    force: Annotated[bool, typer.Option(help="overwrite an existing recording")] = False,
+) -> None:
+    """Turn a CSV of a real robot's demonstration into a recording of one step of one arm."""
+    from dmpctl.task.importing import import_csv
+    from dmpctl.task.loading import load_task
+    from dmpctl.task.recording import save
+    from dmpctl.task.schema import SIDES
+
+    task_file = load_task(task)
+    spec = task_file.task
+    if arm not in SIDES:
+        raise DmpctlError(f"--arm {arm!r}: expected left or right")
+    try:
+        step_spec = spec.step(arm, step)
+    except KeyError as error:
+        raise DmpctlError(f"--step: {error.args[0]}") from None
+    if hand != "open" and hand not in spec.hand_shapes:
+        raise DmpctlError(f"--hand {hand!r}: unknown hand shape (known: {', '.join(['open', *spec.hand_shapes])})")
+    poses = dict(_object_pose(text, list(spec.scene.objects)) for text in objects or [])
+    frame = step_spec.goal.frame
+    if frame != "world" and frame not in poses:
+        raise DmpctlError(
+            f"step {arm}.{step} sets its goal relative to {frame!r}: give where it was during the demonstration "
+            f"with --object {frame}=x,y,z[,yaw_deg]"
+        )
+    if max_speed <= 0:
+        raise DmpctlError(f"--max-speed {max_speed:g}: must be positive")
+    recording = import_csv(
+        csv,
+        task=spec.name,
+        step=step,
+        arm=arm,
+        quat=_numbers(quat, 4, "--quat"),
+        hand=spec.hand_shape(hand),
+        hand_name=hand,
+        origin=_numbers(origin, 3, "--origin"),
+        rpy_deg=_numbers(rpy, 3, "--rpy"),
+        objects=poses,
+        gaps=gaps.value,
+        max_speed=max_speed,
+    )
+    target = output if output is not None else task_file.recording_path(arm, step)
+    if target.exists() and not force:
+        raise DmpctlError(f"{target}: a recording exists already (pass --force to replace it)")
+    save(recording, target)
+    found = recording.extra["gaps"]["found"]
+    gap_note = f"; {found} gap(s) handled by '{gaps.value}'" if found else ""
+    typer.echo(
+        f"{target}: {recording.n_samples} samples, {recording.duration:.2f} s at {recording.rate_hz:.1f} Hz "
+        f"({arm}.{step} of {spec.name}; orientation and fingers constant, arm joints unknown{gap_note})"
+    )
 
 
 if __name__ == "__main__":  # pragma: no cover
