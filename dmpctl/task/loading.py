@@ -63,7 +63,7 @@ def load_task(path: str | Path) -> TaskFile:
     try:
         task = Task.model_validate(data)
     except ValidationError as error:
-        problems = [_problem(e) for e in error.errors(include_url=False)]
+        problems = list(dict.fromkeys(_problem(e) for e in error.errors(include_url=False)))
         raise DmpctlError(_report(path, root, problems)) from None
     except TaskConsistencyError as error:
         raise DmpctlError(_report(path, root, error.problems)) from None
@@ -105,7 +105,9 @@ def _compose(path: Path) -> yaml.Node:
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark or error.context_mark
         line = f"{mark.line + 1}:" if mark is not None else ""
-        detail = " ".join(filter(None, [error.context, error.problem]))
+        detail = error.problem or "malformed YAML"
+        if error.context and error.context_mark is not None:
+            detail += f" ({error.context} at line {error.context_mark.line + 1})"
         raise DmpctlError(f"{path}:{line} YAML syntax error: {detail}") from None
     except yaml.YAMLError as error:
         raise DmpctlError(f"{path}: YAML error: {error}") from None
@@ -224,6 +226,10 @@ def _report(path: Path, root: yaml.Node, problems: list[tuple[Loc, str]]) -> str
 def _problem(error: dict) -> tuple[Loc, str]:
     """(where, what) of a pydantic error; a missing key is reported at its parent, which exists."""
     loc = tuple(error["loc"])
+    if error["type"] == "missing" and isinstance(loc[-1], int):  # a fixed-length list that is too short
+        annotation = _annotation_at(loc[:-1])
+        size = len(typing.get_args(annotation)) if typing.get_origin(annotation) is tuple else "more"
+        return loc[:-1], f"expected {size} numbers, got {loc[-1]}"
     if error["type"] == "missing":
         return loc[:-1], f"missing required key {loc[-1]!r}"
     return loc, _describe(error)
@@ -290,23 +296,28 @@ def _bool_hint(value: Any) -> str:
     return " (YAML reads yes/no/on/off/true/false as booleans: quote it)" if isinstance(value, bool) else ""
 
 
-def _fields_at(loc: Loc) -> list[str]:
-    """The keys allowed at a loc, by walking the models' annotations (for 'did you mean')."""
+def _annotation_at(loc: Loc) -> Any:
+    """The type the task schema expects at a loc (None if the loc leaves the schema)."""
     annotation: Any = Task
     for part in loc:
         annotation = _unwrap(annotation)
         if isinstance(annotation, type) and issubclass(annotation, BaseModel):
             field = annotation.model_fields.get(str(part))
             if field is None:
-                return []
+                return None
             annotation = field.annotation
         elif typing.get_origin(annotation) in (list, tuple) and isinstance(part, int):
             annotation = typing.get_args(annotation)[0]
         elif typing.get_origin(annotation) is dict:
             annotation = typing.get_args(annotation)[1]
         else:
-            return []
-    annotation = _unwrap(annotation)
+            return None
+    return _unwrap(annotation)
+
+
+def _fields_at(loc: Loc) -> list[str]:
+    """The keys allowed at a loc (for 'did you mean')."""
+    annotation = _annotation_at(loc)
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
         return list(annotation.model_fields)
     return []

@@ -32,6 +32,7 @@ from pydantic import (
     Field,
     StringConstraints,
     WithJsonSchema,
+    field_validator,
     model_validator,
 )
 
@@ -274,16 +275,15 @@ class Waypoint(StrictModel):
     duration: float = Field(gt=0.0, le=18.0, description="s to get here from the previous pose")
     dwell: float = Field(0.0, ge=0.0, le=10.0, description="s to stay here")
 
-    @model_validator(mode="after")
-    def _one_orientation(self) -> Waypoint:
-        if self.rpy_deg is not None and self.quat is not None:
-            raise ValueError("give the orientation either as rpy_deg or as quat, not both")
-        if self.quat is not None:
-            norm = math.sqrt(sum(c * c for c in self.quat))
-            if abs(norm - 1.0) > 0.01:
-                raise ValueError(f"quat {list(self.quat)} is not a unit quaternion (norm {norm:.3f})")
-            self.quat = tuple(c / norm for c in self.quat)  # type: ignore[assignment]
-        return self
+    @field_validator("quat")
+    @classmethod
+    def _unit(cls, quat: tuple[float, float, float, float] | None) -> tuple[float, float, float, float] | None:
+        if quat is None:
+            return None
+        norm = math.sqrt(sum(c * c for c in quat))
+        if abs(norm - 1.0) > 0.01:
+            raise ValueError(f"{list(quat)} is not a unit quaternion (norm {norm:.3f})")
+        return tuple(c / norm for c in quat)  # type: ignore[return-value]
 
     def quaternion(self) -> np.ndarray | None:
         """The waypoint's orientation as (w, x, y, z), or None when it keeps the current one."""
@@ -328,12 +328,6 @@ class Step(StrictModel):
         default_factory=list, description="steps of the other arm that must have finished before this step starts"
     )
     teach: Teach | None = Field(None, description="waypoints for the scripted teacher; absent: teach it in the viewer")
-
-    @model_validator(mode="after")
-    def _speed_or_duration(self) -> Step:
-        if self.speed is not None and self.duration is not None:
-            raise ValueError("give either speed or duration, not both")
-        return self
 
 
 class Arms(StrictModel):
@@ -523,6 +517,8 @@ class Task(StrictModel):
                 problems.append((loc + ("name",), f"duplicate step name {step.name!r} (also arms.{side}[{seen[step.name]}])"))
             seen.setdefault(step.name, index)
             self._check_frame(step.goal.frame, loc + ("goal", "frame"), problems)
+            if step.speed is not None and step.duration is not None:
+                problems.append((loc + ("duration",), "give either speed or duration, not both"))
             for axis, value in zip("xyz", step.goal.offset.position):
                 if abs(value) > MAX_POSITION_OFFSET:
                     problems.append(
@@ -538,6 +534,8 @@ class Task(StrictModel):
             if step.teach is not None:
                 for k, waypoint in enumerate(step.teach.waypoints):
                     wloc = loc + ("teach", "waypoints", k)
+                    if waypoint.rpy_deg is not None and waypoint.quat is not None:
+                        problems.append((wloc + ("quat",), "give the orientation either as rpy_deg or as quat, not both"))
                     if waypoint.frame is not None:
                         self._check_frame(waypoint.frame, wloc + ("frame",), problems)
                     self._check_shape_name(waypoint.hand, wloc + ("hand",), problems)
