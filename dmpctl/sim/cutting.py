@@ -1,0 +1,110 @@
+"""A deterministic cutting model for the eggplant (objects.xml).
+
+The eggplant is two bodies joined by the weld ``eggplant_cut``. The blade collides with nothing
+of the eggplant but a thin *kerf floor* at the cut plane (collision bits in objects.xml). While
+the blade presses on the floor (normal force F_n) and slides along it (speed |v_slide|), the cut
+deepens by
+
+    Δdepth = k · max(F_n − F_0, 0) · |v_slide| · dt,
+
+and the floor moves down with it. At full depth (the eggplant's diameter) the weld is switched
+off and the floor stops colliding: the halves are then free to part.
+
+State: the depth lives in ``data.userdata[0]`` and the cut-through in ``data.eq_active``, both
+part of ``mj_getState(..., mjSTATE_INTEGRATION)``, so a reset or restore carries them. The kerf
+floor's height and collision bits are derived from them at every update (``sync``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+DEPTH_SLOT = 0  # index in data.userdata
+
+
+@dataclass
+class CuttingParameters:
+    #: Depth per newton above threshold per metre slid, 1/N.
+    rate: float = 0.012
+    #: Normal force below which the blade only rubs, N.
+    force_threshold: float = 4.0
+
+
+class CuttingModel:
+    """Updates the cut once a tick from the blade–kerf contact sensor (after ``mj_step2``)."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData,
+                 parameters: CuttingParameters | None = None) -> None:
+        if model.nuserdata <= DEPTH_SLOT:
+            raise ValueError("the scene needs <size nuserdata> >= 1 for the cut depth")
+        self.model, self.data = model, data
+        self.parameters = parameters or CuttingParameters()
+        self.kerf_geom = model.geom("eggplant_kerf").id
+        self.weld = model.equality("eggplant_cut").id
+        self.kept_body = model.body("eggplant").id
+        sensor = model.sensor("blade_on_kerf")
+        self._sensor = slice(sensor.adr[0], sensor.adr[0] + sensor.dim[0])
+        self._edge_site = model.site("knife_edge").id
+        self._knife_body = model.body("knife").id
+        self._kerf_contype = int(model.geom_contype[self.kerf_geom])
+        # The floor starts at the top of the eggplant's cross-section and ends at its bottom.
+        self.radius = float(model.geom("eggplant_neck").size[0])
+        self.full_depth = 2.0 * self.radius
+        self._kerf_top = float(model.geom_pos[self.kerf_geom, 2])
+        self._synced_depth = -1.0
+        self._velocity = np.zeros(6)
+        self._kerf_velocity = np.zeros(6)
+        self.last_normal_force = 0.0
+        self.last_slide_speed = 0.0
+        self.sync()
+
+    @property
+    def depth(self) -> float:
+        return float(self.data.userdata[DEPTH_SLOT])
+
+    @property
+    def cut_through(self) -> bool:
+        return not bool(self.data.eq_active[self.weld])
+
+    def sync(self) -> None:
+        """Put the kerf floor where the state's depth says (call after restoring a state)."""
+        depth = self.depth
+        self.model.geom_pos[self.kerf_geom, 2] = self._kerf_top - min(depth, self.full_depth)
+        self.model.geom_contype[self.kerf_geom] = 0 if self.cut_through else self._kerf_contype
+        self._synced_depth = depth
+
+    def update(self) -> None:
+        d = self.data
+        if self.depth != self._synced_depth:
+            self.sync()  # the state was restored or set since the last tick
+        reading = d.sensordata[self._sensor]
+        if reading[0] == 0.0 or self.cut_through:
+            self.last_normal_force = 0.0
+            self.last_slide_speed = 0.0
+            return
+        m = self.model
+        normal = d.geom_xmat[self.kerf_geom].reshape(3, 3)[:, 2]  # the floor's up, world frame
+        normal_force = abs(float(reading[1:4] @ normal))
+        # Velocity of the blade edge relative to the eggplant point under it, world frame.
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._edge_site, self._velocity, 0)
+        point = d.site_xpos[self._edge_site]
+        # Velocity of the eggplant's material point under the edge (rigid-body transport).
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self.kept_body, self._kerf_velocity, 0)
+        omega, v_body = self._kerf_velocity[:3], self._kerf_velocity[3:]
+        v_point = v_body + np.cross(omega, point - d.xpos[self.kept_body])
+        relative = self._velocity[3:] - v_point
+        slide = relative - (relative @ normal) * normal
+        slide_speed = float(np.sqrt(slide @ slide))
+        self.last_normal_force = normal_force
+        self.last_slide_speed = slide_speed
+        p = self.parameters
+        growth = p.rate * max(normal_force - p.force_threshold, 0.0) * slide_speed * m.opt.timestep
+        if growth > 0.0:
+            depth = min(self.depth + growth, self.full_depth)
+            d.userdata[DEPTH_SLOT] = depth
+            if depth >= self.full_depth:
+                d.eq_active[self.weld] = 0
+            self.sync()

@@ -1,0 +1,379 @@
+"""The simulated robot: MuJoCo physics and the impedance controller stepped together at 1 kHz.
+
+One tick: take the queued commands, ``mj_step1`` (kinematics, mass matrix, bias forces), advance
+each arm's trajectory source, compute torques and safety, record, ``mj_step2`` (constraints and
+integration), update the cut, sample motion capture. Nothing here resets the state by itself.
+
+    sim = Simulation.load()
+    sim.submit(ExecuteReference("left", reference, record=True, result=future))
+    sim.run(reference.duration + 0.5)
+    recording = future.result()
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+from concurrent.futures import Future
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from dmpctl.sim.commands import (
+    CONTROL_PERIOD, Command, ExecuteReference, GoToPosture, Recording, Reference, SetFingers, Stop, Teach,
+)
+from dmpctl.sim.controller import ArmMode, ControllerConfig, ImpedanceController
+from dmpctl.sim.cutting import CuttingModel, CuttingParameters
+from dmpctl.sim.robot_index import RobotIndex
+from dmpctl.sim.safety import SafetyEvent, SimulationDiverged
+from dmpctl.sim.tracking import MotionCapture, MotionCaptureSettings
+
+log = logging.getLogger("dmpctl.sim")
+
+SCENE_PATH = Path(__file__).resolve().parents[2] / "robots" / "darias" / "scene.xml"
+
+
+def minimum_jerk(s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum-jerk phase and its derivative with respect to s, for s in [0, 1]."""
+    s = np.clip(s, 0.0, 1.0)
+    return s**3 * (10 - 15 * s + 6 * s**2), 30 * s**2 * (1 - s) ** 2
+
+
+class _Recorder:
+    """Growable 1 kHz buffer of one arm's state; one row a tick, no allocation per tick."""
+
+    WIDTH = 1 + 7 + 7 + 3 + 4 + 6 + 15
+
+    def __init__(self, side: str, result: Future | None, capacity: int = 20000) -> None:
+        self.side, self.result = side, result
+        self.buffer = np.empty((capacity, self.WIDTH))
+        self.n = 0
+
+    def append(self, t: float, ctrl: ImpedanceController, arm: int) -> None:
+        if self.n == len(self.buffer):
+            self.buffer = np.concatenate([self.buffer, np.empty_like(self.buffer)])
+        row = self.buffer[self.n]
+        row[0] = t
+        row[1:8] = ctrl.q[arm]
+        row[8:15] = ctrl.qd[arm]
+        row[15:18] = ctrl.tcp_position[arm]
+        row[18:22] = ctrl.tcp_quaternion[arm]
+        row[22:28] = ctrl.tcp_velocity[arm]
+        row[28:43] = ctrl.fingers[arm]
+        self.n += 1
+
+    def finish(self) -> Recording:
+        b = self.buffer[: self.n].copy()
+        rec = Recording(b[:, 0], b[:, 1:8], b[:, 8:15], b[:, 15:18], b[:, 18:22], b[:, 22:28], b[:, 28:43], self.side)
+        if self.result is not None and not self.result.done():
+            self.result.set_result(rec)
+        return rec
+
+
+class _ReferencePlayer:
+    def __init__(self, reference: Reference, start_tick: int) -> None:
+        self.reference, self.start_tick = reference, start_tick
+        self.last = len(reference) - 1
+
+    def write(self, ctrl: ImpedanceController, arm: int, tick: int) -> bool:
+        """Targets of this tick; False once the reference is over (the last pose is held)."""
+        k = tick - self.start_tick
+        ref = self.reference
+        if k >= self.last:
+            ctrl.position_target[arm] = ref.position[self.last]
+            ctrl.quaternion_target[arm] = ref.quaternion[self.last]
+            ctrl.velocity_target[arm] = 0.0
+            if ref.fingers is not None:
+                ctrl.finger_target[arm] = ref.fingers[self.last]
+            return False
+        ctrl.position_target[arm] = ref.position[k]
+        ctrl.quaternion_target[arm] = ref.quaternion[k]
+        ctrl.velocity_target[arm] = ref.velocity[k]
+        if ref.fingers is not None:
+            ctrl.finger_target[arm] = ref.fingers[k]
+        return True
+
+
+class _Interpolation:
+    """Minimum-jerk move of a joint vector (arm posture or finger targets)."""
+
+    def __init__(self, start: np.ndarray, goal: np.ndarray, duration: float, start_tick: int, fingers: bool) -> None:
+        self.start, self.goal = start.copy(), np.asarray(goal, float).copy()
+        self.ticks = max(int(round(duration / CONTROL_PERIOD)), 1)
+        self.start_tick, self.fingers = start_tick, fingers
+
+    def write(self, ctrl: ImpedanceController, arm: int, tick: int) -> bool:
+        s = (tick - self.start_tick) / self.ticks
+        phase, rate = minimum_jerk(s)
+        value = self.start + (self.goal - self.start) * phase
+        if self.fingers:
+            ctrl.finger_target[arm] = value
+        else:
+            ctrl.joint_target[arm] = value
+            ctrl.joint_velocity_target[arm] = (self.goal - self.start) * rate / (self.ticks * CONTROL_PERIOD)
+        return s < 1.0
+
+
+class Simulation:
+    """Physics + controller at 1 kHz, driven by command messages (``submit``)."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, config: ControllerConfig | None = None,
+                 cutting: CuttingParameters | None = None, mocap: MotionCaptureSettings | None = None) -> None:
+        if not model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET:
+            raise ValueError("the scene must disable autoreset (<flag autoreset=\"disable\"/>)")
+        if abs(model.opt.timestep - CONTROL_PERIOD) > 1e-12:
+            raise ValueError(f"the scene's timestep must be {CONTROL_PERIOD} s (1 kHz control)")
+        self.model, self.data = model, data
+        self.index = RobotIndex.from_model(model)
+        self.controller = ImpedanceController(model, data, self.index, config)
+        self.cutting = CuttingModel(model, data, cutting)
+        self.mocap = MotionCapture(model, data, settings=mocap)
+        self.commands: queue.Queue[Command] = queue.Queue()
+        self.events: list[SafetyEvent] = []
+        self.tick = 0
+        self._arm_source: list[_ReferencePlayer | _Interpolation | None] = [None, None]
+        self._finger_source: list[_Interpolation | None] = [None, None]
+        self._recorders: list[_Recorder | None] = [None, None]
+        self.recordings: dict[str, Recording] = {}
+        self._initialise_targets()
+
+    @classmethod
+    def load(cls, scene: str | Path = SCENE_PATH, keyframe: str | None = "home", **kwargs) -> "Simulation":
+        """Load the scene (default ``robots/darias/scene.xml``), start from a keyframe."""
+        model = mujoco.MjModel.from_xml_path(str(scene))
+        data = mujoco.MjData(model)
+        if keyframe is not None:
+            mujoco.mj_resetDataKeyframe(model, data, model.key(keyframe).id)
+        mujoco.mj_forward(model, data)
+        return cls(model, data, **kwargs)
+
+    # --- state ----------------------------------------------------------------------------------
+
+    def _initialise_targets(self) -> None:
+        """Every arm holds its current pose; fingers hold their current positions."""
+        mujoco.mj_forward(self.model, self.data)
+        ctrl = self.controller
+        ctrl.measure()
+        ctrl.finger_target[:] = ctrl.fingers
+        for arm in range(len(self.index.sides)):
+            ctrl.hold(arm)
+            self._arm_source[arm] = None
+            self._finger_source[arm] = None
+        self.tick = int(round(self.data.time / CONTROL_PERIOD))
+
+    def get_state(self) -> np.ndarray:
+        """The full integration state (incl. cut depth in userdata and the weld's eq_active)."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, state, spec)
+        return state
+
+    def set_state(self, state: np.ndarray) -> None:
+        """Restore a state from ``get_state``; the arms then hold where they are."""
+        mujoco.mj_setState(self.model, self.data, np.asarray(state, float), mujoco.mjtState.mjSTATE_INTEGRATION)
+        self.cutting.sync()
+        self.mocap.reset()
+        self._end_recordings()
+        self._initialise_targets()
+
+    def reset_robot_home(self) -> None:
+        """Robot joints to the ``home`` keyframe, objects and the cut untouched."""
+        key = self.model.key("home").id
+        ix = self.index
+        qpos = np.concatenate([ix.arm_qpos.ravel(), ix.hand_qpos.ravel()])
+        self.data.qpos[qpos] = self.model.key_qpos[key][qpos]
+        self.data.qvel[np.concatenate([ix.arm_dof.ravel(), ix.hand_dof.ravel()])] = 0.0
+        self._end_recordings()
+        self._initialise_targets()
+
+    # --- commands -------------------------------------------------------------------------------
+
+    def submit(self, command: Command) -> None:
+        """Queue a command; it takes effect at the next tick boundary."""
+        self.commands.put(command)
+
+    def _apply(self, command: Command) -> None:
+        ctrl = self.controller
+        sides = self.index.sides if isinstance(command, Stop) and command.side is None else (command.side,)
+        arms = [self.index.side_index(s) for s in sides]
+        arm = arms[0]
+        if isinstance(command, Stop):
+            for a in arms:
+                self._stop_arm(a)
+        elif isinstance(command, Teach):
+            self._finish_recording(arm)
+            self._arm_source[arm] = None
+            ctrl.set_mode(arm, ArmMode.GRAVITY_COMPENSATION)
+            if command.record:
+                self._recorders[arm] = _Recorder(sides[0], command.result)
+        elif isinstance(command, ExecuteReference):
+            self._finish_recording(arm)
+            ctrl.set_mode(arm, ArmMode.CARTESIAN)
+            if command.gains is not None:
+                ctrl.set_cartesian_gains(arm, command.gains)
+            posture = ctrl.q[arm] if command.nullspace_posture is None else command.nullspace_posture
+            ctrl.nullspace_posture[arm] = posture
+            self._arm_source[arm] = _ReferencePlayer(command.reference, self.tick)
+            if command.reference.fingers is not None:
+                self._finger_source[arm] = None
+            if command.record:
+                self._recorders[arm] = _Recorder(sides[0], command.result, len(command.reference) + 1000)
+        elif isinstance(command, GoToPosture):
+            goal = np.asarray(command.arm, float)
+            if goal.shape != (7,):
+                raise ValueError(f"a posture needs 7 arm joint positions, got shape {goal.shape}")
+            ctrl.set_mode(arm, ArmMode.JOINT)
+            self._arm_source[arm] = _Interpolation(ctrl.q[arm], goal, command.duration, self.tick, fingers=False)
+            if command.fingers is not None:
+                self._set_fingers(arm, command.fingers, command.duration)
+        elif isinstance(command, SetFingers):
+            self._set_fingers(arm, command.fingers, command.duration)
+        else:
+            raise TypeError(f"unknown command {command!r}")
+
+    def _set_fingers(self, arm: int, fingers: np.ndarray, duration: float) -> None:
+        goal = np.asarray(fingers, float)
+        if goal.shape != (15,):
+            raise ValueError(f"a hand needs 15 finger joint positions, got shape {goal.shape}")
+        goal = np.clip(goal, self.index.finger_lower, self.index.finger_upper)
+        self._finger_source[arm] = _Interpolation(
+            self.controller.finger_target[arm], goal, duration, self.tick, fingers=True)
+
+    def _stop_arm(self, arm: int) -> None:
+        self._arm_source[arm] = None
+        self.controller.hold(arm)
+        self._finish_recording(arm)
+
+    def _finish_recording(self, arm: int) -> None:
+        recorder = self._recorders[arm]
+        if recorder is not None:
+            self.recordings[recorder.side] = recorder.finish()
+            self._recorders[arm] = None
+
+    def _end_recordings(self) -> None:
+        for arm in range(len(self._recorders)):
+            self._finish_recording(arm)
+
+    # --- the 1 kHz tick -------------------------------------------------------------------------
+
+    def step(self) -> None:
+        """One control period: commands, physics, controller, cut, motion capture."""
+        m, d, ctrl = self.model, self.data, self.controller
+        if not self.commands.empty():
+            while True:
+                try:
+                    self._apply(self.commands.get_nowait())
+                except queue.Empty:
+                    break
+        mujoco.mj_step1(m, d)
+        ctrl.measure()
+        tick = self.tick
+        for arm in (0, 1):
+            source = self._arm_source[arm]
+            if source is not None and not source.write(ctrl, arm, tick):
+                self._arm_source[arm] = None
+                if isinstance(source, _ReferencePlayer):
+                    self._finish_recording(arm)  # a reference's recording ends with it
+            fingers = self._finger_source[arm]
+            if fingers is not None and not fingers.write(ctrl, arm, tick):
+                self._finger_source[arm] = None
+        events = ctrl.compute()
+        if events:
+            for event in events:
+                arm = self.index.side_index(event.side)
+                self._arm_source[arm] = None
+                self._finger_source[arm] = None
+                self._finish_recording(arm)
+                self.events.append(event)
+                log.warning("%s", event)
+        for arm in (0, 1):
+            recorder = self._recorders[arm]
+            if recorder is not None:
+                recorder.append(d.time, ctrl, arm)
+        mujoco.mj_step2(m, d)
+        self.tick = tick + 1
+        if not math.isfinite(d.qpos.sum() + d.qvel.sum()):
+            for arm in (0, 1):
+                self._arm_source[arm] = None
+            self._end_recordings()
+            raise SimulationDiverged(
+                f"the physics diverged at t = {d.time:.3f} s (NaN/inf in qpos or qvel); "
+                "the state is left as it is, nothing was reset")
+        self.cutting.update()
+        self.mocap.capture()
+
+    def run(self, seconds: float) -> None:
+        """Step for a span of simulated time."""
+        for _ in range(int(round(seconds / CONTROL_PERIOD))):
+            self.step()
+
+    def run_until_idle(self, side: str, timeout: float = 60.0) -> bool:
+        """Step until the arm's reference or posture move is over; False on timeout."""
+        arm = self.index.side_index(side)
+        for _ in range(int(round(timeout / CONTROL_PERIOD))):
+            if self._arm_source[arm] is None and self.commands.empty():
+                return True
+            self.step()
+        return False
+
+    # --- reading --------------------------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def busy(self, side: str) -> bool:
+        return self._arm_source[self.index.side_index(side)] is not None
+
+    def mode(self, side: str) -> ArmMode:
+        return self.controller.modes[self.index.side_index(side)]
+
+    def tcp_pose(self, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """Measured TCP position (3,) and quaternion (4,) of the last tick."""
+        arm = self.index.side_index(side)
+        return self.controller.tcp_position[arm].copy(), self.controller.tcp_quaternion[arm].copy()
+
+    def external_wrench(self, side: str) -> np.ndarray:
+        """Contact wrench (6,) on the arm and hand at the TCP, world-aligned, from the constraint
+        forces of the last step (what a wrist force/torque estimate would read)."""
+        return self.controller.external_wrench[self.index.side_index(side)].copy()
+
+    def contact_force(self, bodies_a: str | list[str], bodies_b: str | list[str] | None = None) -> np.ndarray:
+        """Net contact force (3,), world frame, that bodies ``b`` (default: anything) exert on
+        bodies ``a``; names are bodies, each taken with its whole subtree."""
+        m, d = self.model, self.data
+        set_a = self._subtree_bodies(bodies_a)
+        set_b = None if bodies_b is None else self._subtree_bodies(bodies_b)
+        total = np.zeros(3)
+        wrench = np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.efc_address < 0:
+                continue
+            b1, b2 = m.geom_bodyid[c.geom[0]], m.geom_bodyid[c.geom[1]]
+            if b1 in set_a and (set_b is None or b2 in set_b) and b2 not in set_a:
+                sign = -1.0  # contact force acts on geom2 along +normal; on geom1 it is opposite
+            elif b2 in set_a and (set_b is None or b1 in set_b) and b1 not in set_a:
+                sign = 1.0
+            else:
+                continue
+            mujoco.mj_contactForce(m, d, i, wrench)
+            total += sign * (c.frame.reshape(3, 3).T @ wrench[:3])
+        return total
+
+    def _subtree_bodies(self, names: str | list[str]) -> set[int]:
+        names = [names] if isinstance(names, str) else names
+        roots = {self.model.body(n).id for n in names}
+        out = set()
+        for b in range(self.model.nbody):
+            a = b
+            while True:
+                if a in roots:
+                    out.add(b)
+                    break
+                if a == 0:
+                    break
+                a = self.model.body_parentid[a]
+        return out

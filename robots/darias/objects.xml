@@ -1,0 +1,107 @@
+<!--
+  The cutting task's objects: table, tracked cutting board, cuttable eggplant, knife.
+  Included by scene.xml after darias.xml. Object frames are what motion capture reports.
+
+  Collision bits (contype / conaffinity):
+    1  everything solid (robot, table, board, eggplant halves, knife handle)
+    2  the blade: it meets only the table and the board ...
+    4  ... and the eggplant's kerf floor (contype 4, conaffinity 0), so it slides through the
+       eggplant's flesh and presses only on the floor of the cut, which dmpctl.sim.cutting lowers
+       as the cut deepens.
+  Inertias are explicit (<inertial>): darias.xml compiles with inertiafromgeom="false"; geom
+  masses below only document the split.
+  Dimensions: eggplant 0.205 m long, radius 0.03 m, 0.3 kg, cut plane 0.05 m from its centre
+  (keeps the left hand's fingers clear of the blade); knife blade 0.2 m, handle 0.11 m;
+  board 0.35 x 0.25 x 0.02 m.
+-->
+<mujoco model="cutting_objects">
+  <default>
+    <default class="object">
+      <geom condim="3" friction="1 0.005 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"
+            contype="1" conaffinity="1"/>
+    </default>
+    <default class="blade">
+      <geom contype="2" conaffinity="6" condim="3" friction="0.15 0.005 0.0001" solref="0.004 1"
+            solimp="0.95 0.99 0.001"/>
+    </default>
+  </default>
+
+  <asset>
+    <texture name="grid" type="2d" builtin="checker" width="256" height="256"
+             rgb1="0.82 0.82 0.80" rgb2="0.74 0.74 0.72"/>
+    <material name="floor" texture="grid" texrepeat="8 8"/>
+    <material name="table" rgba="0.55 0.42 0.30 1"/>
+    <material name="board" rgba="0.86 0.72 0.50 1"/>
+    <material name="eggplant" rgba="0.30 0.10 0.35 1"/>
+    <material name="flesh" rgba="0.92 0.90 0.70 1"/>
+    <material name="steel" rgba="0.80 0.82 0.85 1"/>
+    <material name="handle" rgba="0.15 0.12 0.10 1"/>
+  </asset>
+
+  <worldbody>
+    <light name="top" pos="0.5 0 2.5" dir="0 0 -1" directional="true"/>
+    <geom name="floor" type="plane" size="3 3 0.1" material="floor" contype="1" conaffinity="1"/>
+    <camera name="overview" pos="1.9 0 1.8" xyaxes="0 1 0 -0.55 0 0.84"/>
+
+    <body name="table" pos="0.6 0 0">
+      <geom name="table_top" class="object" type="box" pos="0 0 0.375" size="0.4 0.7 0.375"
+            material="table" contype="3" conaffinity="3"/>
+    </body>
+
+    <body name="cutting_board" pos="0.55 -0.05 0.76">
+      <freejoint name="cutting_board"/>
+      <inertial pos="0 0 0" mass="0.9" diaginertia="0.00472 0.00922 0.01388"/>
+      <geom name="cutting_board" class="object" type="box" size="0.175 0.125 0.01" mass="0.9"
+            material="board" contype="3" conaffinity="3"/>
+      <site name="cutting_board_top" pos="0 0 0.01" size="0.005" rgba="1 0 0 1"/>
+    </body>
+
+    <!-- The eggplant lies along its local x; both halves share one frame (the weld's reference
+         pose is the identity), the cut plane is x = 0.05. -->
+    <body name="eggplant" pos="0.50 0.25 0.78">
+      <freejoint name="eggplant"/>
+      <inertial pos="-0.0235 0 0" mass="0.235" diaginertia="0.000106 0.00049 0.00049"/>
+      <geom name="eggplant_body" class="object" type="capsule" fromto="-0.07 0 0 0 0 0"
+            size="0.03" mass="0.19" material="eggplant"/>
+      <geom name="eggplant_neck" class="object" type="cylinder" fromto="0 0 0 0.05 0 0"
+            size="0.03" mass="0.045" material="eggplant"/>
+      <geom name="eggplant_kerf" type="box" pos="0.05 0 0.03" size="0.012 0.034 0.001" mass="0"
+            contype="4" conaffinity="0" condim="3" friction="0.15 0.005 0.0001"
+            solref="0.004 1" solimp="0.95 0.99 0.001" group="3" rgba="1 0.5 0 0.5"/>
+      <site name="eggplant_cut_plane" pos="0.05 0 0" size="0.004" rgba="1 0.5 0 1"/>
+    </body>
+    <body name="eggplant_end" pos="0.50 0.25 0.78">
+      <freejoint name="eggplant_end"/>
+      <inertial pos="0.075 0 0" mass="0.065" diaginertia="0.000023 0.000023 0.000023"/>
+      <geom name="eggplant_end_neck" class="object" type="cylinder" fromto="0.05 0 0 0.075 0 0"
+            size="0.03" mass="0.03" material="flesh"/>
+      <geom name="eggplant_end_cap" class="object" type="sphere" pos="0.075 0 0" size="0.03"
+            mass="0.035" material="eggplant"/>
+    </body>
+
+    <!-- Knife frame: handle centre, handle and blade along +x, blade edge down (-z). -->
+    <body name="knife" pos="0.40 -0.40 0.78">
+      <freejoint name="knife"/>
+      <inertial pos="0.0723 0 -0.0028" mass="0.15" diaginertia="0.000018 0.0012 0.0012"/>
+      <geom name="knife_handle" class="object" type="box" size="0.055 0.011 0.014" mass="0.08"
+            material="handle"/>
+      <geom name="knife_blade" class="blade" type="box" pos="0.155 0 -0.006"
+            size="0.1 0.001 0.02" mass="0.07" material="steel"/>
+      <site name="knife_edge" pos="0.155 0 -0.026" size="0.003"/>
+      <site name="knife_tip" pos="0.255 0 -0.006" size="0.003"/>
+    </body>
+  </worldbody>
+
+  <contact>
+    <exclude body1="eggplant" body2="eggplant_end"/>
+  </contact>
+
+  <equality>
+    <weld name="eggplant_cut" body1="eggplant" body2="eggplant_end" solref="0.004 1"/>
+  </equality>
+
+  <sensor>
+    <contact name="blade_on_kerf" geom1="knife_blade" geom2="eggplant_kerf" data="found force"
+             reduce="netforce"/>
+  </sensor>
+</mujoco>
