@@ -18,8 +18,8 @@ class DemonstrationWarning(UserWarning):
 
 def as_demo(t: ArrayLike, y: ArrayLike, min_samples: int, what: str = "Y") -> tuple[NDArray, NDArray]:
     """Validated float copies ``t`` (n,) and ``y`` (n, D) of a demonstration."""
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
+    t = np.ascontiguousarray(t, dtype=float)
+    y = np.ascontiguousarray(y, dtype=float)
     if t.ndim != 1:
         raise ValueError(f"t must have shape (n,), got {t.shape}")
     if y.ndim == 1:

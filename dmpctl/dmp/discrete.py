@@ -170,6 +170,7 @@ class DMP:
         smoothing_window: float | None = None,
         allow_jumps: bool = False,
         max_jump_speed: float = DEFAULT_MAX_JUMP_SPEED,
+        goal: ArrayLike | None = None,
     ) -> "DMP":
         """Learn a DMP from one demonstration: times ``t`` (n,), positions ``Y`` (n, D).
 
@@ -179,6 +180,7 @@ class DMP:
         forces from Savitzky-Golay derivatives (window ``smoothing_window`` seconds, default
         2 % of the duration) regressed per kernel. Time stamps may be non-uniform.
         ``regularization`` is a ridge term relative to the mean diagonal of the normal matrix.
+        ``goal`` fixes the goal instead of estimating it from the end of the demonstration.
         A sample step that no arm can make (see ``max_jump_speed``, in units/s) raises a
         ``ValueError`` naming its samples unless ``allow_jumps=True`` (then it warns).
         """
@@ -194,6 +196,7 @@ class DMP:
             smoothing_window=smoothing_window,
             allow_jumps=allow_jumps,
             max_jump_speed=max_jump_speed,
+            goal=goal,
         )
 
     @classmethod
@@ -211,11 +214,14 @@ class DMP:
         smoothing_window: float | None = None,
         allow_jumps: bool = False,
         max_jump_speed: float = DEFAULT_MAX_JUMP_SPEED,
+        goal: ArrayLike | None = None,
     ) -> "DMP":
         """Learn one DMP from several demonstrations ``[(t, Y), ...]`` of the same step.
 
         Each demonstration is normalized to its own duration; the weights minimize the summed
         error of all of them. The primitive's default start, goal and duration are the means.
+        The goal of every demonstration is estimated from its end (a local quadratic fit, so
+        noise on the last sample does not become the goal) unless ``goal`` fixes it.
         """
         if not isinstance(n_basis, (int, np.integer)) or n_basis < 1:
             raise ValueError(f"n_basis must be a positive integer, got {n_basis!r}")
@@ -242,6 +248,8 @@ class DMP:
         starts = np.array([e[0] for e in ends])
         start_vels = np.array([e[1] for e in ends])
         goals = np.array([e[2] for e in ends])
+        if goal is not None:
+            goals[:] = as_vector(goal, goals[0], "goal")
         dmp = cls(
             np.zeros((int(n_basis), n_dims)),
             starts.mean(axis=0),

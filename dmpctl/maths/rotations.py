@@ -104,11 +104,9 @@ def make_sign_continuous(quats: ArrayLike, anchor: str = "start") -> NDArray[np.
 
 
 def quat_angle(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
-    """Rotation angle in [0, pi] between two orientations (sign-invariant)."""
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    dot = np.abs(np.sum(a * b, axis=-1)) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
-    return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
+    """Rotation angle in [0, pi] between two orientations (sign-invariant, accurate near 0)."""
+    rel = quat_multiply(quat_normalize(a), quat_conjugate(quat_normalize(b)))
+    return 2.0 * np.arctan2(np.linalg.norm(rel[..., 1:], axis=-1), np.abs(rel[..., 0]))
 
 
 def quat_slerp(a: ArrayLike, b: ArrayLike, s: ArrayLike) -> NDArray[np.float64]:
