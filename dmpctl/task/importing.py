@@ -49,7 +49,7 @@ def read_csv(path: str | Path) -> CsvDemo:
     """Parse a demonstration CSV, refusing anything malformed by file and line."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # tolerate a byte-order mark
     except FileNotFoundError:
         raise DmpctlError(f"{path}: no such CSV file") from None
     except IsADirectoryError:

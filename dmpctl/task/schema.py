@@ -265,7 +265,12 @@ class Goal(StrictModel):
 
 
 class Waypoint(StrictModel):
-    """A pose the scripted teacher drags the hand to, then holds for ``dwell`` seconds."""
+    """A pose the scripted teacher drags the hand to, then holds for ``dwell`` seconds.
+
+    A waypoint relative to an object is placed from the object's pose when the demonstration
+    starts (a grasped object moves with the hand afterwards). A waypoint without an orientation
+    or a hand shape keeps the previous waypoint's (for the first: the arm's at the start).
+    """
 
     frame: str | None = Field(None, description="'world' or a tracked object; absent: the step's goal frame")
     position: Vec3 = Field(description="m, in the waypoint's frame")
@@ -392,10 +397,6 @@ class Task(StrictModel):
     def finger_offset(self, side: str, step_name: str) -> np.ndarray:
         """The 15 finger goal offsets of a step (rad, contract order)."""
         return finger_vector(self.step(side, step_name).goal.offset.fingers)
-
-    def speed_of(self, step: Step) -> float | None:
-        """The step's speed factor (None when a duration is given instead)."""
-        return None if step.duration is not None else step.speed
 
     # -- cross-field checks -----------------------------------------------------------------
 
