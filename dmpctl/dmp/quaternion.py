@@ -53,7 +53,7 @@ def _unit_quaternion(value: ArrayLike | None, default: NDArray, name: str) -> ND
     norm = np.linalg.norm(q)
     if abs(norm - 1.0) > 1e-3:
         raise ValueError(f"{name} must be a unit quaternion (w, x, y, z), its norm is {norm:.6g}")
-    return q / norm
+    return q if abs(norm - 1.0) < 1e-15 else q / norm  # (kept as is when already unit: bit-exact reloads)
 
 
 def _as_quaternions(Q: NDArray, what: str) -> NDArray:
