@@ -121,18 +121,23 @@ arms:
           - {position: [0.45, 0.28, 1.00], rpy_deg: [0, 90, 0], hand: open, duration: 9.0, dwell: 2.0}
 
   right:
-    # (c) bring the knife over the cut, blade across the eggplant, 5 cm above it. The eggplant is
-    # placed relative to the board, so the cut's place on the board is known before it arrives.
-    # Knife grip assumed: handle across the palm along the TCP's y, blade toward +y of the world.
+    # (c) bring the knife next to the cut, blade across where the eggplant will lie. It runs while
+    # the left arm brings the eggplant, so it waits high and to the right (the blade's lower edge
+    # 4 cm above the carried eggplant, its tip short of the eggplant's side).
+    # Knife grip assumed (the knife_grip shape with the knife body's frame at the TCP): handle
+    # across the palm along the TCP's y, so with rpy [0, 180, 0] (palm toward the robot, fingers
+    # down) the blade points to +y and its edge down, 2.6 cm below the TCP.
     - name: position_knife
       goal:
         frame: board
       teach:
         waypoints:
-          - {position: [0.03, -0.16, 0.30], rpy_deg: [0, 180, 0], duration: 6.0, dwell: 1.0}
-          - {position: [0.03, -0.155, 0.15], duration: 4.0, dwell: 1.0}
+          - {position: [0.03, -0.25, 0.30], rpy_deg: [0, 180, 0], duration: 6.0, dwell: 1.0}
+          - {position: [0.03, -0.25, 0.26], duration: 4.0, dwell: 1.0}
 
-    # (d) one sawing stroke: down onto the eggplant, push, pull, push, pull while descending.
+    # (d) one sawing stroke: over the cut plane (board x = 0.03: the eggplant lies at x = -0.02,
+    # its cut plane 5 cm further) and down onto the eggplant, then push, pull, push, pull while
+    # descending.
     # A taught stroke alone does not cut through (section 5.4): it is repeated three times, and
     # the goal offset makes the blade aim 2 cm lower than taught, so that it presses.
     - name: cut

@@ -220,6 +220,15 @@ def test_interrupted_write_leaves_no_partial_file(tmp_path: Path, monkeypatch: p
     assert list(fresh.parent.iterdir()) == []
 
 
+def test_unwritable_target_is_a_user_error(tmp_path: Path) -> None:
+    (tmp_path / "taken").mkdir()
+    with pytest.raises(DmpctlError, match="is a directory"):
+        save(make_recording(), tmp_path / "taken")
+    (tmp_path / "file").write_text("")
+    with pytest.raises(DmpctlError, match="cannot write the recording"):
+        save(make_recording(), tmp_path / "file" / "r.npz")  # a file where a folder should be
+
+
 def test_continuity_check_finds_jumps() -> None:
     rec = make_recording()
     check_continuity(rec, "r.npz")  # smooth: fine

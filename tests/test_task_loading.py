@@ -206,7 +206,7 @@ def test_unknown_hand_shape(tmp_path: Path) -> None:
         ("repeat: 3", "duration: 4.0\n      speed: 1.0\n      repeat: 3", "arms.right[1].duration", "either speed or duration"),
         ("orientation: so3 ", "orientation: quaternion ", "defaults.dmp.orientation", "expected 'so3' or 'components', got 'quaternion'"),
         ("version: 1", "version: 2", "version", "expected 1, got 2"),
-        ("position: [0.03, -0.16, 0.30]", "position: [0.03, -0.16]", "arms.right[0].teach.waypoints[0].position", "expected 3 numbers, got 2"),
+        ("position: [0.03, -0.25, 0.30]", "position: [0.03, -0.25]", "arms.right[0].teach.waypoints[0].position", "expected 3 numbers, got 2"),
         ("tremor: 0.0005", "tremor: .nan", "teacher.tremor", "finite number"),
     ],
 )
@@ -286,6 +286,14 @@ def test_missing_empty_and_non_mapping_files(tmp_path: Path) -> None:
     listing.write_text("- a\n- b\n")
     assert error_of(listing).startswith(f"{listing}:1: expected a mapping")
     assert error_of(tmp_path).endswith("is a directory, not a task file")
+
+
+def test_a_task_needs_steps(tmp_path: Path) -> None:
+    text = EXAMPLE_TEXT[: EXAMPLE_TEXT.index("arms:\n")] + "arms: {}\n"
+    path = tmp_path / "task.yaml"
+    path.write_text(text)
+    line = text.count("\n")
+    assert_reports(error_of(path), path, line, "arms", "no steps")
 
 
 def test_missing_scene_model_file(tmp_path: Path) -> None:

@@ -208,9 +208,14 @@ def save(recording: Recording, path: str | Path, compress: bool = True) -> Path:
     for name in ("state_start", "state_end"):
         if getattr(recording, name) is not None:
             arrays[name] = getattr(recording, name)
+    if path.is_dir():
+        raise DmpctlError(f"{path}: is a directory: give a file name for the recording")
     writer = np.savez_compressed if compress else np.savez
-    with atomic_open(path, "wb") as handle:
-        writer(handle, **arrays)
+    try:
+        with atomic_open(path, "wb") as handle:
+            writer(handle, **arrays)
+    except OSError as error:
+        raise DmpctlError(f"{path}: cannot write the recording: {error.strerror or error}") from None
     return path
 
 

@@ -408,6 +408,8 @@ class Task(StrictModel):
         self._check_posture(problems)
         for side in SIDES:
             self._check_arm(side, problems)
+        if not self.arms.left and not self.arms.right:
+            problems.append((("arms",), "no steps: give at least one step to the left or the right arm"))
         if not problems:
             self._check_deadlock(problems)
         if problems:
