@@ -1,10 +1,9 @@
-"""The command line answers fast and never imports the heavy libraries for --help."""
+"""The command line never imports the heavy libraries for --help."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
-import time
 
 from typer.testing import CliRunner
 
@@ -28,8 +27,8 @@ def test_help_does_not_import_heavy_libraries() -> None:
     assert out.stdout.strip() == ""
 
 
-def test_help_is_fast() -> None:
-    start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "dmpctl.cli", "--help"], capture_output=True, check=True)
-    # Generous bound for a noisy 2-core machine; typically ~0.15 s.
-    assert time.perf_counter() - start < 1.5
+def test_help_runs_as_a_module() -> None:
+    # No timing assertion (a loaded CI machine makes them flaky); the heavy-import test above is
+    # what keeps --help fast.
+    out = subprocess.run([sys.executable, "-m", "dmpctl.cli", "--help"], capture_output=True, text=True, check=True)
+    assert "validate" in out.stdout and "import" in out.stdout

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -87,6 +89,16 @@ def test_validate_reports_mistakes_without_traceback(tmp_path: Path) -> None:
         f"error: {bad}:{line}: arms.left[0].goal.frame: unknown object 'egplant' (known: world, eggplant, board, knife)"
     )
     assert "Traceback" not in result.output
+
+
+def test_validate_needs_no_simulator() -> None:
+    code = (
+        "import sys; from typer.testing import CliRunner; from dmpctl.cli import app; "
+        f"result = CliRunner().invoke(app, ['validate', {str(EXAMPLE)!r}]); assert result.exit_code == 0; "
+        "print(','.join(m for m in ('mujoco', 'pinocchio', 'rerun', 'matplotlib') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO_ROOT)
+    assert out.stdout.strip() == ""
 
 
 def test_validate_missing_file() -> None:
