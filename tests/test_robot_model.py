@@ -127,34 +127,60 @@ def test_frames_jacobians_mass_and_bias_agree(robot):
         d.qvel[:] = 0.0
         mujoco.mj_forward(m, d)
         worst["gravity"] = max(worst["gravity"], abs(G.T @ d.qfrc_bias - gravity).max())
-        for side in SIDES:  # the API's per-arm views are the same numbers
-            arm = robot.arms[side]
-            p, quat = robot.tcp_pose(side)
-            np.testing.assert_allclose(p, d.site_xpos[arm.tcp_site], atol=1e-12)
-            R = np.zeros(9)
-            mujoco.mju_quat2Mat(R, quat)
-            np.testing.assert_allclose(R, d.site_xmat[arm.tcp_site], atol=1e-12)
-            mujoco.mj_jacSite(m, d, jp, jr, arm.tcp_site)
-            np.testing.assert_allclose(robot.tcp_jacobian(side), np.vstack([jp, jr])[:, arm.dof],
-                                       atol=1e-12)
-            np.testing.assert_allclose(robot.arm_mass_matrix(side), M[np.ix_(arm.dof, arm.dof)],
-                                       atol=1e-10)
     assert worst["pos"] < 1e-12 and worst["rot"] < 1e-12, worst
     assert worst["jac"] < 1e-12, worst
     assert worst["mass"] < 1e-10 and worst["bias"] < 1e-9 and worst["gravity"] < 1e-10, worst
 
 
-def test_arm_bias_and_tcp_velocity_match_mujoco(robot):
+@pytest.mark.parametrize("backend", ["pinocchio", "mujoco"])
+def test_api_of_both_backends_matches_mujoco(backend):
+    robot = Darias.load(scene=DEFAULT_ROBOT_XML, backend=backend)
     m, d = robot.model, robot.data
+    M = np.zeros((m.nv, m.nv))
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     for qpos, qvel in random_configurations(robot, 3, seed=1):
-        set_state(robot, qpos, qvel)
+        d.qpos[:], d.qvel[:] = qpos, qvel
+        robot.update_kinematics()  # before mj_forward: must not rely on stale MuJoCo data
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, M)
         for side in SIDES:
-            arm = robot.arms[side]
+            arm, hand = robot.arms[side], robot.hands[side]
+            p, quat = robot.tcp_pose(side)
+            np.testing.assert_allclose(p, d.site_xpos[arm.tcp_site], atol=1e-12)
+            R = np.zeros(9)
+            mujoco.mju_quat2Mat(R, quat)
+            np.testing.assert_allclose(R, d.site_xmat[arm.tcp_site], atol=1e-12)
+            assert np.linalg.norm(quat) == pytest.approx(1.0)
+            mujoco.mj_jacSite(m, d, jp, jr, arm.tcp_site)
+            np.testing.assert_allclose(robot.tcp_jacobian(side), np.vstack([jp, jr])[:, arm.dof],
+                                       atol=1e-12)
+            np.testing.assert_allclose(robot.arm_mass_matrix(side), M[np.ix_(arm.dof, arm.dof)],
+                                       atol=1e-10)
             np.testing.assert_allclose(robot.arm_bias(side), d.qfrc_bias[arm.dof], atol=1e-9)
+            hand_bias = d.qfrc_bias[hand.dof].copy()
+            hand_bias[2::3] += d.qfrc_bias[hand.distal_dof]
+            np.testing.assert_allclose(robot.hand_bias(side), hand_bias, atol=1e-10)
             velocity = np.zeros(6)
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, arm.tcp_site, velocity, 0)
             np.testing.assert_allclose(robot.tcp_velocity(side), np.r_[velocity[3:], velocity[:3]],
                                        atol=1e-10)
+
+
+def test_getters_return_copies(robot):
+    robot.reset_home()
+    robot.update_kinematics()
+    p, _ = robot.tcp_pose("left")
+    p += 1.0
+    J = robot.tcp_jacobian("left")
+    J[:] = 0.0
+    assert robot.tcp_pose("left")[0][0] < 1.0 and np.abs(robot.tcp_jacobian("left")).max() > 0.1
+
+
+def test_unknown_backend_is_a_user_error():
+    from dmpctl.errors import DmpctlError
+
+    with pytest.raises(DmpctlError, match="backend"):
+        Darias.load(scene=DEFAULT_ROBOT_XML, backend="bullet")
 
 
 def test_home_is_collision_free_within_limits_and_over_the_table(robot):

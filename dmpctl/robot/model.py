@@ -70,6 +70,21 @@ class HandIndex:
     tip_frames: np.ndarray  # Pinocchio frame ids of the fingertips
 
 
+class _TickCache:
+    """Preallocated per-arm results of ``update_kinematics`` (no allocation per tick)."""
+
+    def __init__(self, arm_dof: np.ndarray) -> None:
+        self.position = np.zeros(3)
+        self.quat = np.array([1.0, 0.0, 0.0, 0.0])
+        self.jacobian = np.zeros((6, 7))
+        self.velocity = np.zeros(6)
+        self.mass = np.zeros((7, 7))
+        self.bias = np.zeros(7)
+        self.lower = np.tri(7, k=-1, dtype=bool)  # strictly lower triangle
+        # An arm's seven MuJoCo dofs are consecutive (a chain of one-joint bodies).
+        self.mj_dof = slice(int(arm_dof[0]), int(arm_dof[0]) + 7)
+
+
 def build_pinocchio_model(robot_xml: str | Path = DEFAULT_ROBOT_XML) -> pin.Model:
     """Pinocchio model of the robot alone, distal joints as mimics of the medial ones."""
     model = pin.buildModelFromMJCF(str(robot_xml))
@@ -99,7 +114,7 @@ class Darias:
     """Darias in a MuJoCo scene plus its Pinocchio model; one ``update_kinematics`` per tick."""
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, pin_model: pin.Model,
-                 home_qpos: dict[str, float]) -> None:
+                 home_qpos: dict[str, float], backend: str = "pinocchio") -> None:
         self.model = model
         self.data = data
         self.pin_model = pin_model
@@ -129,12 +144,21 @@ class Darias:
             [model.jnt_dofadr[model.joint(n).id] for n in home_qpos])
         self._robot_actuators = np.concatenate(
             [self.arms[s].actuators for s in spec.SIDES] + [self.hands[s].actuators for s in spec.SIDES])
-        self._jacobian = {side: np.zeros((6, pin_model.nv)) for side in spec.SIDES}
+        if backend not in ("pinocchio", "mujoco"):
+            raise DmpctlError(f"unknown kinematics backend {backend!r}: pinocchio or mujoco")
+        self.backend = backend
+        for side, arm in self.arms.items():
+            if not np.array_equal(arm.dof, np.arange(arm.dof[0], arm.dof[0] + 7)):
+                raise DmpctlError(f"{side} arm's MuJoCo dofs are not consecutive")
+        self._cache = {side: _TickCache(self.arms[side].dof) for side in spec.SIDES}
+        self._full_mass = np.zeros((model.nv, model.nv))
+        self._jac_pos = np.zeros((3, model.nv))
+        self._jac_rot = np.zeros((3, model.nv))
 
     # --- construction ---------------------------------------------------------------------
     @classmethod
-    def load(cls, scene: str | Path | None = None,
-             robot: str | Path | None = None) -> "Darias":
+    def load(cls, scene: str | Path | None = None, robot: str | Path | None = None,
+             backend: str = "pinocchio") -> "Darias":
         """Load the scene into MuJoCo and the robot file into Pinocchio.
 
         ``scene`` defaults to ``robots/darias/scene.xml`` (the robot alone, ``darias.xml``, if
@@ -161,7 +185,7 @@ class Darias:
             raise DmpctlError(f"{robot_path} has no keyframe 'home'") from exc
         home = {robot_model.joint(j).name: float(robot_model.key_qpos[key][robot_model.jnt_qposadr[j]])
                 for j in range(robot_model.njnt)}
-        return cls(model, mujoco.MjData(model), build_pinocchio_model(robot_path), home)
+        return cls(model, mujoco.MjData(model), build_pinocchio_model(robot_path), home, backend)
 
     def _check_joints(self) -> None:
         missing = [self.pin_model.names[j] for j in range(1, self.pin_model.njoints)
@@ -217,49 +241,93 @@ class Darias:
             tip_frames=np.array([self.pin_model.getFrameId(t) for t in tips]))
 
     # --- once a tick ----------------------------------------------------------------------
-    def update_kinematics(self) -> None:
-        """Copy the robot's MuJoCo state into Pinocchio and compute what a controller tick needs:
-        frame placements, joint Jacobians, the mass matrix (upper triangle) and ``nle``."""
+    def update_kinematics(self, mujoco_is_current: bool = False) -> None:
+        """Compute once what a controller tick needs: TCP poses and velocities, TCP Jacobians,
+        arm mass matrices and bias (gravity + Coriolis) torques, hand bias torques.
+
+        Backend ``"pinocchio"`` (default) copies the robot's MuJoCo ``qpos``/``qvel`` into
+        Pinocchio and runs its algorithms. Backend ``"mujoco"`` uses MuJoCo's own quantities
+        for the whole scene: it recomputes them (kinematics, inertia, bias; no collisions), or
+        reads them as they are when ``mujoco_is_current`` (after ``mj_step1``/``mj_forward``).
+        Both agree to ~1e-12 (``tests/test_robot_model.py``).
+        """
+        if self.backend == "pinocchio":
+            self._update_pinocchio()
+        else:
+            self._update_mujoco(mujoco_is_current)
+
+    def _update_pinocchio(self) -> None:
         np.take(self.data.qpos, self._mj_qpos, out=self.q)
         np.take(self.data.qvel, self._mj_dof, out=self.v)
         model, data = self.pin_model, self.pin_data
         pin.computeJointJacobians(model, data, self.q)  # includes forward kinematics
         pin.updateFramePlacements(model, data)
-        pin.crba(model, data, self.q)
+        pin.crba(model, data, self.q, pin.Convention.WORLD)  # upper triangle only
         pin.nonLinearEffects(model, data, self.q, self.v)
+        world_aligned = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        for side, s in self._arm_slice.items():
+            arm, c = self.arms[side], self._cache[side]
+            placement = data.oMf[arm.tcp_frame]
+            c.position[:] = placement.translation
+            mujoco.mju_mat2Quat(c.quat, placement.rotation.ravel())
+            c.jacobian[:] = pin.getFrameJacobian(model, data, arm.tcp_frame, world_aligned)[:, s]
+            c.mass[:] = data.M[s, s]
+            np.copyto(c.mass, c.mass.T, where=c.lower)
+            c.bias[:] = data.nle[s]
+            np.dot(c.jacobian, self.v[s], out=c.velocity)
+
+    def _update_mujoco(self, is_current: bool) -> None:
+        m, d = self.model, self.data
+        if not is_current:
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_makeM(m, d)
+            mujoco.mj_comVel(m, d)
+            mujoco.mj_rne(m, d, 0, d.qfrc_bias)
+        mujoco.mj_fullM(m, d, self._full_mass)
+        for side, arm in self.arms.items():
+            c = self._cache[side]
+            c.position[:] = d.site_xpos[arm.tcp_site]
+            mujoco.mju_mat2Quat(c.quat, d.site_xmat[arm.tcp_site])
+            mujoco.mj_jacSite(m, d, self._jac_pos, self._jac_rot, arm.tcp_site)
+            s = c.mj_dof
+            c.jacobian[:3] = self._jac_pos[:, s]
+            c.jacobian[3:] = self._jac_rot[:, s]
+            c.mass[:] = self._full_mass[s, s]
+            c.bias[:] = d.qfrc_bias[s]
+            np.dot(c.jacobian, d.qvel[s], out=c.velocity)
 
     def tcp_pose(self, side: str) -> tuple[np.ndarray, np.ndarray]:
         """TCP position (3,) and orientation (4,) as a unit quaternion (w, x, y, z)."""
-        placement = self.pin_data.oMf[self.arms[side].tcp_frame]
-        quat = np.empty(4)
-        mujoco.mju_mat2Quat(quat, placement.rotation.reshape(-1))
-        return placement.translation.copy(), quat
+        c = self._cache[side]
+        return c.position.copy(), c.quat.copy()
 
     def tcp_jacobian(self, side: str) -> np.ndarray:
         """(6, 7) TCP Jacobian, world-aligned, rows linear then angular, columns a1..a7."""
-        arm = self.arms[side]
-        J = self._jacobian[side]
-        J[:] = pin.getFrameJacobian(self.pin_model, self.pin_data, arm.tcp_frame,
-                                    pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        return J[:, self._arm_slice[side]].copy()
+        return self._cache[side].jacobian.copy()
 
     def tcp_velocity(self, side: str) -> np.ndarray:
         """(6,) TCP velocity, linear then angular, world-aligned."""
-        return self.tcp_jacobian(side) @ self.v[self._arm_slice[side]]
+        return self._cache[side].velocity.copy()
 
     def arm_mass_matrix(self, side: str) -> np.ndarray:
         """(7, 7) joint-space inertia of one arm (armature included), symmetric."""
-        s = self._arm_slice[side]
-        block = self.pin_data.M[s, s]
-        return np.triu(block) + np.triu(block, 1).T
+        return self._cache[side].mass.copy()
 
     def arm_bias(self, side: str) -> np.ndarray:
         """(7,) gravity plus Coriolis/centrifugal torques of one arm at the current state."""
-        return self.pin_data.nle[self._arm_slice[side]].copy()
+        return self._cache[side].bias.copy()
 
     def hand_bias(self, side: str) -> np.ndarray:
-        """(15,) gravity plus Coriolis torques of one hand's actuated joints (distal folded in)."""
-        return self.pin_data.nle[self.hands[side].pin_v]
+        """(15,) gravity plus Coriolis torques on one hand's actuated joints (the coupled
+        distal joint's share added to the medial one), in the ``hands[side]`` order, at the
+        state of the last ``update_kinematics`` (computed on demand: not every tick needs it)."""
+        hand = self.hands[side]
+        if self.backend == "pinocchio":
+            return self.pin_data.nle[hand.pin_v]
+        bias = self.data.qfrc_bias[hand.dof]
+        bias[2::3] += self.data.qfrc_bias[hand.distal_dof]  # the distal joint rides on j2
+        return bias
 
     # --- state ----------------------------------------------------------------------------
     def home_qpos(self) -> dict[str, float]:
