@@ -181,6 +181,19 @@ def test_full_contract_joint_name_is_accepted_on_its_side(tmp_path: Path) -> Non
     assert offset[FINGER_JOINTS.index("index_j1")] == 0.3 and offset[FINGER_JOINTS.index("index_j2")] == 0.1
 
 
+@pytest.mark.parametrize("key", ["index_j12", "index_j01", "pinky", "thumb_j"])
+def test_malformed_finger_joint_names(tmp_path: Path, key: str) -> None:
+    path, line = mutated(tmp_path, "wrap:       {thumb: [0.25, 0.80, 0.55]", f"wrap:       {{{key}: 0.4, thumb: [0.25, 0.80, 0.55]")
+    assert_reports(error_of(path), path, line, f"hand_shapes.wrap.{key}", f"unknown finger joint {key!r}")
+
+
+def test_initial_arm_joints_are_checked(tmp_path: Path) -> None:
+    path, line = mutated(tmp_path, "left: {hand: open}", "left: {hand: open, joints: {a2: 2.5, right_a1: 0.1}}")
+    message = error_of(path)
+    assert_reports(message, path, line, "initial_posture.left.joints.a2", "beyond the LWR's ±120 deg of a2")
+    assert_reports(message, path, line, "initial_posture.left.joints.right_a1", "unknown arm joint 'right_a1'")
+
+
 def test_unknown_hand_shape(tmp_path: Path) -> None:
     path, line = mutated(tmp_path, "hand: wrap, duration: 2.0", "hand: fist, duration: 2.0")
     assert_reports(error_of(path), path, line, "arms.left[0].teach.waypoints[2].hand", "unknown hand shape 'fist' (known: open, preshape, wrap, knife_grip)")

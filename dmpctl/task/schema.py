@@ -42,6 +42,7 @@ SIDES = ("left", "right")
 FINGERS = ("thumb", "index", "middle", "ring", "little")
 FINGER_JOINTS = tuple(f"{finger}_j{k}" for finger in FINGERS for k in range(3))  # 15, contract order
 ARM_JOINTS = tuple(f"a{k}" for k in range(1, 8))
+ARM_JOINT_LIMIT_DEG = (170, 120, 170, 120, 170, 120, 170)  # KUKA LWR III position limits (guide)
 WORLD = "world"
 
 # Finger ranges (rad) of the DLR-HIT II as modelled (dmpctl/robot/darias.py, from the guide):
@@ -113,7 +114,7 @@ def _finger_value(value: Any) -> float | tuple[float, float, float]:
 
 def _finger_key(key: str) -> str:
     match = _FINGER_KEY.match(key)
-    if match is None or (match["joint"] is not None and match["joint"] not in "0123"):
+    if match is None or (match["joint"] is not None and match["joint"] not in ("0", "1", "2", "3")):
         raise ValueError(
             f"unknown finger joint {key!r} (expected a finger: {', '.join(FINGERS)}; "
             "or a joint like index_j1: j0 abduction, j1 proximal, j2 medial flexion)"
@@ -506,8 +507,9 @@ class Task(StrictModel):
                     problems.append(
                         (("initial_posture", side, "joints", joint), f"unknown arm joint {joint!r} (expected a1 … a7 or {side}_a1 … {side}_a7)")
                     )
-                elif abs(value) > math.radians(170):
-                    problems.append((("initial_posture", side, "joints", joint), f"{value:g} rad is beyond the LWR's ±170 deg"))
+                elif abs(value) > math.radians(ARM_JOINT_LIMIT_DEG[ARM_JOINTS.index(short)]):
+                    limit = ARM_JOINT_LIMIT_DEG[ARM_JOINTS.index(short)]
+                    problems.append((("initial_posture", side, "joints", joint), f"{value:g} rad is beyond the LWR's ±{limit} deg of {short}"))
 
     def _check_arm(self, side: str, problems: list) -> None:
         steps = self.arms.of(side)
