@@ -119,6 +119,12 @@ def test_frames_jacobians_mass_and_bias_agree(robot):
             mujoco.mj_jacSite(m, d, jp, jr, sid)
             J = pin.getFrameJacobian(pm, pd, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
             worst["jac"] = max(worst["jac"], abs(np.vstack([jp, jr]) @ G - J).max())
+        for b in range(1, m.nbody):  # every body frame too
+            fid = pm.getFrameId(m.body(b).name, pin.FrameType.BODY)
+            assert fid < pm.nframes, m.body(b).name
+            worst["pos"] = max(worst["pos"], abs(pd.oMf[fid].translation - d.xpos[b]).max())
+            worst["rot"] = max(worst["rot"],
+                               abs(pd.oMf[fid].rotation - d.xmat[b].reshape(3, 3)).max())
         mujoco.mj_fullM(m, d, M)
         M_pin = np.triu(pd.M) + np.triu(pd.M, 1).T
         worst["mass"] = max(worst["mass"], abs(G.T @ M @ G - M_pin).max())

@@ -492,15 +492,28 @@ def generate() -> str:
     return build_xml(solve_home(bare))
 
 
-def reachability(step: float = 0.05, heights=(0.05, 0.15, 0.30)) -> None:
-    """Print which palm-down TCP positions over the table each arm reaches (yaw free)."""
+#: The scene's table (box centre and half sizes), for the reachability check only.
+REACH_TABLE = ("0.6 0 0.375", "0.4 0.7 0.375")
+
+
+def reachability(step: float = 0.05, heights=(0.05, 0.15, 0.30)) -> dict:
+    """Share of palm-down TCP positions over the table each arm reaches, yaw free.
+
+    Reached: IK within 2 mm inside 92 % of the joint ranges, and no contact of the robot with
+    itself or with a table box like the scene's. Prints a table; returns {(height, side): share}.
+    """
     import mujoco
 
-    model = mujoco.MjModel.from_xml_string(build_xml(None))
+    table = (f'<body name="reach_table" pos="0 0 0"><geom type="box" pos="{REACH_TABLE[0]}" '
+             f'size="{REACH_TABLE[1]}"/></body>')
+    model = mujoco.MjModel.from_xml_string(build_xml(None).replace("</worldbody>",
+                                                                   table + "</worldbody>"))
     data = mujoco.MjData(model)
+    home = solve_home(build_xml(None))
     xs = np.arange(spec.WORKSPACE_X[0], spec.WORKSPACE_X[1] + 1e-9, step)
     ys = np.arange(spec.WORKSPACE_Y[0], spec.WORKSPACE_Y[1] + 1e-9, step)
-    print(f"{'height':>8} {'side':>6} {'reached':>8}")
+    shares = {}
+    print(f"{'TCP above table':>16} {'side':>6} {'reached':>8}")
     for h in heights:
         for side in ("right", "left"):
             sign = -1.0 if side == "right" else 1.0
@@ -508,16 +521,23 @@ def reachability(step: float = 0.05, heights=(0.05, 0.15, 0.30)) -> None:
             for px in xs:
                 for py in ys:
                     target = np.array([px, py, spec.TABLE_TOP_Z + h])
-                    elbow = np.array([0.15, sign * 0.55, 1.15])
-                    best = np.inf
-                    for q0 in (np.array([0.0, 0.6, 0.0, -1.2, 0.0, 0.6, 0.0]),
-                               np.array([0.5 * sign, 1.0, 0.0, -1.5, 0.0, 0.5, 0.0])):
+                    elbow = np.array([0.30, sign * 0.60, 1.05])
+                    reached = False
+                    for q0 in (np.array([-0.17, 1.25, -1.75, -1.68, 0.43, 0.86, 1.19]),
+                               np.array([0.0, 0.6, 0.0, -1.2, 0.0, 0.6, 0.0]),
+                               np.array([0.8, -0.6, 0.5, 1.2, 0.0, -0.6, 0.0])):
                         q0 = q0 if side == "right" else ARM_MIRROR_SIGNS * q0
+                        data.qpos[:] = home
                         _, err, _ = _arm_ik(model, data, side, target, np.array([0.0, 0.0, -1.0]),
-                                         None, elbow, q0, weights=(1.0, 0.3, 0.001, 0.0))
-                        best = min(best, err)
-                    ok += best < 2e-3
-            print(f"{h:8.2f} {side:>6} {ok / (len(xs) * len(ys)):8.0%}")
+                                            None, elbow, q0, weights=(1.0, 0.3, 0.001, 0.0))
+                        mujoco.mj_forward(model, data)
+                        if err < 2e-3 and data.ncon == 0:
+                            reached = True
+                            break
+                    ok += reached
+            shares[(h, side)] = ok / (len(xs) * len(ys))
+            print(f"{h:16.2f} {side:>6} {shares[(h, side)]:8.0%}")
+    return shares
 
 
 def main() -> int:
