@@ -59,35 +59,40 @@ def find_jumps(t: NDArray, y: NDArray, max_jump_speed: float) -> NDArray[np.int6
     n = len(t)
     if n < 6:
         return np.empty((0, 2), dtype=np.int64)
-    steps = y[1:] - y[:-1]
     dt = np.diff(t)
     # Cheap screen: a jump at step k changes the step twice (k-1 -> k and k -> k+1) by about
-    # its size; only the rows that pass it get the robust test below. (In-place: large
-    # temporaries cost more than the arithmetic.)
-    change = steps[1:] - steps[:-1]
+    # its size; only the (step, dimension) pairs that pass it get the robust test below.
+    # The second difference is built in place in one temporary (large temporaries cost more
+    # than the arithmetic here).
+    change = y[2:] - y[1:-1]
+    change -= y[1:-1]
+    change += y[:-2]
     np.abs(change, out=change)
     stride = max(1, len(change) // 1000)
     noise = np.median(change[::stride], axis=0) / 0.6745 / np.sqrt(2.0)
-    floor = np.maximum(0.5 * max_jump_speed * dt.min(), 4.0 * noise)
-    flagged = np.flatnonzero(np.any(change > floor, axis=1))
+    floor = np.maximum(0.5 * max_jump_speed * dt.min(), 5.0 * noise)
+    n_dims = y.shape[1]
+    flagged = np.flatnonzero(change > floor)  # row-major codes row * n_dims + dim
     if len(flagged) == 0:
         return np.empty((0, 2), dtype=np.int64)
-    m = len(steps)
-    rows = np.unique(np.concatenate((flagged, flagged + 1)))
-    # neighbours k-2, k-1, k+1, k+2 (clipped at the ends)
-    near = np.clip(rows[:, None] + np.array([-2, -1, 1, 2]), 0, m - 1)
-    near = np.where(near == rows[:, None], np.clip(rows[:, None] + np.array([3, 3, -3, -3]), 0, m - 1), near)
-    neighbours = np.moveaxis(steps[near], 1, 0)
-    neighbours.sort(axis=0)
-    local = 0.5 * (neighbours[1] + neighbours[2])
-    sizes = np.sort(np.abs(neighbours), axis=0)
-    neighbour_size = 0.5 * (sizes[1] + sizes[2])
-    deviation = np.abs(steps[rows] - local)
-    threshold = np.maximum(max_jump_speed * dt[rows, None], _JUMP_NEIGHBOUR_RATIO * neighbour_size)
-    threshold = np.maximum(threshold, _JUMP_NOISE_SIGMAS * noise[None, :])
-    hits = np.argwhere(deviation > threshold)
-    hits[:, 0] = rows[hits[:, 0]]
-    return hits
+    m = n - 1  # number of steps
+    codes = np.unique(np.concatenate((flagged, flagged + n_dims)))
+    rows, dims = np.divmod(codes, n_dims)
+    # neighbours k-2, k-1, k+1, k+2, shifted inwards at the ends
+    near = rows[:, None] + np.array([-2, -1, 1, 2])
+    near = np.where(near < 0, near + 5, near)
+    near = np.where(near >= m, near - 5, near)
+    near = np.clip(near, 0, m - 1)
+    column = dims[:, None]
+    neighbours = np.sort(y[near + 1, column] - y[near, column], axis=1)
+    local = 0.5 * (neighbours[:, 1] + neighbours[:, 2])
+    sizes = np.sort(np.abs(neighbours), axis=1)
+    neighbour_size = 0.5 * (sizes[:, 1] + sizes[:, 2])
+    deviation = np.abs(y[rows + 1, dims] - y[rows, dims] - local)
+    threshold = np.maximum(max_jump_speed * dt[rows], _JUMP_NEIGHBOUR_RATIO * neighbour_size)
+    threshold = np.maximum(threshold, _JUMP_NOISE_SIGMAS * noise[dims])
+    hit = deviation > threshold
+    return np.stack((rows[hit], dims[hit]), axis=1)
 
 
 def check_jumps(t: NDArray, y: NDArray, max_jump_speed: float, allow_jumps: bool, what: str = "Y") -> None:

@@ -1,0 +1,223 @@
+"""Benchmark: dmpctl's DMPs against movement_primitives (DFKI, 0.9.1) on the same data, one run.
+
+    python bench/bench_dmp.py            # about a minute on 2 shared cores
+    python bench/bench_dmp.py --quick    # fewer repeats
+
+Prints one table: fit time, rollout time, reproduction RMSE, final-goal error, and ratios
+(movement_primitives / ours; > 1 means ours is faster or more accurate). Times are medians
+of repeated runs after one warm-up run ("cold" = first fit in a fresh grid cache).
+RMSE of a synthetic demo is measured against its noise-free path; on the real data against
+the demonstration itself. Needs the bench extras: ``pip install -e '.[bench]'``.
+"""
+
+from __future__ import annotations
+
+import os
+
+# One BLAS thread for both libraries: on a shared 2-core machine OpenBLAS threads that wait for
+# a busy core make every small matrix product 3-10x slower and the timings meaningless.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from dmpctl.dmp import DMP, DemonstrationWarning, QuaternionDMP  # noqa: E402
+from dmpctl.dmp import discrete as _discrete  # noqa: E402
+from dmpctl.maths import quat_angle, quat_exp, quat_multiply  # noqa: E402
+
+try:
+    from movement_primitives.dmp import DMP as MpDMP
+    from movement_primitives.dmp import CartesianDMP as MpCartesianDMP
+except ImportError:  # pragma: no cover - the bench needs its extras
+    sys.exit("movement_primitives is not installed: pip install -e '.[bench]'")
+
+DATASET = REPO.parent / "shared" / "datasets" / "kinesthetic-3d"
+
+
+def timed(fn, repeats: int) -> tuple[float, object]:
+    """Median wall time (s) of ``repeats`` calls after one warm-up call, and the last result."""
+    result = fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times)), result
+
+
+def cold(fn) -> float:
+    """Time of one call with the fit's grid-response cache cleared."""
+    _discrete._grid_response.cache_clear()
+    start = time.perf_counter()
+    fn()
+    return time.perf_counter() - start
+
+
+def at(t_out: np.ndarray, y_out: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``y_out`` sampled at the times ``t`` (linear interpolation per dimension)."""
+    return np.stack([np.interp(t, t_out, y_out[:, d]) for d in range(y_out.shape[1])], axis=1)
+
+
+def rmse(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
+
+
+def synthetic(n_dims: int, seed: int = 0, duration: float = 10.0, rate: float = 1000.0):
+    """Minimum-jerk reaches with a lateral bump, as in the peers' guide."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, duration, int(round(duration * rate)) + 1)
+    s = t / duration
+    mj = 10 * s**3 - 15 * s**4 + 6 * s**5
+    bump = np.exp(-(((s - 0.5) / 0.1) ** 2))
+    if n_dims == 3:
+        Y = np.c_[0.3 * mj, 0.2 * mj + 0.05 * bump, -0.1 * mj] + np.array([0.4, -0.2, 0.5])
+    else:
+        Y = rng.normal(0, 0.2, n_dims) * mj[:, None] + rng.normal(0, 0.05, n_dims) * bump[:, None] + rng.normal(0, 0.3, n_dims)
+    return t, Y
+
+
+def row(table, case, who, fit_s, roll_s, err, goal_err, unit="m"):
+    table.append((case, who, fit_s * 1e3, roll_s * 1e3, err, goal_err, unit))
+
+
+def bench_positions(table, ratios, repeats):
+    t, clean = synthetic(3)
+    noisy = clean + np.random.default_rng(1).normal(0, 1e-4, clean.shape)
+    for label, demo in (("(a) 3-D clean", clean), ("(a) 3-D noisy 0.1 mm", noisy)):
+        results = {}
+        for method in ("rollout", "lwr"):
+            fit_s, ours = timed(lambda: DMP.fit(t, demo, 50, method=method), repeats)
+            roll_s, traj = timed(lambda: ours.rollout(dt=0.001), repeats)
+            err = rmse(at(traj.t, traj.y, t), clean)
+            row(table, label, f"dmpctl DMP ({method})", fit_s, roll_s, err, np.linalg.norm(traj.y[-1] - clean[-1]))
+            results[method] = (fit_s, roll_s, err)
+        mp = MpDMP(n_dims=3, execution_time=10.0, dt=0.001, n_weights_per_dim=50)
+        fit_s, _ = timed(lambda: mp.imitate(t, demo), repeats)
+        roll_s, (t_mp, y_mp) = timed(lambda: mp.open_loop(), max(1, repeats // 2))
+        err = rmse(at(t_mp, y_mp, t), clean)
+        row(table, label, "movement_primitives DMP", fit_s, roll_s, err, np.linalg.norm(y_mp[-1] - clean[-1]))
+        f, r, e = results["rollout"]
+        ratios.append((label, fit_s / f, roll_s / r, err / e))
+
+
+def bench_workload(table, ratios, repeats):
+    t, Y = synthetic(22, seed=2)
+    Y = Y + np.random.default_rng(3).normal(0, 1e-4, Y.shape)
+    clean = synthetic(22, seed=2)[1]
+    label = "(b) 22-D, 50 kernels"
+    cold_s = cold(lambda: DMP.fit(t, Y, 50))
+    fit_s, ours = timed(lambda: DMP.fit(t, Y, 50), repeats)
+    roll_s, traj = timed(lambda: ours.rollout(dt=0.001), repeats)
+    err = rmse(at(traj.t, traj.y, t), clean)
+    row(table, label, "dmpctl DMP", fit_s, roll_s, err, np.linalg.norm(traj.y[-1] - clean[-1]))
+    row(table, label, "  (first fit, cold cache)", cold_s, float("nan"), float("nan"), float("nan"))
+    ours.reset()
+    step_s, _ = timed(lambda: ours.step(0.001), 2000)
+    mp = MpDMP(n_dims=22, execution_time=10.0, dt=0.001, n_weights_per_dim=50)
+    mp_fit, _ = timed(lambda: mp.imitate(t, Y), repeats)
+    mp_roll, (t_mp, y_mp) = timed(lambda: mp.open_loop(), max(1, repeats // 2))
+    mp_err = rmse(at(t_mp, y_mp, t), clean)
+    row(table, label, "movement_primitives DMP", mp_fit, mp_roll, mp_err, np.linalg.norm(y_mp[-1] - clean[-1]))
+    ratios.append((label, mp_fit / fit_s, mp_roll / roll_s, mp_err / err))
+    ratios.append(("(b) cold first fit", mp_fit / cold_s, float("nan"), float("nan")))
+    return step_s
+
+
+def bench_orientation(table, ratios, repeats):
+    t = np.linspace(0.0, 10.0, 10001)
+    s = t / 10.0
+    mj = 10 * s**3 - 15 * s**4 + 6 * s**5
+    rotvec = np.c_[1.2 * mj, 0.3 * np.sin(np.pi * s) ** 2, -0.8 * mj]
+    q_clean = quat_multiply(quat_exp(rotvec), quat_exp(np.array([0.3, -0.2, 0.1])))
+    rng = np.random.default_rng(4)
+    q_noisy = quat_multiply(quat_exp(rng.normal(0, 1e-4, (len(t), 3))), q_clean)
+    label = "orientation, noisy 1e-4 rad"
+    errors = {}
+    for mode in ("so3", "components"):
+        fit_s, ours = timed(lambda: QuaternionDMP.fit(t, q_noisy, 50, mode=mode), repeats)
+        roll_s, traj = timed(lambda: ours.rollout(dt=0.001), repeats)
+        err = float(np.sqrt(np.mean(quat_angle(traj.q[: len(t)], q_clean) ** 2)))
+        row(table, label, f"dmpctl QuaternionDMP ({mode})", fit_s, roll_s, err, float(quat_angle(traj.q[-1], q_clean[-1])), "rad")
+        errors[mode] = (fit_s, roll_s, err)
+    positions = synthetic(3)[1]
+    cart = MpCartesianDMP(execution_time=10.0, dt=0.001, n_weights_per_dim=50)
+    pq = np.hstack((positions, q_noisy))
+    fit_s, _ = timed(lambda: cart.imitate(t, pq), max(1, repeats // 2))
+    roll_s, (t_mp, y_mp) = timed(lambda: cart.open_loop(quaternion_step_function="cython"), max(1, repeats // 2))
+    q_mp = y_mp[: len(t), 3:]
+    err = float(np.sqrt(np.mean(quat_angle(q_mp, q_clean[: len(q_mp)]) ** 2)))
+    row(table, label, "movement_primitives CartesianDMP (pos+quat)", fit_s, roll_s, err, float(quat_angle(y_mp[-1, 3:], q_clean[-1])), "rad")
+    f, r, e = errors["so3"]
+    ratios.append((label + " (so3)", fit_s / f, roll_s / r, err / e))
+
+
+def bench_dataset(table, per_demo):
+    files = sorted(DATASET.glob("*/*.csv"))
+    if not files:
+        print(f"(c) skipped: no dataset at {DATASET}")
+        return
+    for path in files:
+        data = np.loadtxt(path, delimiter=",", skiprows=1)
+        t, Y = data[:, 0], data[:, 1:4]
+        name = f"{path.parent.name}/{path.stem}"
+        try:
+            DMP.fit(t, Y, 50)
+            jumps = "none"
+        except ValueError as exc:
+            jumps = str(exc).split(":")[1].split("(")[0].strip() if "between samples" in str(exc) else "error"
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DemonstrationWarning)
+            fit_s, ours = timed(lambda: DMP.fit(t, Y, 50, allow_jumps=True), 3)
+        roll_s, traj = timed(lambda: ours.rollout(dt=float(np.mean(np.diff(t)))), 3)
+        err = rmse(at(traj.t, traj.y, t), Y)
+        goal = np.linalg.norm(traj.y[-1] - Y[-1])
+        mp = MpDMP(n_dims=3, execution_time=float(t[-1]), dt=float(np.mean(np.diff(t))), n_weights_per_dim=50)
+        mp_fit, _ = timed(lambda: mp.imitate(t, Y), 3)
+        mp_roll, (t_mp, y_mp) = timed(lambda: mp.open_loop(), 3)
+        mp_err = rmse(at(t_mp, y_mp, t), Y)
+        mp_goal = np.linalg.norm(y_mp[-1] - Y[-1])
+        per_demo.append((name, len(t), jumps, fit_s, roll_s, err, goal, mp_fit, mp_roll, mp_err, mp_goal))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="fewer repeats")
+    args = parser.parse_args()
+    repeats = 3 if args.quick else 7
+    table: list = []
+    ratios: list = []
+    per_demo: list = []
+    bench_positions(table, ratios, repeats)
+    step_s = bench_workload(table, ratios, repeats)
+    bench_orientation(table, ratios, repeats)
+    bench_dataset(table, per_demo)
+
+    print(f"{'case':<30} {'implementation':<44} {'fit ms':>9} {'rollout ms':>11} {'RMSE':>10} {'goal err':>10}")
+    for case, who, fit_ms, roll_ms, err, goal_err, unit in table:
+        print(f"{case:<30} {who:<44} {fit_ms:9.2f} {roll_ms:11.2f} {err:10.2e} {goal_err:10.2e} {unit}")
+    print(f"\ndmpctl DMP.step (22-D): {step_s * 1e6:.1f} us per call")
+    print(f"\n{'ratios movement_primitives / dmpctl':<44} {'fit':>8} {'rollout':>8} {'RMSE':>8}")
+    for case, fit_r, roll_r, err_r in ratios:
+        print(f"{case:<44} {fit_r:8.1f} {roll_r:8.1f} {err_r:8.1f}")
+    if per_demo:
+        print(f"\n(c) real demonstrations, 50 kernels, fitted with allow_jumps=True; RMSE and goal error vs the demo (m)")
+        print(f"{'demo':<22} {'n':>4} {'jump reported':<28} {'ours fit/roll ms':>17} {'ours RMSE':>10} {'ours goal':>10} {'mp fit/roll ms':>15} {'mp RMSE':>10} {'mp goal':>10} {'RMSE mp/ours':>12}")
+        worse = 0
+        for name, n, jumps, f, r, e, g, mf, mr, me, mg in per_demo:
+            worse += e > me
+            print(f"{name:<22} {n:4d} {jumps:<28} {f * 1e3:8.2f}/{r * 1e3:<8.2f} {e:10.2e} {g:10.2e} {mf * 1e3:7.2f}/{mr * 1e3:<7.2f} {me:10.2e} {mg:10.2e} {me / e:12.2f}")
+        ratio = np.array([d[9] / d[5] for d in per_demo])
+        print(f"(c) {len(per_demo)} demos: ours worse than movement_primitives on {worse}; RMSE ratio mp/ours min {ratio.min():.2f}, median {np.median(ratio):.2f}")
+
+
+if __name__ == "__main__":
+    main()
