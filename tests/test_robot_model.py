@@ -192,6 +192,8 @@ def test_unknown_backend_is_a_user_error():
 def test_home_is_collision_free_within_limits_and_over_the_table(robot):
     m, d = robot.model, robot.data
     robot.reset_home()
+    robot.update_kinematics()
+    np.testing.assert_allclose(robot.pin_model.referenceConfigurations["home"], robot.q)
     assert d.ncon == 0, [(m.geom(c.geom1).name, m.geom(c.geom2).name) for c in d.contact[: d.ncon]]
     for side in SIDES:
         arm, hand = robot.arms[side], robot.hands[side]

@@ -88,6 +88,7 @@ class _TickCache:
 def build_pinocchio_model(robot_xml: str | Path = DEFAULT_ROBOT_XML) -> pin.Model:
     """Pinocchio model of the robot alone, distal joints as mimics of the medial ones."""
     model = pin.buildModelFromMJCF(str(robot_xml))
+    full = model
     distal_armature = {}
     for side in spec.SIDES:
         for finger in spec.FINGERS:
@@ -101,6 +102,14 @@ def build_pinocchio_model(robot_xml: str | Path = DEFAULT_ROBOT_XML) -> pin.Mode
     # medial joint carries both (G^T M G of MuJoCo's matrix).
     for name, armature in distal_armature.items():
         model.armature[model.joints[model.getJointId(name)].idx_v] += armature
+    # Keyframes were read at the full size (54); restate them in the reduced coordinates (44).
+    for entry in list(full.referenceConfigurations):
+        key, q_full = entry.key(), entry.data()
+        q = np.zeros(model.nq)
+        for j in range(1, model.njoints):
+            if model.joints[j].nq == 1:
+                q[model.joints[j].idx_q] = q_full[full.joints[full.getJointId(model.names[j])].idx_q]
+        model.referenceConfigurations[key] = q
     for side in spec.SIDES:  # MJCF has no velocity limits: they live in darias.py
         for name, limit in zip(spec.arm_joint_names(side), spec.ARM_VELOCITY_LIMIT):
             model.velocityLimit[model.joints[model.getJointId(name)].idx_v] = limit
