@@ -124,14 +124,14 @@ def check_jumps(t: NDArray, y: NDArray, max_jump_speed: float, allow_jumps: bool
 
 
 def end_estimates(t: NDArray, y: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-    """``(y_start, v_start, y_end, v_end)`` from local quadratic fits over each end.
+    """``(y_start, v_start, y_end, v_end)`` from local cubic fits over each end (2 % of the samples).
 
     Noise on the first and last sample must not become the primitive's start or goal, and
     one-sided raw differences of noisy ends must not become its velocities.
     """
     n = len(t)
-    window = int(min(n, max(5, n // 50)))
-    deg = 2 if window >= 5 else 1
+    window = int(min(n, max(7, n // 50)))
+    deg = 3 if window >= 7 else 1
     out = []
     for sl, t_ref in ((slice(0, window), t[0]), (slice(n - window, n), t[-1])):
         tau = t[sl] - t_ref

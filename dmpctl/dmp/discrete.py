@@ -82,19 +82,26 @@ def phase_features(x: NDArray, centres: NDArray, widths: NDArray) -> NDArray:
     return psi
 
 
+#: The fit also asks the DMP to rest at the goal for this fraction of the duration after its end.
+HOLD_FRACTION = 0.2
+
+
 @lru_cache(maxsize=32)
 def _grid_response(alpha_z: float, beta_z: float, alpha_x: float, n_basis: int, n_grid: int) -> tuple[NDArray, NDArray]:
-    """Rollout response to each weight (n_grid, N) and free responses to e0 and z0 (n_grid, 2).
+    """Rollout response to each weight and free responses to e0 and z0 on a uniform grid.
 
-    Both depend only on the DMP's constants and the normalized grid, not on the data, so
-    demonstrations resampled onto the same grid share them (the cache is read-only).
+    The grid covers the normalized duration [0, 1] with ``n_grid`` samples and continues with
+    the same spacing over the hold [1, 1 + HOLD_FRACTION]; shapes (n_grid + n_hold, N) and
+    (n_grid + n_hold, 2). Both depend only on the DMP's constants, not on the data, so
+    demonstrations on the same grid share them (the cached arrays are read-only).
     """
     centres, widths = kernel_centres(n_basis, alpha_x)
-    grid = np.linspace(0.0, 1.0, n_grid)
     h = 1.0 / (n_grid - 1)
+    n_hold = int(round(HOLD_FRACTION / h))
+    grid = np.arange(n_grid + n_hold) * h
     features = phase_features(np.exp(-alpha_x * grid), centres, widths)
     response, _ = _lti.simulate(alpha_z, beta_z, h, 0.0, 0.0, features)
-    free, _ = _lti.simulate(alpha_z, beta_z, h, np.array([1.0, 0.0]), np.array([0.0, 1.0]), np.zeros((n_grid, 2)))
+    free, _ = _lti.simulate(alpha_z, beta_z, h, np.array([1.0, 0.0]), np.array([0.0, 1.0]), np.zeros((len(grid), 2)))
     response.setflags(write=False)
     free.setflags(write=False)
     return response, free
@@ -176,7 +183,8 @@ class DMP:
 
         ``method="rollout"`` (default) chooses the weights so the DMP's own rollout matches
         the demonstrated positions in the least-squares sense (the rollout is linear in the
-        weights; no derivative of the data is taken). ``method="lwr"`` is the paper's eq. 5-6:
+        weights; no derivative of the data is taken) and rests at the goal for 20 % of the
+        duration after the end (demonstrations end at rest). ``method="lwr"`` is the paper's eq. 5-6:
         forces from Savitzky-Golay derivatives (window ``smoothing_window`` seconds, default
         2 % of the duration) regressed per kernel. Time stamps may be non-uniform.
         ``regularization`` is a ridge term relative to the mean diagonal of the normal matrix.
@@ -285,7 +293,8 @@ class DMP:
             steps = np.diff(u)
             uniform = np.ptp(steps) <= 1e-9 * steps.mean()
             n_grid = len(t) if (uniform and len(t) <= n_grid_max) else n_grid_max
-            response, free = _grid_response(self.alpha_z, self.beta_z, self.alpha_x, self.n_basis, n_grid)
+            full_response, full_free = _grid_response(self.alpha_z, self.beta_z, self.alpha_x, self.n_basis, n_grid)
+            response, free = full_response[:n_grid], full_free[:n_grid]
             initial = np.stack((y0 - g, tau * v0))  # (2, D): the free motion is free @ initial
             # target = R^T S^T (Y - g - S free initial); Y - g is never formed (large temporaries are slow)
             if n_grid == len(t):
@@ -307,6 +316,12 @@ class DMP:
                 projected = interp.T @ Y
                 target = np.dot(response.T, projected) - np.outer(np.dot(response.T, interp.T @ np.ones(len(u))), g)
                 target -= np.dot(np.dot(mixed.T, free), initial)
+            # Rest at the goal after the end (e = 0 over the hold), as densely weighted as the demo:
+            # pins the last kernels, which barely move the positions before the end.
+            hold_response, hold_free = full_response[n_grid:], full_free[n_grid:]
+            density = len(t) / n_grid
+            gram = gram + density * np.dot(hold_response.T, hold_response)
+            target -= density * np.dot(np.dot(hold_response.T, hold_free), initial)
             if scaled:
                 normal += (scale**2)[:, None, None] * gram[None]
             else:
