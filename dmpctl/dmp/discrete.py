@@ -178,13 +178,15 @@ class DMP:
         allow_jumps: bool = False,
         max_jump_speed: float = DEFAULT_MAX_JUMP_SPEED,
         goal: ArrayLike | None = None,
+        hold: bool | None = None,
     ) -> "DMP":
         """Learn a DMP from one demonstration: times ``t`` (n,), positions ``Y`` (n, D).
 
         ``method="rollout"`` (default) chooses the weights so the DMP's own rollout matches
         the demonstrated positions in the least-squares sense (the rollout is linear in the
-        weights; no derivative of the data is taken) and rests at the goal for 20 % of the
-        duration after the end (demonstrations end at rest). ``method="lwr"`` is the paper's eq. 5-6:
+        weights; no derivative of the data is taken). With ``hold`` (default: when the
+        demonstration ends at rest) it also asks the DMP to rest at the goal for 20 % of the
+        duration after the end, which pins the last kernels (they barely move the positions). ``method="lwr"`` is the paper's eq. 5-6:
         forces from Savitzky-Golay derivatives (window ``smoothing_window`` seconds, default
         2 % of the duration) regressed per kernel. Time stamps may be non-uniform.
         ``regularization`` is a ridge term relative to the mean diagonal of the normal matrix.
@@ -205,6 +207,7 @@ class DMP:
             allow_jumps=allow_jumps,
             max_jump_speed=max_jump_speed,
             goal=goal,
+            hold=hold,
         )
 
     @classmethod
@@ -223,6 +226,7 @@ class DMP:
         allow_jumps: bool = False,
         max_jump_speed: float = DEFAULT_MAX_JUMP_SPEED,
         goal: ArrayLike | None = None,
+        hold: bool | None = None,
     ) -> "DMP":
         """Learn one DMP from several demonstrations ``[(t, Y), ...]`` of the same step.
 
@@ -276,19 +280,23 @@ class DMP:
         # Per demonstration and dimension: how much the forcing is scaled in that demonstration.
         scales = np.array([dmp._forcing_scale(s, g) for s, g in zip(starts, goals)])
         if method == "rollout":
-            dmp.weights = dmp._fit_rollout(checked, starts, start_vels, goals, durations, scales, regularization)
+            if hold is None:
+                holds = [_ends_at_rest(t, Y, g) for (t, Y), g in zip(checked, goals)]
+            else:
+                holds = [bool(hold)] * len(checked)
+            dmp.weights = dmp._fit_rollout(checked, starts, start_vels, goals, durations, scales, holds, regularization)
         else:
             dmp.weights = dmp._fit_lwr(checked, starts, start_vels, goals, durations, scales, smoothing_window)
         dmp.reset()
         return dmp
 
-    def _fit_rollout(self, demos, starts, start_vels, goals, durations, scales, regularization) -> NDArray:
+    def _fit_rollout(self, demos, starts, start_vels, goals, durations, scales, holds, regularization) -> NDArray:
         """Least squares on positions: the rollout is ``free(e0, z0) + response @ weights``."""
         n_grid_max = max(1000, 20 * self.n_basis)
         scaled = not np.all(scales == 1.0)
         normal = np.zeros((self.n_dims, self.n_basis, self.n_basis) if scaled else (self.n_basis, self.n_basis))
         rhs = np.zeros((self.n_basis, self.n_dims))
-        for (t, Y), y0, v0, g, tau, scale in zip(demos, starts, start_vels, goals, durations, scales):
+        for (t, Y), y0, v0, g, tau, scale, hold in zip(demos, starts, start_vels, goals, durations, scales, holds):
             u = (t - t[0]) / tau
             steps = np.diff(u)
             uniform = np.ptp(steps) <= 1e-9 * steps.mean()
@@ -316,12 +324,13 @@ class DMP:
                 projected = interp.T @ Y
                 target = np.dot(response.T, projected) - np.outer(np.dot(response.T, interp.T @ np.ones(len(u))), g)
                 target -= np.dot(np.dot(mixed.T, free), initial)
-            # Rest at the goal after the end (e = 0 over the hold), as densely weighted as the demo:
-            # pins the last kernels, which barely move the positions before the end.
-            hold_response, hold_free = full_response[n_grid:], full_free[n_grid:]
-            density = len(t) / n_grid
-            gram = gram + density * np.dot(hold_response.T, hold_response)
-            target -= density * np.dot(np.dot(hold_response.T, hold_free), initial)
+            if hold:
+                # Rest at the goal after the end (e = 0 over the hold), as densely weighted as
+                # the demo: pins the last kernels, which barely move the positions before the end.
+                hold_response, hold_free = full_response[n_grid:], full_free[n_grid:]
+                density = len(t) / n_grid
+                gram = gram + density * np.dot(hold_response.T, hold_response)
+                target -= density * np.dot(np.dot(hold_response.T, hold_free), initial)
             if scaled:
                 normal += (scale**2)[:, None, None] * gram[None]
             else:
@@ -525,6 +534,15 @@ class DMP:
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(n_basis={self.n_basis}, n_dims={self.n_dims}, duration={self.duration:g})"
+
+
+def _ends_at_rest(t: NDArray, Y: NDArray, goal: NDArray) -> bool:
+    """Whether the demonstration has settled: over its last 5 % it moves less than 0.25 % of
+    its range in every dimension (a minimum-jerk reach moves 0.1 %)."""
+    k = int(np.searchsorted(t, t[-1] - 0.05 * (t[-1] - t[0])))
+    before = Y[max(0, k - 2) : k + 3].mean(axis=0)
+    size = np.ptp(Y[:: max(1, len(Y) // 2000)], axis=0)
+    return bool(np.all(np.abs(goal - before) <= 0.0025 * size + 1e-12))
 
 
 def _interpolation_weights(u: NDArray, n_grid: int) -> tuple[NDArray, NDArray]:
