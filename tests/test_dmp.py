@@ -280,3 +280,12 @@ def test_single_outlier_sample_is_a_jump(demo) -> None:
     Y[500, 2] += 0.01
     jumps = find_jumps(t, Y, 0.5)
     assert set(jumps[:, 0]) == {499, 500} and set(jumps[:, 1]) == {2}
+
+
+def test_demo_that_ends_moving_is_not_forced_to_rest() -> None:
+    t = np.linspace(0, 2.0, 1001)
+    Y = np.c_[0.1 * t**2, 0.05 * np.sin(2 * t), 0.02 * t]  # still moving at the end
+    auto = DMP.fit(t, Y, 40).rollout(dt=t[1])
+    forced = DMP.fit(t, Y, 40, hold=True).rollout(dt=t[1])
+    assert rmse(auto.y, Y) < 1e-5
+    assert rmse(forced.y, Y) > 3 * rmse(auto.y, Y)
