@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from dmpctl.dmp import DMP, DemonstrationWarning, QuaternionDMP  # noqa: E402
+from dmpctl.dmp import DMP, DemonstrationWarning, PoseDMP, QuaternionDMP, find_jumps  # noqa: E402
 from dmpctl.dmp import discrete as _discrete  # noqa: E402
 from dmpctl.maths import quat_angle, quat_exp, quat_multiply  # noqa: E402
 
@@ -122,6 +122,13 @@ def bench_workload(table, ratios, repeats):
     row(table, label, "  (first fit, cold cache)", cold_s, float("nan"), float("nan"), float("nan"))
     ours.reset()
     step_s, _ = timed(lambda: ours.step(0.001), 2000)
+    # The same workload as the paper's per-arm primitive: 3 positions, a quaternion, 15 joints.
+    s = t / t[-1]
+    quats = quat_exp(np.outer(10 * s**3 - 15 * s**4 + 6 * s**5, (0.8, -0.3, 0.5)))
+    pose = np.hstack((Y[:, :3], quats, Y[:, 3:18]))
+    pose_fit, arm = timed(lambda: PoseDMP.fit(t, pose, 50), repeats)
+    pose_roll, _ = timed(lambda: arm.rollout(dt=0.001), repeats)
+    row(table, label, "dmpctl PoseDMP (3 + quaternion + 15)", pose_fit, pose_roll, float("nan"), float("nan"))
     mp = MpDMP(n_dims=22, execution_time=10.0, dt=0.001, n_weights_per_dim=50)
     mp_fit, _ = timed(lambda: mp.imitate(t, Y), repeats)
     mp_roll, (t_mp, y_mp) = timed(lambda: mp.open_loop(), max(1, repeats // 2))
@@ -160,7 +167,23 @@ def bench_orientation(table, ratios, repeats):
     ratios.append((label + " (so3)", fit_s / f, roll_s / r, err / e))
 
 
-def bench_dataset(table, per_demo):
+def compare_on(t, Y, allow_jumps):
+    """Fit ours and movement_primitives on one demo; times, RMSE and goal error vs the demo."""
+    dt = float(np.mean(np.diff(t)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DemonstrationWarning)
+        fit_s, ours = timed(lambda: DMP.fit(t, Y, 50, allow_jumps=allow_jumps), 3)
+    roll_s, traj = timed(lambda: ours.rollout(dt=dt), 3)
+    mp = MpDMP(n_dims=3, execution_time=float(t[-1]), dt=dt, n_weights_per_dim=50)
+    mp_fit, _ = timed(lambda: mp.imitate(t, Y), 3)
+    mp_roll, (t_mp, y_mp) = timed(lambda: mp.open_loop(), 3)
+    return (
+        fit_s, roll_s, rmse(at(traj.t, traj.y, t), Y), np.linalg.norm(traj.y[-1] - Y[-1]),
+        mp_fit, mp_roll, rmse(at(t_mp, y_mp, t), Y), np.linalg.norm(y_mp[-1] - Y[-1]),
+    )
+
+
+def bench_dataset(per_demo):
     files = sorted(DATASET.glob("*/*.csv"))
     if not files:
         print(f"(c) skipped: no dataset at {DATASET}")
@@ -169,23 +192,16 @@ def bench_dataset(table, per_demo):
         data = np.loadtxt(path, delimiter=",", skiprows=1)
         t, Y = data[:, 0], data[:, 1:4]
         name = f"{path.parent.name}/{path.stem}"
+        jumps = find_jumps(t, Y, 0.5)
         try:
             DMP.fit(t, Y, 50)
-            jumps = "none"
+            reported = "none"
         except ValueError as exc:
-            jumps = str(exc).split(":")[1].split("(")[0].strip() if "between samples" in str(exc) else "error"
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", DemonstrationWarning)
-            fit_s, ours = timed(lambda: DMP.fit(t, Y, 50, allow_jumps=True), 3)
-        roll_s, traj = timed(lambda: ours.rollout(dt=float(np.mean(np.diff(t)))), 3)
-        err = rmse(at(traj.t, traj.y, t), Y)
-        goal = np.linalg.norm(traj.y[-1] - Y[-1])
-        mp = MpDMP(n_dims=3, execution_time=float(t[-1]), dt=float(np.mean(np.diff(t))), n_weights_per_dim=50)
-        mp_fit, _ = timed(lambda: mp.imitate(t, Y), 3)
-        mp_roll, (t_mp, y_mp) = timed(lambda: mp.open_loop(), 3)
-        mp_err = rmse(at(t_mp, y_mp, t), Y)
-        mp_goal = np.linalg.norm(y_mp[-1] - Y[-1])
-        per_demo.append((name, len(t), jumps, fit_s, roll_s, err, goal, mp_fit, mp_roll, mp_err, mp_goal))
+            reported = ",".join(str(k) for k in np.unique(jumps[:, 0])) if "allow_jumps" in str(exc) else f"error: {exc}"
+        raw = compare_on(t, Y, allow_jumps=True)
+        k = int(jumps[:, 0].max()) + 1 if len(jumps) else 0  # the clean part after the last jump
+        clean = compare_on(t[k:] - t[k], Y[k:], allow_jumps=False)
+        per_demo.append((name, len(t), reported, raw, clean))
 
 
 def main() -> None:
@@ -199,7 +215,7 @@ def main() -> None:
     bench_positions(table, ratios, repeats)
     step_s = bench_workload(table, ratios, repeats)
     bench_orientation(table, ratios, repeats)
-    bench_dataset(table, per_demo)
+    bench_dataset(per_demo)
 
     print(f"{'case':<30} {'implementation':<44} {'fit ms':>9} {'rollout ms':>11} {'RMSE':>10} {'goal err':>10}")
     for case, who, fit_ms, roll_ms, err, goal_err, unit in table:
@@ -209,15 +225,26 @@ def main() -> None:
     for case, fit_r, roll_r, err_r in ratios:
         print(f"{case:<44} {fit_r:8.1f} {roll_r:8.1f} {err_r:8.1f}")
     if per_demo:
-        print(f"\n(c) real demonstrations, 50 kernels, fitted with allow_jumps=True; RMSE and goal error vs the demo (m)")
-        print(f"{'demo':<22} {'n':>4} {'jump reported':<28} {'ours fit/roll ms':>17} {'ours RMSE':>10} {'ours goal':>10} {'mp fit/roll ms':>15} {'mp RMSE':>10} {'mp goal':>10} {'RMSE mp/ours':>12}")
-        worse = 0
-        for name, n, jumps, f, r, e, g, mf, mr, me, mg in per_demo:
-            worse += e > me
-            print(f"{name:<22} {n:4d} {jumps:<28} {f * 1e3:8.2f}/{r * 1e3:<8.2f} {e:10.2e} {g:10.2e} {mf * 1e3:7.2f}/{mr * 1e3:<7.2f} {me:10.2e} {mg:10.2e} {me / e:12.2f}")
-        ratio = np.array([d[9] / d[5] for d in per_demo])
-        print(f"(c) {len(per_demo)} demos: ours worse than movement_primitives on {worse}; RMSE ratio mp/ours min {ratio.min():.2f}, median {np.median(ratio):.2f}")
-
+        print("\n(c) real demonstrations, 50 kernels; RMSE and goal error vs the demo (m). 'raw': the whole")
+        print("    recording, fitted with allow_jumps=True (every file has a jump); 'clean': the part after the last jump.")
+        print(f"{'demo':<22} {'n':>4} {'jump after':>10} | {'raw: ours':>10} {'mp':>9} {'mp/ours':>7} | {'clean: ours':>11} {'mp':>9} {'mp/ours':>7} {'goal ours':>9} {'goal mp':>9}")
+        worse_raw = worse_clean = 0
+        for name, n, reported, raw, clean in per_demo:
+            worse_raw += raw[2] > raw[6]
+            worse_clean += clean[2] > clean[6]
+            print(
+                f"{name:<22} {n:4d} {reported:>10} | {raw[2]:10.2e} {raw[6]:9.2e} {raw[6] / raw[2]:7.2f} | "
+                f"{clean[2]:11.2e} {clean[6]:9.2e} {clean[6] / clean[2]:7.2f} {clean[3]:9.1e} {clean[7]:9.1e}"
+            )
+        for label, index in (("raw", 3), ("clean", 4)):
+            parts = [d[index] for d in per_demo]
+            ratio = np.array([p[6] / p[2] for p in parts])
+            print(
+                f"(c) {label}: {len(parts)} demos, ours worse than movement_primitives on "
+                f"{worse_raw if label == 'raw' else worse_clean}; RMSE ratio mp/ours min {ratio.min():.2f} median {np.median(ratio):.2f}; "
+                f"median fit {np.median([p[0] for p in parts]) * 1e3:.2f} ms (mp {np.median([p[4] for p in parts]) * 1e3:.2f}), "
+                f"rollout {np.median([p[1] for p in parts]) * 1e3:.2f} ms (mp {np.median([p[5] for p in parts]) * 1e3:.2f})"
+            )
 
 if __name__ == "__main__":
     main()

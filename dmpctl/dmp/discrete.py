@@ -232,7 +232,7 @@ class DMP:
 
         Each demonstration is normalized to its own duration; the weights minimize the summed
         error of all of them. The primitive's default start, goal and duration are the means.
-        The goal of every demonstration is estimated from its end (a local quadratic fit, so
+        The goal of every demonstration is estimated from its end (a local cubic fit, so
         noise on the last sample does not become the goal) unless ``goal`` fixes it.
         """
         if not isinstance(n_basis, (int, np.integer)) or n_basis < 1:
@@ -241,8 +241,7 @@ class DMP:
             raise ValueError(f"method must be 'rollout' or 'lwr', got {method!r}")
         if len(demos) == 0:
             raise ValueError("need at least one demonstration")
-        positive(regularization + 1.0, "regularization + 1")
-        if regularization < 0:
+        if not np.isfinite(regularization) or regularization < 0:
             raise ValueError(f"regularization must be >= 0, got {regularization}")
         min_samples = max(2 * int(n_basis), 10)
         checked = []
