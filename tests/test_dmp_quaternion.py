@@ -163,3 +163,10 @@ def test_pose_primitive_handles_the_papers_22_values() -> None:
     assert sample.shape == (22,) and velocity.shape == (21,)
     with pytest.raises(ValueError, match=r"\(22,\)"):
         arm.rollout(goal=goal[:7])
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_deterministic(demo, mode) -> None:
+    a = QuaternionDMP.fit(*demo, 30, mode=mode).rollout()
+    b = QuaternionDMP.fit(*demo, 30, mode=mode).rollout()
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
