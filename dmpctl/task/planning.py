@@ -1,0 +1,175 @@
+"""Planning one execution of a learned step: the 1 kHz reference the simulator tracks. Pure numpy.
+
+A step starts from the state the arm is actually in (position, orientation, velocity, fingers:
+the demonstrations need not chain, the paper's Fig. 1) and ends at its goal placed at the goal
+frame's *current* tracked pose (``frame ∘ demonstrated relative goal``), plus the step's
+position offset along the frame's axes and its finger offset. It lasts the demonstration's
+duration divided by the speed, or the step's fixed duration, rounded to whole control periods.
+
+The result is sampled every :data:`CONTROL_PERIOD` from 0 to the duration inclusive, in the
+layout of :class:`dmpctl.sim.commands.Reference` (position (N, 3) m, unit quaternion (N, 4)
+wxyz, velocity (N, 6) linear m/s then angular rad/s, world-aligned; fingers (N, 15) rad in the
+robot contract's order): :meth:`PlannedMotion.reference` builds one. The simulator package
+imports MuJoCo, so it is imported only there.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dmpctl.errors import DmpctlError
+from dmpctl.maths import quat_normalize
+from dmpctl.task.frames import Pose, as_pose, frame_pose, offset_fingers, place_goal
+from dmpctl.task.learning import N_FINGERS, LearnedStep
+from dmpctl.task.schema import Task
+
+#: The simulator's control period (s); equal to ``dmpctl.sim.commands.CONTROL_PERIOD`` (a test checks).
+CONTROL_PERIOD = 0.001
+
+
+def _vector(value: ArrayLike | None, size: int, name: str) -> NDArray[np.float64]:
+    v = np.zeros(size) if value is None else np.array(value, dtype=float)
+    if v.shape != (size,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} must be {size} finite numbers, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """Where an arm actually is when a step starts (world frame, SI units).
+
+    ``velocity``: linear (m/s) then angular (rad/s) TCP velocity, world-aligned, like the
+    simulator's TCP velocity; ``finger_velocity`` in rad/s. Both default to rest.
+    """
+
+    position: NDArray[np.float64]
+    quaternion: NDArray[np.float64]
+    fingers: NDArray[np.float64]
+    velocity: NDArray[np.float64] | None = None
+    finger_velocity: NDArray[np.float64] | None = None
+
+    def __post_init__(self) -> None:
+        pose = as_pose((self.position, self.quaternion))
+        if pose.position.shape != (3,):
+            raise ValueError(f"position must be (3,), got {pose.position.shape}")
+        object.__setattr__(self, "position", pose.position)
+        object.__setattr__(self, "quaternion", pose.quaternion)
+        object.__setattr__(self, "fingers", _vector(self.fingers, N_FINGERS, "fingers"))
+        object.__setattr__(self, "velocity", _vector(self.velocity, 6, "velocity"))
+        object.__setattr__(self, "finger_velocity", _vector(self.finger_velocity, N_FINGERS, "finger_velocity"))
+
+
+@dataclass(frozen=True)
+class ExecutionSettings:
+    """How a step runs: offsets added to its goal and how long it takes (speed or duration)."""
+
+    position_offset: NDArray[np.float64]
+    finger_offset: NDArray[np.float64]
+    speed: float | None = None
+    duration: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position_offset", _vector(self.position_offset, 3, "position_offset"))
+        object.__setattr__(self, "finger_offset", _vector(self.finger_offset, N_FINGERS, "finger_offset"))
+        if (self.speed is None) == (self.duration is None):
+            raise ValueError("give exactly one of speed and duration")
+        for name in ("speed", "duration"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive, got {value!r}")
+
+    @classmethod
+    def of_step(cls, task: Task, arm: str, step_name: str, speed: float | None = None) -> ExecutionSettings:
+        """The task file's settings of a step; ``speed`` (e.g. ``run --speed``) replaces the speed
+        of every step that has no fixed ``duration``."""
+        step = task.step(arm, step_name)
+        duration = step.duration
+        if duration is None:
+            speed = step.speed if speed is None else speed
+        else:
+            speed = None
+        return cls(np.array(step.goal.offset.position), task.finger_offset(arm, step_name), speed=speed, duration=duration)
+
+
+@dataclass(frozen=True)
+class PlannedMotion:
+    """One execution of a step, sampled at 1 kHz: ``t[k] = k * CONTROL_PERIOD``.
+
+    ``goal`` / ``goal_fingers`` are where it ends (offsets included).
+    """
+
+    step: str
+    t: NDArray[np.float64]
+    position: NDArray[np.float64]
+    quaternion: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    fingers: NDArray[np.float64]
+    finger_velocity: NDArray[np.float64]
+    goal: Pose
+    goal_fingers: NDArray[np.float64]
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def reference(self) -> Any:
+        """The :class:`dmpctl.sim.commands.Reference` the simulator executes (imports MuJoCo)."""
+        from dmpctl.sim.commands import Reference
+
+        return Reference(position=self.position, quaternion=self.quaternion, velocity=self.velocity, fingers=self.fingers)
+
+
+def execution_duration(learned: LearnedStep, settings: ExecutionSettings) -> float:
+    """Seconds the step takes: demo duration / speed, or the fixed duration; whole periods, >= 1."""
+    duration = settings.duration if settings.duration is not None else learned.demo_duration / settings.speed
+    periods = max(1, round(duration / CONTROL_PERIOD))
+    return periods * CONTROL_PERIOD
+
+
+def step_goal(learned: LearnedStep, objects: Mapping[str, Any], settings: ExecutionSettings) -> tuple[Pose, NDArray[np.float64]]:
+    """The goal pose in the world and the finger goal for the objects' current poses."""
+    try:
+        frame = frame_pose(learned.goal_frame, objects)
+    except KeyError as error:
+        raise DmpctlError(f"step {learned.name}: {error.args[0]}: its goal is relative to that object") from None
+    goal = place_goal(learned.relative_goal, frame, learned.rotate_with_frame, settings.position_offset)
+    return goal, offset_fingers(learned.goal_fingers, settings.finger_offset)
+
+
+def plan_step(learned: LearnedStep, state: ArmState, objects: Mapping[str, Any], settings: ExecutionSettings) -> PlannedMotion:
+    """The reference of one execution of ``learned`` from ``state`` (see the module docstring).
+
+    ``objects`` maps object names to their current tracked poses (a ``(position, quaternion)``
+    pair, a 7-vector or anything with ``.position`` and ``.quaternion``); only the goal frame's
+    is used. Deterministic: same inputs, same reference.
+    """
+    goal, goal_fingers = step_goal(learned, objects, settings)
+    duration = execution_duration(learned, settings)
+    start = np.concatenate((state.position, state.quaternion, state.fingers))
+    target = np.concatenate((goal.position, goal.quaternion, goal_fingers))
+    start_velocity = np.concatenate((state.velocity, state.finger_velocity))
+    rollout = learned.primitive.rollout(dt=CONTROL_PERIOD, duration=duration, start=start, goal=target, start_velocity=start_velocity)
+    n = round(duration / CONTROL_PERIOD) + 1
+    if len(rollout.t) != n:  # the engine samples 0..duration inclusive at dt; anything else is a bug
+        raise RuntimeError(f"rollout of {duration} s gave {len(rollout.t)} samples, expected {n}")
+    y, yd = rollout.y, rollout.yd
+    return PlannedMotion(
+        step=learned.name,
+        t=np.arange(n) * CONTROL_PERIOD,
+        position=np.ascontiguousarray(y[:, :3]),
+        quaternion=quat_normalize(y[:, 3:7]),  # the paper: renormalize before applying (section 5.2)
+        velocity=np.ascontiguousarray(yd[:, :6]),
+        fingers=np.ascontiguousarray(y[:, 7:]),
+        finger_velocity=np.ascontiguousarray(yd[:, 6:]),
+        goal=goal,
+        goal_fingers=goal_fingers,
+    )
