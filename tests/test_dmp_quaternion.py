@@ -170,3 +170,14 @@ def test_deterministic(demo, mode) -> None:
     a = QuaternionDMP.fit(*demo, 30, mode=mode).rollout()
     b = QuaternionDMP.fit(*demo, 30, mode=mode).rollout()
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
+def test_several_orientation_demos_each_reach_their_goal() -> None:
+    t1, Q1 = turn(n=801, duration=4.0)
+    t2, Q2 = turn(n=601, duration=3.0)
+    Q2 = quat_multiply(Q2, quat_exp(np.array([0.0, 0.0, 0.4])))  # same turn, other tool frame, faster
+    dmp = QuaternionDMP.fit_many([(t1, Q1), (t2, Q2)], 40)
+    for t, Q in ((t1, Q1), (t2, Q2)):
+        traj = dmp.rollout(dt=t[1] - t[0], duration=t[-1], start=Q[0], goal=Q[-1], start_velocity=np.zeros(3))
+        assert angle_rmse(traj.q, Q) < 1e-4
+        assert quat_angle(traj.q[-1], Q[-1]) < 1e-4

@@ -133,12 +133,12 @@ class QuaternionDMP:
             inner = DMP.fit_many(series, n_basis, **options)
             return cls(inner, mode, quat_normalize(inner.start), quat_normalize(inner.goal))
         goals = [_goal_estimate(t, Q) for t, Q in checked]
-        goal = goals[0]
-        if len(goals) > 1:  # mean goal: average rotation vector of the goals about goal 0
-            offsets = np.array([quat_log(canonical(quat_multiply(g, quat_conjugate(goals[0])))) for g in goals])
-            goal = quat_multiply(quat_exp(offsets.mean(axis=0)), goals[0])
-        series = [(t, _relative_rotvecs(Q, goal)) for t, Q in checked]
+        # Each demonstration relative to its own goal (all inner goals are 0); the default goal
+        # is the mean: the average rotation vector of the goals about the first one.
+        series = [(t, _relative_rotvecs(Q, g)) for (t, Q), g in zip(checked, goals)]
         inner = DMP.fit_many(series, n_basis, goal=np.zeros(3), **options)
+        offsets = np.array([quat_log(canonical(quat_multiply(g, quat_conjugate(goals[0])))) for g in goals])
+        goal = quat_normalize(quat_multiply(quat_exp(offsets.mean(axis=0)), goals[0]))
         start = quat_multiply(quat_exp(inner.start), goal)
         return cls(inner, mode, start, goal)
 
