@@ -141,6 +141,8 @@ class ImpedanceController:
         # [external wrench at the TCP (6) | pose error (6) | joint velocities (22)].
         self._monitor = np.zeros((n_arms, 34))
         self.external_wrench = self._monitor[:, 0:6]  # contact wrench on arm + hand at the TCP
+        self.raw_external_wrench = np.zeros((n_arms, 6))  # unfiltered, last step
+        self._wrench_filter = model.opt.timestep / 0.010
         self.error = self._monitor[:, 6:12]  # pose error (position, axis-angle) in Cartesian mode
         self.joint_velocity = self._monitor[:, 12:34]  # 7 arm joints, then 15 finger joints
         self.qd, self.finger_velocity = self.joint_velocity[:, :7], self.joint_velocity[:, 7:]
@@ -193,10 +195,13 @@ class ImpedanceController:
                                         np.full(15, self.config.velocity_barrier_damping * 0.01)])
         self._torque_limit = np.concatenate([index.arm_torque_limit, index.finger_torque_limit], axis=1)
         self._ticks = 0
+        #: True while an arm holds after a safety stop (until its next command).
+        self.stopped = [False] * n_arms
 
     def set_mode(self, arm: int, mode: ArmMode) -> None:
-        """Switch an arm's mode; errors of the previous mode are cleared."""
+        """Switch an arm's mode (a new command: a safety stop is over); errors are cleared."""
         self.modes[arm] = mode
+        self.stopped[arm] = False
         self.error[arm] = 0.0
         self.joint_error[arm] = 0.0
 
@@ -253,7 +258,10 @@ class ImpedanceController:
         d, cfg = self.data, self.config
         self._ticks += 1
         # External wrench at the TCP from last step's constraint forces (contacts, limits).
-        np.matvec(self._jbar_T, d.qfrc_constraint[self._arm_dof], out=self.external_wrench)
+        # Low-pass filtered (10 ms) so that the one-tick impulse of a stiff impact does not
+        # read as a sustained force.
+        np.matvec(self._jbar_T, d.qfrc_constraint[self._arm_dof], out=self.raw_external_wrench)
+        self.external_wrench += self._wrench_filter * (self.raw_external_wrench - self.external_wrench)
         z = self._z
         err = self.error
         np.subtract(self.position_target, self.tcp_position, out=err[:, :3])
@@ -309,16 +317,18 @@ class ImpedanceController:
         t = self.data.time
         for arm, side in enumerate(self.sides):
             reason = None
-            speed_over = np.abs(qd[arm]) > self._velocity_stop[arm]
+            if self.stopped[arm] and np.isfinite(tau[arm]).all():
+                continue  # already holding after a stop: one event per stop
+            speed_over = np.abs(qd[arm, :7]) > self._velocity_stop[arm, :7]  # fingers only brake
             if not np.isfinite(tau[arm]).all():
                 reason = "NaN or inf in the commanded torque (check the reference and the gains)"
-            elif np.linalg.norm(self.external_wrench[arm, :3]) > s.max_contact_force:
+            elif np.linalg.norm(self.external_wrench[arm, :3]) > s.max_contact_force \
+                    and np.linalg.norm(self._contact_wrench(arm)[:3]) > 0.5 * s.max_contact_force:
                 reason = (f"contact force {np.linalg.norm(self.external_wrench[arm, :3]):.1f} N "
                           f"beyond {s.max_contact_force:.1f} N")
             elif speed_over.any():
                 j = int(np.argmax(speed_over))
-                name = f"a{j + 1}" if j < 7 else f"finger joint {j - 7}"
-                reason = f"joint {name} speed {abs(qd[arm, j]):.2f} rad/s beyond its limit"
+                reason = f"joint a{j + 1} speed {abs(qd[arm, j]):.2f} rad/s beyond its limit"
             elif self.modes[arm] is ArmMode.CARTESIAN:
                 e_pos = np.linalg.norm(self.error[arm, :3])
                 e_rot = np.linalg.norm(self.error[arm, 3:])
@@ -333,12 +343,21 @@ class ImpedanceController:
             if reason is not None:
                 events.append(SafetyEvent(side, t, reason))
                 self.hold(arm)
+                self.stopped[arm] = True
                 # This tick already holds safely: gravity compensation with joint damping.
                 tau[arm, :7] = np.nan_to_num(self._safe_hold_torque(arm))
                 if not np.isfinite(tau[arm, 7:]).all():
                     self.finger_target[arm] = np.nan_to_num(self.finger_target[arm])
                     tau[arm, 7:] = 0.0
         return events
+
+    def _contact_wrench(self, arm: int) -> np.ndarray:
+        """The external wrench of this step without the reaction of joint limits (no contact)."""
+        tau_c = self.data.qfrc_constraint[self._arm_dof[arm]].copy()
+        lower, upper = self.index.arm_range[arm].T
+        margin = 0.02
+        tau_c[(self.q[arm] < lower + margin) | (self.q[arm] > upper - margin)] = 0.0
+        return self._jbar_T[arm] @ tau_c
 
     def _safe_hold_torque(self, arm: int) -> np.ndarray:
         d = self.data

@@ -35,6 +35,7 @@ class RobotIndex:
     hand_dof: np.ndarray  # (2, 15)
     hand_actuator: np.ndarray  # (2, 15)
     tcp_site: np.ndarray  # (2,)
+    arm_range: np.ndarray  # (2, 7, 2) joint position limits, rad
     arm_velocity_limit: np.ndarray  # (2, 7) rad/s
     arm_torque_limit: np.ndarray  # (2, 7) N·m (the actuators' ctrlrange)
     finger_velocity_limit: np.ndarray  # (2, 15)
@@ -60,6 +61,7 @@ class RobotIndex:
             hand_dof=np.array([model.jnt_dofadr[j] for j in hand_joints]),
             hand_actuator=hand_act,
             tcp_site=_ids(model, S, [f"{s}_tcp" for s in sides]),
+            arm_range=np.array([model.jnt_range[j] for j in arm_joints]),
             arm_velocity_limit=np.tile(darias.ARM_VELOCITY_LIMIT, (len(sides), 1)),
             arm_torque_limit=torque,
             finger_velocity_limit=np.tile(np.tile(darias.FINGER_VELOCITY_LIMIT, 5), (len(sides), 1)),

@@ -81,12 +81,8 @@ class _ReferencePlayer:
         """Targets of this tick; False once the reference is over (the last pose is held)."""
         k = tick - self.start_tick
         ref = self.reference
-        if k >= self.last:
-            ctrl.position_target[arm] = ref.position[self.last]
-            ctrl.quaternion_target[arm] = ref.quaternion[self.last]
+        if k > self.last:  # over: hold the last pose at rest
             ctrl.velocity_target[arm] = 0.0
-            if ref.fingers is not None:
-                ctrl.finger_target[arm] = ref.fingers[self.last]
             return False
         ctrl.position_target[arm] = ref.position[k]
         ctrl.quaternion_target[arm] = ref.quaternion[k]

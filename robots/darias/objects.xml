@@ -10,7 +10,7 @@
        as the cut deepens.
   Inertias are explicit (<inertial>): darias.xml compiles with inertiafromgeom="false"; geom
   masses below only document the split.
-  Dimensions: eggplant 0.205 m long, radius 0.03 m, 0.3 kg, cut plane 0.05 m from its centre
+  Dimensions: a long eggplant, 0.202 m long, radius 0.022 m, 0.3 kg, cut plane 0.05 m from its centre
   (keeps the left hand's fingers clear of the blade); knife blade 0.2 m, handle 0.11 m;
   board 0.35 x 0.25 x 0.02 m.
 -->
@@ -58,25 +58,25 @@
 
     <!-- The eggplant lies along its local x; both halves share one frame (the weld's reference
          pose is the identity), the cut plane is x = 0.05. -->
-    <body name="eggplant" pos="0.50 0.25 0.78">
+    <body name="eggplant" pos="0.50 0.20 0.772" quat="0.70710678 0 0 -0.70710678">
       <freejoint name="eggplant"/>
-      <inertial pos="-0.0235 0 0" mass="0.235" diaginertia="0.000106 0.00049 0.00049"/>
-      <geom name="eggplant_body" class="object" type="capsule" fromto="-0.07 0 0 0 0 0"
-            size="0.03" mass="0.19" material="eggplant"/>
+      <inertial pos="-0.03 0 0" mass="0.235" diaginertia="0.000057 0.00046 0.00046"/>
+      <geom name="eggplant_body" class="object" type="capsule" fromto="-0.078 0 0 0 0 0"
+            size="0.022" mass="0.19" material="eggplant"/>
       <geom name="eggplant_neck" class="object" type="cylinder" fromto="0 0 0 0.05 0 0"
-            size="0.03" mass="0.045" material="eggplant"/>
-      <geom name="eggplant_kerf" type="box" pos="0.05 0 0.03" size="0.012 0.034 0.001" mass="0"
+            size="0.022" mass="0.045" material="eggplant"/>
+      <geom name="eggplant_kerf" type="box" pos="0.05 0 0.022" size="0.012 0.026 0.001" mass="0"
             contype="4" conaffinity="0" condim="3" friction="0.15 0.005 0.0001"
             solref="0.004 1" solimp="0.95 0.99 0.001" group="3" rgba="1 0.5 0 0.5"/>
       <site name="eggplant_cut_plane" pos="0.05 0 0" size="0.004" rgba="1 0.5 0 1"/>
     </body>
-    <body name="eggplant_end" pos="0.50 0.25 0.78">
+    <body name="eggplant_end" pos="0.50 0.20 0.772" quat="0.70710678 0 0 -0.70710678">
       <freejoint name="eggplant_end"/>
-      <inertial pos="0.075 0 0" mass="0.065" diaginertia="0.000023 0.000023 0.000023"/>
-      <geom name="eggplant_end_neck" class="object" type="cylinder" fromto="0.05 0 0 0.075 0 0"
-            size="0.03" mass="0.03" material="flesh"/>
-      <geom name="eggplant_end_cap" class="object" type="sphere" pos="0.075 0 0" size="0.03"
-            mass="0.035" material="eggplant"/>
+      <inertial pos="0.07 0 0" mass="0.065" diaginertia="0.000016 0.000015 0.000015"/>
+      <geom name="eggplant_end_neck" class="object" type="cylinder" fromto="0.05 0 0 0.08 0 0"
+            size="0.022" mass="0.04" material="flesh"/>
+      <geom name="eggplant_end_cap" class="object" type="sphere" pos="0.08 0 0" size="0.022"
+            mass="0.025" material="eggplant"/>
     </body>
 
     <!-- Knife frame: handle centre, handle and blade along +x, blade edge down (-z). -->
