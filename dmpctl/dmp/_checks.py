@@ -109,7 +109,8 @@ def check_jumps(t: NDArray, y: NDArray, max_jump_speed: float, allow_jumps: bool
     for k in samples[:5]:
         dims = jumps[jumps[:, 0] == k, 1]
         size = np.abs(y[k + 1, dims] - y[k, dims]).max()
-        parts.append(f"between samples {k} and {k + 1} (t = {t[k]:.4g} s, dimension {', '.join(map(str, dims))}, step {size:.4g})")
+        label = "dimension" if len(dims) == 1 else "dimensions"
+        parts.append(f"between samples {k} and {k + 1} (t = {t[k]:.4g} s, {label} {', '.join(map(str, dims))}, largest step {size:.4g})")
     more = f" and {len(samples) - 5} more" if len(samples) > 5 else ""
     message = (
         f"{what} has {len(samples)} discontinuit{'y' if len(samples) == 1 else 'ies'} no arm makes in one sample: "

@@ -285,7 +285,7 @@ class DMP:
                 holds = [bool(hold)] * len(checked)
             dmp.weights = dmp._fit_rollout(checked, starts, start_vels, goals, durations, scales, holds, regularization)
         else:
-            dmp.weights = dmp._fit_lwr(checked, starts, start_vels, goals, durations, scales, smoothing_window)
+            dmp.weights = dmp._fit_lwr(checked, goals, durations, scales, smoothing_window)
         dmp.reset()
         return dmp
 
@@ -342,7 +342,8 @@ class DMP:
         normal += (regularization * np.trace(normal, axis1=1, axis2=2) / self.n_basis)[:, None, None] * eye
         return np.linalg.solve(normal, rhs.T[:, :, None])[:, :, 0].T
 
-    def _fit_lwr(self, demos, starts, start_vels, goals, durations, scales, smoothing_window) -> NDArray:
+    def _fit_lwr(self, demos, goals, durations, scales, smoothing_window) -> NDArray:
+        """The paper's eqs. 5-6: forces from smoothed derivatives, one weighted regression per kernel."""
         numerator = np.zeros((self.n_basis, self.n_dims))
         denominator = np.zeros((self.n_basis, self.n_dims))
         for (t, Y), g, tau, scale in zip(demos, goals, durations, scales):
@@ -353,7 +354,7 @@ class DMP:
                 u = np.linspace(0.0, 1.0, len(t))  # smooth_derivatives resampled uniformly
             x = np.exp(-self.alpha_x * u)
             force = tau**2 * ydd - self.alpha_z * (self.beta_z * (g - y) - tau * yd)
-            psi = np.exp(-self.widths[None, :] * (x[:, None] - self.centres[None, :]) ** 2)
+            psi = _kernels(x, self.centres, self.widths)
             sx = x[:, None] * scale[None, :]  # (n, D): regressor of w in f = w * x * scale
             numerator += np.dot(psi.T, sx * force)
             denominator += np.dot(psi.T, sx * sx)
