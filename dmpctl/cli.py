@@ -192,5 +192,38 @@ def import_command(
     )
 
 
+@app.command()
+@user_errors
+def learn(
+    task: Annotated[Path, typer.Argument(help="the task file (YAML)", show_default=False)],
+    step: Annotated[str | None, typer.Option(help="only the step of this name (in both arms if both have one)")] = None,
+    arm: Annotated[str | None, typer.Option(help="only this arm: left or right")] = None,
+) -> None:
+    """Learn each step's primitives from its recording; print the fit errors per step."""
+    from dmpctl.task import learning
+    from dmpctl.task.loading import load_task
+
+    task_file = load_task(task)
+    learned = learning.learn(task_file, arm=arm, step=step)
+    if sys.stdout.isatty():
+        from rich import box
+        from rich.console import Console
+        from rich.table import Table
+
+        rows = learning.fit_table_rows(learned)
+        table = Table(title=f"{task_file.task.name}: fit errors (RMSE over each demo; goal: at its end)", box=box.SIMPLE_HEAD, collapse_padding=True)
+        for k, column in enumerate(learning.TABLE_COLUMNS):
+            table.add_column(column.replace(" ", "\n"), justify="left" if k < 2 else "right", no_wrap=True)
+        for row in rows:
+            table.add_row(*row)
+        console = Console()
+        console.print(table)
+        if any(item.filled for item in learned):
+            console.print("* measured on values the recording filled in (not measured), e.g. a constant orientation")
+    else:
+        typer.echo(learning.format_fit_table(learned))
+    typer.echo(f"wrote {len(learned)} primitives file(s) to {task_file.directory / 'primitives'}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(app())

@@ -499,7 +499,8 @@ def load_learned(task_file: TaskFile, relearn: bool = True) -> tuple[dict[tuple[
 # The fit table
 
 
-TABLE_COLUMNS = ("step", "frame", "duration s", "position mm", "orientation deg", "fingers deg", "goal mm", "goal deg", "fit ms")
+#: position, orientation and finger RMSE; goal errors at the end; the fit's time (without loading).
+TABLE_COLUMNS = ("step", "frame", "demo s", "pos mm", "rot deg", "finger deg", "goal mm", "goal deg", "fit ms")
 
 
 def fit_table_rows(learned: Iterable[LearnedStep]) -> list[tuple[str, ...]]:
