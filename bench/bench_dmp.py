@@ -224,6 +224,15 @@ def main() -> None:
     print(f"\n{'ratios movement_primitives / dmpctl':<44} {'fit':>8} {'rollout':>8} {'RMSE':>8}")
     for case, fit_r, roll_r, err_r in ratios:
         print(f"{case:<44} {fit_r:8.1f} {roll_r:8.1f} {err_r:8.1f}")
+    found = {r[0]: r for r in ratios}
+    noisy = next(e for c, w, f, r, e, g, u in table if c.startswith("(a) 3-D noisy") and "(rollout)" in w)
+    orient = next(e for c, w, f, r, e, g, u in table if c.startswith("orientation") and "(so3)" in w)
+    workload = found["(b) 22-D, 50 kernels"]
+    print("\nissue 2 targets:")
+    print(f"  (b) fit >= 10x faster than movement_primitives: {workload[1]:.1f}x {'met' if workload[1] >= 10 else 'MISSED'}")
+    print(f"  (b) rollout >= 20x faster: {workload[2]:.1f}x {'met' if workload[2] >= 20 else 'MISSED'}")
+    print(f"  (a) RMSE on the noisy demo <= 2e-4 m: {noisy:.2e} {'met' if noisy <= 2e-4 else 'MISSED'}")
+    print(f"  orientation RMSE on the noisy demo <= 3e-4 rad: {orient:.2e} {'met' if orient <= 3e-4 else 'MISSED'}")
     if per_demo:
         print("\n(c) real demonstrations, 50 kernels; RMSE and goal error vs the demo (m). 'raw': the whole")
         print("    recording, fitted with allow_jumps=True (every file has a jump); 'clean': the part after the last jump.")

@@ -66,12 +66,15 @@ def _kernels(x: NDArray, centres: NDArray, widths: NDArray) -> NDArray:
     """Unnormalized Gaussian kernels (n, N); phases below the last centre use that centre.
 
     During the duration the phase never goes below the last centre; holding the kernels
-    there afterwards avoids 0/0 when every kernel underflows far past the end.
+    there afterwards avoids 0/0 when every kernel underflows far past the end. Exponents are
+    clipped at -230 (exp = 1e-100, nothing next to the nearest kernel): products of smaller
+    values are subnormal numbers, which make every matrix product several times slower.
     """
     x = np.maximum(np.asarray(x, dtype=float), centres[-1])
     psi = np.subtract.outer(x, centres)
     np.multiply(psi, psi, out=psi)
     psi *= -widths
+    np.maximum(psi, -230.0, out=psi)
     return np.exp(psi, out=psi)
 
 
