@@ -17,7 +17,7 @@ from dmpctl.task import learning
 from dmpctl.task.frames import Pose, as_pose, from_frame, to_frame
 from dmpctl.task.learning import learn, load, primitives_path, staleness
 from dmpctl.task.loading import TaskFile, load_task
-from dmpctl.task.recording import Recording, save
+from dmpctl.task.recording import Recording, save, stored
 from dmpctl.task.schema import rpy_to_quat
 
 EXAMPLE = REPO_ROOT / "tasks" / "cut_eggplant.yaml"
@@ -150,7 +150,7 @@ def test_learned_primitives_reproduce_the_demonstrations(learned) -> None:
 def test_reproduction_is_checked_against_the_recording_itself(taught: TaskFile, learned) -> None:
     # Independently of FitErrors: roll out and compare with the saved demonstration.
     item = next(i for i in learned if i.name == "left.grasp_eggplant")
-    demo = synthetic_recording(taught, "left", "grasp_eggplant")
+    demo = stored(synthetic_recording(taught, "left", "grasp_eggplant"))  # as saved: float32 samples
     rollout = item.primitive.rollout(dt=0.001, duration=demo.duration)
     assert len(rollout.t) == demo.n_samples
     error = np.linalg.norm(rollout.y[:, :3] - demo.tcp_pos, axis=1)

@@ -78,7 +78,7 @@ def test_reference_ends_at_the_goal_at_the_objects_current_pose_plus_offsets(tau
             axes = matrix_from_quat(moved.quaternion)
         expected_position = expected.position + axes @ settings.position_offset
         np.testing.assert_allclose(motion.goal.position, expected_position, atol=1e-12, err_msg=name)
-        assert quat_angle(motion.goal.quaternion, expected.quaternion) < 1e-9, name
+        assert quat_angle(motion.goal.quaternion, expected.quaternion) < 1e-6, name  # recordings store float32 poses
         np.testing.assert_allclose(motion.goal_fingers, item.primitive.goal[7:] + task_file.task.finger_offset(arm, step), atol=1e-12)
         # ... and the reference gets there, at rest (tolerance: 0.05 mm, 0.01 deg, 1 mrad)
         assert np.linalg.norm(motion.position[-1] - motion.goal.position) < 5e-5, name

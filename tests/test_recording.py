@@ -1,4 +1,5 @@
-"""Recordings: bit-exact round trip, readable with numpy alone, damaged or foreign files refused by name."""
+"""Recordings: bit-exact round trip (at the stored precision), readable with numpy alone,
+version 1 still read, damaged or foreign files refused by name."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import pytest
 
 from dmpctl.errors import DmpctlError
 from dmpctl.task import recording as recording_module
-from dmpctl.task.recording import FORMAT, VERSION, Recording, check_continuity, load, save
+from dmpctl.task.recording import FORMAT, STORED_DTYPE, VERSION, Recording, check_continuity, load, save, stored
 
 OBJECTS = ("eggplant", "board")
 
@@ -44,17 +45,30 @@ def make_recording(n: int = 2000, arm: str = "right", step: str = "cut", seed: i
     )
 
 
+SAMPLES = ("arm_q", "hand_q", "tcp_pos", "tcp_quat", "objects")
+
+
 def test_round_trip_is_bit_exact(tmp_path: Path) -> None:
+    """Time and states exactly; samples exactly as float32; saving what was loaded changes nothing."""
     original = make_recording()
     path = save(original, tmp_path / "right-cut.npz")
     loaded = load(path, expect_task="cut_eggplant", expect_step="cut", expect_arm="right")
-    for name in ("t", "arm_q", "hand_q", "tcp_pos", "tcp_quat", "objects", "state_start", "state_end"):
+    for name in ("t", "state_start", "state_end"):
         assert getattr(loaded, name).dtype == np.float64
         assert getattr(loaded, name).tobytes() == getattr(original, name).tobytes(), name
+    for name in SAMPLES:
+        assert getattr(loaded, name).dtype == np.float64  # in memory always float64
+        expected = getattr(original, name).astype(np.float32).astype(np.float64)
+        assert getattr(loaded, name).tobytes() == expected.tobytes(), name
+        assert getattr(loaded, name).tobytes() == getattr(stored(original), name).tobytes(), name
+        assert np.abs(getattr(loaded, name) - getattr(original, name)).max() < 1e-6  # float32: ~1e-7 relative
+    again = load(save(loaded, tmp_path / "again.npz"))
+    for name in (*SAMPLES, "t", "state_start", "state_end"):
+        assert getattr(again, name).tobytes() == getattr(loaded, name).tobytes(), name
     assert loaded.object_names == OBJECTS and loaded.state_spec == 8191
     assert loaded.extra == {"teacher": {"seed": 0}} and loaded.source == "simulated"
     assert loaded.rate_hz == 1000.0 and loaded.created_by.startswith("dmpctl ")
-    assert np.array_equal(loaded.object_pose("board"), original.objects[:, 1])
+    assert np.array_equal(loaded.object_pose("board"), stored(original).objects[:, 1])
 
 
 def test_readable_with_numpy_alone(tmp_path: Path) -> None:
@@ -68,6 +82,39 @@ def test_readable_with_numpy_alone(tmp_path: Path) -> None:
     assert header["arrays"]["hand_q"]["columns"][:3] == ["left_thumb_j0", "left_thumb_j1", "left_thumb_j2"]
     assert header["arrays"]["arm_q"]["unit"] == "rad" and header["arrays"]["tcp_quat"]["columns"] == ["w", "x", "y", "z"]
     assert header["rate_hz"] == 1000.0 and header["n_samples"] == 2000
+    with np.load(path, allow_pickle=False) as archive:
+        for name, dtype in STORED_DTYPE.items():
+            assert archive[name].dtype == np.dtype(dtype), name
+            if name in header["arrays"]:
+                assert header["arrays"][name]["dtype"] == dtype
+
+
+def test_version_2_is_about_half_the_size_of_version_1(tmp_path: Path) -> None:
+    rec = make_recording(n=5000)
+    v2 = save(rec, tmp_path / "v2.npz").stat().st_size
+    v1 = tmp_path / "v1.npz"
+    _write_version_1(rec, v1)
+    assert v2 < 0.65 * v1.stat().st_size
+
+
+def _write_version_1(rec: Recording, path: Path) -> None:
+    """A version-1 file as dmpctl 0.1.0 wrote it: every array float64, no dtypes in the header."""
+    header = rec.header()
+    header["version"] = 1
+    for entry in header["arrays"].values():
+        del entry["dtype"]
+    arrays = {name: getattr(rec, name) for name in ("t", *SAMPLES, "state_start", "state_end")}
+    np.savez_compressed(path, header=np.array(json.dumps(header)), object_names=np.array(rec.object_names), **arrays)
+
+
+def test_version_1_files_still_load_bit_exact(tmp_path: Path) -> None:
+    rec = make_recording(arm="left", step="grasp")
+    path = tmp_path / "v1.npz"
+    _write_version_1(rec, path)
+    loaded = load(path, expect_task="cut_eggplant", expect_step="grasp", expect_arm="left")
+    for name in ("t", *SAMPLES, "state_start", "state_end"):
+        assert getattr(loaded, name).tobytes() == getattr(rec, name).tobytes(), name  # float64 kept
+    assert loaded.extra == rec.extra and loaded.state_spec == rec.state_spec
 
 
 def test_truncated_file_is_refused(tmp_path: Path) -> None:
@@ -114,7 +161,8 @@ def _rewrite(path: Path, **changes) -> None:
     ("header", "message"),
     [
         ({"format": "other-tool"}, "not a dmpctl recording (format 'other-tool'"),
-        ({"version": 2}, "version 2, this dmpctl reads version 1 (written by a newer dmpctl"),
+        ({"version": 3}, "version 3, this dmpctl reads versions 1 and 2 (written by a newer dmpctl"),
+        ({"version": 0}, "version 0, this dmpctl reads versions 1 and 2 (record it again"),
         ({"n_samples": 1999}, "header says 1999 samples, t has 2000"),
         ({"arm": "middle"}, "arm 'middle' is neither left nor right"),
     ],
@@ -211,7 +259,7 @@ def test_interrupted_write_leaves_no_partial_file(tmp_path: Path, monkeypatch: p
     assert path.read_bytes() == before  # the old recording is intact ...
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.npz"]  # ... and no temp file is left
     monkeypatch.undo()
-    assert load(path).arm_q.tobytes() == make_recording(step="cut").arm_q.tobytes()
+    assert load(path).arm_q.tobytes() == stored(make_recording(step="cut")).arm_q.tobytes()
 
     fresh = tmp_path / "new" / "r.npz"
     monkeypatch.setattr(recording_module.np, "savez_compressed", interrupted)

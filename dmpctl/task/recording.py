@@ -3,12 +3,18 @@
 A recording is a ``.npz`` archive that numpy alone reads (``np.load(path, allow_pickle=False)``):
 a JSON header saying what it is (format, version, task, step, arm, rate, units, column names,
 where it came from) and one array per quantity. ``docs/recording-format.md`` documents it.
+Version 2 stores the sampled quantities of simulated and executed recordings as float32 (about
+half the size of version 1's float64; ample for joints and poses: 0.1 µm at 1 m) and keeps time
+and the MuJoCo states in float64, which the next step restores exactly. Imported recordings keep
+float64 (the CSV's numbers unchanged; they are small). The header names each array's dtype.
+Version 1 files (all float64) still load.
 Files are written atomically; :func:`load` refuses, by name, a file that is truncated or corrupt,
 of another format or version, of another task, step or arm, or whose arrays are inconsistent.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import zipfile
@@ -25,7 +31,17 @@ from dmpctl.fileio import atomic_open
 from dmpctl.task.schema import ARM_JOINTS, FINGER_JOINTS, SIDES
 
 FORMAT = "dmpctl-recording"
-VERSION = 1
+VERSION = 2
+READABLE_VERSIONS = (1, 2)
+#: Storage type of each array in version 2 for simulated and executed recordings (version 1
+#: stored everything as float64; imported recordings still do: ``stored_dtypes``).
+STORED_DTYPE = {"t": "float64", "arm_q": "float32", "hand_q": "float32", "tcp_pos": "float32",
+                "tcp_quat": "float32", "objects": "float32", "state_start": "float64", "state_end": "float64"}
+
+
+def stored_dtypes(source: str) -> dict[str, str]:
+    """How each array of a recording from ``source`` is stored."""
+    return {name: "float64" for name in STORED_DTYPE} if source == "imported" else dict(STORED_DTYPE)
 SOURCES = ("simulated", "imported", "executed")
 POSE_COLUMNS = ("x", "y", "z", "qw", "qx", "qy", "qz")
 UNITS = {
@@ -179,6 +195,7 @@ class Recording:
 
     def header(self) -> dict[str, Any]:
         columns = self.columns()
+        dtypes = stored_dtypes(self.source)
         return {
             "format": FORMAT,
             "version": VERSION,
@@ -189,7 +206,7 @@ class Recording:
             "n_samples": self.n_samples,
             "source": self.source,
             "created_by": self.created_by,
-            "arrays": {name: {"unit": UNITS[name], "columns": columns[name]} for name in ARRAYS},
+            "arrays": {name: {"unit": UNITS[name], "columns": columns[name], "dtype": dtypes[name]} for name in ARRAYS},
             "object_names": list(self.object_names),
             "state_spec": self.state_spec,
             "filled": dict(self.filled),
@@ -198,12 +215,24 @@ class Recording:
         }
 
 
+def stored(recording: Recording) -> Recording:
+    """The recording as :func:`save` stores it and :func:`load` returns it: samples of a simulated
+    or executed recording rounded to float32 (and back to float64 in memory), the rest unchanged."""
+    dtypes = stored_dtypes(recording.source)
+    rounded = {name: getattr(recording, name).astype(dtypes[name]).astype(np.float64) for name in ARRAYS}
+    return dataclasses.replace(recording, **rounded)
+
+
 def save(recording: Recording, path: str | Path, compress: bool = True) -> Path:
-    """Write a recording atomically (temp file + rename): never a half-written file."""
+    """Write a recording atomically (temp file + rename): never a half-written file.
+
+    Samples are stored as ``stored_dtypes(recording.source)`` says; the checks run on what is stored.
+    """
     path = Path(path)
-    recording.validate(str(path))
+    stored(recording).validate(str(path))
+    dtypes = stored_dtypes(recording.source)
     arrays: dict[str, np.ndarray] = {"header": np.array(json.dumps(recording.header(), indent=1, allow_nan=False))}
-    arrays.update({name: getattr(recording, name) for name in ARRAYS})
+    arrays.update({name: getattr(recording, name).astype(dtypes[name]) for name in ARRAYS})
     arrays["object_names"] = np.array(recording.object_names, dtype=str).reshape(len(recording.object_names))
     for name in ("state_start", "state_end"):
         if getattr(recording, name) is not None:
@@ -256,8 +285,8 @@ def load(
     if header.get("n_samples") != recording.n_samples:
         raise DmpctlError(f"{path}: header says {header.get('n_samples')} samples, t has {recording.n_samples}: lengths are inconsistent")
     recording.validate(str(path))
-    stored = {name: (header.get("arrays") or {}).get(name, {}).get("columns") for name in ARRAYS}
-    if stored != recording.columns():
+    stored_columns = {name: (header.get("arrays") or {}).get(name, {}).get("columns") for name in ARRAYS}
+    if stored_columns != recording.columns():
         raise DmpctlError(f"{path}: the header's column names do not match a {recording.arm}-arm recording of this version")
     for what, expected, actual in (("task", expect_task, recording.task), ("step", expect_step, recording.step), ("arm", expect_arm, recording.arm)):
         if expected is not None and expected != actual:
@@ -305,10 +334,11 @@ def _read_header(path: Path, members: dict[str, np.ndarray]) -> dict[str, Any]:
         found = header.get("format") if isinstance(header, dict) else None
         raise DmpctlError(f"{path}: not a dmpctl recording (format {found!r}, expected {FORMAT!r})")
     version = header.get("version")
-    if version != VERSION:
-        newer = isinstance(version, int) and version > VERSION
+    if version not in READABLE_VERSIONS or isinstance(version, bool):
+        newer = isinstance(version, int) and not isinstance(version, bool) and version > VERSION
         hint = "written by a newer dmpctl: upgrade dmpctl" if newer else "record it again"
-        raise DmpctlError(f"{path}: recording format version {version!r}, this dmpctl reads version {VERSION} ({hint})")
+        readable = " and ".join(map(str, READABLE_VERSIONS))
+        raise DmpctlError(f"{path}: recording format version {version!r}, this dmpctl reads versions {readable} ({hint})")
     return header
 
 
