@@ -289,3 +289,12 @@ def test_demo_that_ends_moving_is_not_forced_to_rest() -> None:
     forced = DMP.fit(t, Y, 40, hold=True).rollout(dt=t[1])
     assert rmse(auto.y, Y) < 1e-5
     assert rmse(forced.y, Y) > 3 * rmse(auto.y, Y)
+
+
+def test_scaled_forcing_learns_demos_of_different_amplitude() -> None:
+    t, Y1 = reach(n=1001, amplitude=(0.3, 0.2, -0.1), bump=0.05)
+    _, Y2 = reach(n=1001, amplitude=(0.6, 0.4, -0.2), bump=0.10)  # the same shape, twice as large
+    dmp = DMP.fit_many([(t, Y1), (t, Y2)], n_basis=40, scale_forcing=True)
+    for Y in (Y1, Y2):
+        traj = dmp.rollout(dt=t[1], start=Y[0], goal=Y[-1], start_velocity=np.zeros(3))
+        assert rmse(traj.y, Y) < 1e-4
