@@ -181,3 +181,23 @@ def test_several_orientation_demos_each_reach_their_goal() -> None:
         traj = dmp.rollout(dt=t[1] - t[0], duration=t[-1], start=Q[0], goal=Q[-1], start_velocity=np.zeros(3))
         assert angle_rmse(traj.q, Q) < 1e-4
         assert quat_angle(traj.q[-1], Q[-1]) < 1e-4
+
+
+def test_pose_phase_stopping_keeps_one_phase() -> None:
+    t, Y = arm_demo(n=501)
+    arm = PoseDMP.fit(t, Y, 30)
+    arm.reset(phase_stop_gain=100.0)
+    held = Y[0].copy()
+    for _ in range(200):
+        arm.step(0.01, actual=held)  # the arm does not follow
+    assert arm.position.phase == arm.orientation.inner.phase
+    assert arm.position.phase > np.exp(-arm.position.alpha_x * 2.0 / arm.duration) * 1.2
+    quat = QuaternionDMP.fit(t, Y[:, 3:7], 30)
+    quat.reset(phase_stop_gain=100.0)
+    for _ in range(100):
+        quat.step(0.01, actual=quat.start)
+    free = QuaternionDMP.fit(t, Y[:, 3:7], 30)
+    free.reset()
+    for _ in range(100):
+        free.step(0.01)
+    assert quat.inner.phase > free.inner.phase * 1.1

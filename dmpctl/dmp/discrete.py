@@ -464,12 +464,16 @@ class DMP:
         ``actual`` is the measured position, used for phase stopping when ``phase_stop_gain``
         was set in :meth:`reset`. Repeated steps equal :meth:`rollout` to rounding.
         """
+        lag = 0.0
+        if actual is not None and self.phase_stop_gain > 0.0:
+            lag = float(np.linalg.norm(as_vector(actual, self.y, "actual") - self.y))
+        return self.advance(dt, lag)
+
+    def advance(self, dt: float, lag: float = 0.0) -> tuple[NDArray, NDArray, NDArray]:
+        """:meth:`step` with the tracking error ``lag`` given (e.g. one lag for several DMPs)."""
         dt = positive(dt, "dt")
         tau = self.run_duration
-        slow = 1.0
-        if actual is not None and self.phase_stop_gain > 0.0:
-            lag = np.linalg.norm(as_vector(actual, self.y, "actual") - self.y)
-            slow = 1.0 + self.phase_stop_gain * lag
+        slow = 1.0 + self.phase_stop_gain * float(lag)
         x0 = self.phase
         x1 = x0 * math.exp(-self.alpha_x * dt / (tau * slow))
         f = self.forcing(np.array([x0, x1]), self._scale)

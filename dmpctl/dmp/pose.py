@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from dmpctl.dmp._checks import as_demo
 from dmpctl.dmp.discrete import DMP
 from dmpctl.dmp.quaternion import QuaternionDMP
+from dmpctl.maths.rotations import quat_angle
 
 
 class PoseTrajectory(NamedTuple):
@@ -136,10 +137,18 @@ class PoseDMP:
         self.orientation.reset(start=q0, goal=qg, start_velocity=qv, duration=duration, phase_stop_gain=phase_stop_gain)
 
     def step(self, dt: float, actual: ArrayLike | None = None) -> tuple[NDArray, NDArray]:
-        """Advance one tick; returns the sample (7 + k) and its velocity (6 + k)."""
-        pa, qa = _split(actual, self.n_extra, "actual")
-        p, pd, _ = self.position.step(dt, pa)
-        q, omega = self.orientation.step(dt, qa)
+        """Advance one tick; returns the sample (7 + k) and its velocity (6 + k).
+
+        With phase stopping, one lag (the norm of the position and joint errors and the
+        rotation angle) slows both parts alike, so they stay on one phase.
+        """
+        lag = 0.0
+        if actual is not None and self.position.phase_stop_gain > 0.0:
+            pa, qa = _split(actual, self.n_extra, "actual")
+            angle = float(quat_angle(qa, self.orientation.q))
+            lag = float(np.hypot(np.linalg.norm(pa - self.position.y), angle))
+        p, pd, _ = self.position.advance(dt, lag)
+        q, omega = self.orientation.advance(dt, lag)
         return np.concatenate((p[:3], q, p[3:])), np.concatenate((pd[:3], omega, pd[3:]))
 
     def to_arrays(self) -> tuple[dict, dict[str, NDArray]]:

@@ -28,6 +28,7 @@ from dmpctl.maths.rotations import (
     quat_conjugate,
     quat_exp,
     quat_log,
+    quat_angle,
     quat_multiply,
     quat_normalize,
 )
@@ -236,14 +237,16 @@ class QuaternionDMP:
         self.inner.set_goal(g)
 
     def step(self, dt: float, actual: ArrayLike | None = None) -> tuple[NDArray, NDArray]:
-        """Advance one tick; returns ``(q, omega)``. ``actual`` (a quaternion) drives phase stopping."""
-        actual_inner = None
-        if actual is not None:
-            actual_inner = self._to_inner(_unit_quaternion(actual, self.q, "actual"))
-            if self.mode == "so3":  # lag measured as a rotation angle, not in log coordinates
-                lag = quat_log(canonical(quat_multiply(quat_exp(actual_inner), quat_conjugate(quat_exp(self.inner.y)))))
-                actual_inner = self.inner.y + lag
-        self.inner.step(dt, actual_inner)
+        """Advance one tick; returns ``(q, omega)``. ``actual`` (a quaternion) drives phase
+        stopping, its lag being the rotation angle to the commanded orientation (rad)."""
+        lag = 0.0
+        if actual is not None and self.inner.phase_stop_gain > 0.0:
+            lag = float(quat_angle(_unit_quaternion(actual, self.q, "actual"), self.q))
+        return self.advance(dt, lag)
+
+    def advance(self, dt: float, lag: float = 0.0) -> tuple[NDArray, NDArray]:
+        """:meth:`step` with the tracking error ``lag`` given."""
+        self.inner.advance(dt, lag)
         self.q, self.omega = self._current()
         return self.q.copy(), self.omega.copy()
 
