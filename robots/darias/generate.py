@@ -496,11 +496,13 @@ def generate() -> str:
 REACH_TABLE = ("0.6 0 0.375", "0.4 0.7 0.375")
 
 
-def reachability(step: float = 0.05, heights=(0.05, 0.15, 0.30)) -> dict:
+def reachability(step: float = 0.10, heights=(0.05, 0.15, 0.30)) -> dict:
     """Share of palm-down TCP positions over the table each arm reaches, yaw free.
 
-    Reached: IK within 2 mm inside 92 % of the joint ranges, and no contact of the robot with
-    itself or with a table box like the scene's. Prints a table; returns {(height, side): share}.
+    Reached: IK within 2 mm inside 92 % of the joint ranges, and no contact of the arm's links or
+    palm with itself, the torso or a table box like the scene's. Fingers are left out (they are
+    pre-shaped for a grasp), and so is the other arm (it stays at home here; the task moves it).
+    Prints a table; returns {(height, side): share}.
     """
     import mujoco
 
@@ -510,8 +512,15 @@ def reachability(step: float = 0.05, heights=(0.05, 0.15, 0.30)) -> dict:
                                                                    table + "</worldbody>"))
     data = mujoco.MjData(model)
     home = solve_home(build_xml(None))
+    finger_geom = np.array([any(f"_{finger}_" in model.body(model.geom_bodyid[g]).name
+                                for finger in spec.FINGERS) for g in range(model.ngeom)])
     xs = np.arange(spec.WORKSPACE_X[0], spec.WORKSPACE_X[1] + 1e-9, step)
     ys = np.arange(spec.WORKSPACE_Y[0], spec.WORKSPACE_Y[1] + 1e-9, step)
+
+    def other_side(geom: int, prefix: str) -> bool:
+        return model.body(model.geom_bodyid[geom]).name.startswith(prefix)
+
+    extra_starts = np.random.default_rng(1).uniform(-0.7, 0.7, (5, 7)) * spec.ARM_POSITION_LIMIT
     shares = {}
     print(f"{'TCP above table':>16} {'side':>6} {'reached':>8}")
     for h in heights:
@@ -525,13 +534,18 @@ def reachability(step: float = 0.05, heights=(0.05, 0.15, 0.30)) -> dict:
                     reached = False
                     for q0 in (np.array([-0.17, 1.25, -1.75, -1.68, 0.43, 0.86, 1.19]),
                                np.array([0.0, 0.6, 0.0, -1.2, 0.0, 0.6, 0.0]),
-                               np.array([0.8, -0.6, 0.5, 1.2, 0.0, -0.6, 0.0])):
+                               np.array([0.8, -0.6, 0.5, 1.2, 0.0, -0.6, 0.0]), *extra_starts):
                         q0 = q0 if side == "right" else ARM_MIRROR_SIGNS * q0
                         data.qpos[:] = home
                         _, err, _ = _arm_ik(model, data, side, target, np.array([0.0, 0.0, -1.0]),
                                             None, elbow, q0, weights=(1.0, 0.3, 0.001, 0.0))
                         mujoco.mj_forward(model, data)
-                        if err < 2e-3 and data.ncon == 0:
+                        other = "left_" if side == "right" else "right_"
+                        collisions = [c for c in data.contact[: data.ncon]
+                                      if not (finger_geom[c.geom1] or finger_geom[c.geom2]
+                                              or other_side(c.geom1, other)
+                                              or other_side(c.geom2, other))]
+                        if err < 2e-3 and not collisions:
                             reached = True
                             break
                     ok += reached
