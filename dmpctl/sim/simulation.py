@@ -32,6 +32,9 @@ from dmpctl.sim.tracking import MotionCapture, MotionCaptureSettings
 
 log = logging.getLogger("dmpctl.sim")
 
+#: How far beyond a finger joint's range a target may lie, rad.
+FINGER_TARGET_MARGIN = 0.5
+
 SCENE_PATH = Path(__file__).resolve().parents[2] / "robots" / "darias" / "scene.xml"
 
 
@@ -145,6 +148,15 @@ class Simulation:
         mujoco.mj_forward(model, data)
         return cls(model, data, **kwargs)
 
+    @classmethod
+    def load_task_start(cls, scene: str | Path = SCENE_PATH, **kwargs) -> "Simulation":
+        """The scene with the knife already held by the right hand (the task's start)."""
+        from dmpctl.sim.knife import start_with_knife_in_hand
+
+        sim = cls.load(scene, **kwargs)
+        start_with_knife_in_hand(sim)
+        return sim
+
     # --- state ----------------------------------------------------------------------------------
 
     def _initialise_targets(self) -> None:
@@ -166,13 +178,20 @@ class Simulation:
         mujoco.mj_getState(self.model, self.data, state, spec)
         return state
 
-    def set_state(self, state: np.ndarray) -> None:
-        """Restore a state from ``get_state``; the arms then hold where they are."""
+    def set_state(self, state: np.ndarray, finger_targets: np.ndarray | None = None) -> None:
+        """Restore a state from ``get_state``; the arms then hold where they are.
+
+        The finger targets are controller state, not physics: pass the saved ones
+        (``controller.finger_target``) to keep a grasp squeezing; by default the fingers hold
+        their current positions (which lets a squeezing grasp relax).
+        """
         mujoco.mj_setState(self.model, self.data, np.asarray(state, float), mujoco.mjtState.mjSTATE_INTEGRATION)
         self.cutting.sync()
         self.mocap.reset()
         self._end_recordings()
         self._initialise_targets()
+        if finger_targets is not None:
+            self.controller.finger_target[:] = finger_targets
 
     def reset_robot_home(self) -> None:
         """Robot joints to the ``home`` keyframe, objects and the cut untouched."""
@@ -233,7 +252,9 @@ class Simulation:
         goal = np.asarray(fingers, float)
         if goal.shape != (15,):
             raise ValueError(f"a hand needs 15 finger joint positions, got shape {goal.shape}")
-        goal = np.clip(goal, self.index.finger_lower, self.index.finger_upper)
+        # Targets may lie a little beyond the joint range: a closed hand then keeps squeezing
+        # (the paper's goal offsets), the joint limit stops the finger itself.
+        goal = np.clip(goal, self.index.finger_lower - FINGER_TARGET_MARGIN, self.index.finger_upper + FINGER_TARGET_MARGIN)
         self._finger_source[arm] = _Interpolation(
             self.controller.finger_target[arm], goal, duration, self.tick, fingers=True)
 

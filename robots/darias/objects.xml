@@ -83,7 +83,7 @@
     <body name="knife" pos="0.40 -0.40 0.78">
       <freejoint name="knife"/>
       <inertial pos="0.0723 0 -0.0028" mass="0.15" diaginertia="0.000018 0.0012 0.0012"/>
-      <geom name="knife_handle" class="object" type="box" size="0.055 0.011 0.014" mass="0.08"
+      <geom name="knife_handle" class="object" type="box" size="0.055 0.016 0.015" mass="0.08"
             material="handle"/>
       <geom name="knife_blade" class="blade" type="box" pos="0.155 0 -0.006"
             size="0.1 0.001 0.02" mass="0.07" material="steel"/>
