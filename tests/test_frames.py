@@ -15,6 +15,7 @@ from dmpctl.task.frames import (
     express_goal,
     frame_pose,
     from_frame,
+    gravity_aligned,
     inverse,
     offset_fingers,
     place_goal,
@@ -146,3 +147,33 @@ def test_as_pose_accepts_recording_rows_and_tracked_poses() -> None:
         as_pose((np.zeros(3), np.zeros(4)))
     with pytest.raises(KeyError, match="egplant"):
         frame_pose("egplant", {"eggplant": row})
+
+
+def test_gravity_aligned_frame_keeps_position_and_heading_only() -> None:
+    tilted = Pose(np.array([0.5, 0.2, 0.78]), rpy_to_quat_deg(20.0, -10.0, 35.0))
+    frame = gravity_aligned(tilted)
+    np.testing.assert_allclose(frame.position, tilted.position)
+    # z up; x is the tilted x projected on the table
+    axes = Rotation.from_quat(frame.quaternion, scalar_first=True).as_matrix()
+    np.testing.assert_allclose(axes[:, 2], [0, 0, 1], atol=1e-12)
+    x = Rotation.from_quat(tilted.quaternion, scalar_first=True).as_matrix()[:, 0]
+    np.testing.assert_allclose(axes[:, 0], np.append(x[:2], 0) / np.linalg.norm(x[:2]), atol=1e-12)
+    # a frame whose x points up takes its heading from z (here world -x: yaw 180 deg)
+    up = Pose(np.zeros(3), Rotation.from_euler("y", -90, degrees=True).as_quat(scalar_first=True))
+    assert quat_angle(gravity_aligned(up).quaternion, yaw(180)) < 1e-9
+    # goal frames of objects are gravity-aligned; the world is the identity
+    assert_same_pose(frame_pose("board", {"board": tilted}), frame)
+    assert_same_pose(frame_pose("world", {"board": tilted}), IDENTITY)
+
+
+def test_gravity_aligned_agrees_with_the_scripted_teachers_frames() -> None:
+    teaching = pytest.importorskip("dmpctl.task.teaching")
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        pose = random_pose(rng)
+        position, quaternion = teaching.gravity_aligned(pose.position, pose.quaternion)
+        assert_same_pose(gravity_aligned(pose), Pose(position, quaternion))
+
+
+def rpy_to_quat_deg(roll: float, pitch: float, yaw_deg: float) -> np.ndarray:
+    return Rotation.from_euler("xyz", [roll, pitch, yaw_deg], degrees=True).as_quat(scalar_first=True)

@@ -99,11 +99,26 @@ def test_offsets_are_those_of_the_task_file(taught) -> None:
     pressed, _ = step_goal(item, MOVED, place)
     plain, _ = step_goal(item, MOVED, no_offset)
     np.testing.assert_allclose(pressed.position - plain.position, [0.0, 0.0, -0.01], atol=1e-12)
+    # the goal frame is gravity-aligned: on a tilted board "2 cm lower" is still straight down
     cut = ExecutionSettings.of_step(task_file.task, "right", "cut")
-    tilted = dict(MOVED, board=np.array([0.6, -0.12, 0.76, *rpy_to_quat((0.0, 30.0, 0.0))]))
+    tilted = dict(MOVED, board=np.array([0.6, -0.12, 0.76, *rpy_to_quat((5.0, 10.0, 30.0))]))
     pressed, _ = step_goal(learned["right.cut"], tilted, cut)
     plain, _ = step_goal(learned["right.cut"], tilted, no_offset)
-    np.testing.assert_allclose(pressed.position - plain.position, 0.02 * np.array([-np.sin(np.radians(30)), 0.0, -np.cos(np.radians(30))]), atol=1e-12)
+    np.testing.assert_allclose(pressed.position - plain.position, [0.0, 0.0, -0.02], atol=1e-12)
+
+
+def test_only_position_and_heading_of_an_object_matter(taught) -> None:
+    # An eggplant that rolled about its long axis, a board seen tilted by the tracker: same goals.
+    task_file, learned = taught
+    for name, frame in (("left.grasp_eggplant", "eggplant"), ("left.place_on_board", "board")):
+        arm, step = name.split(".")
+        settings = ExecutionSettings.of_step(task_file.task, arm, step)
+        flat, _ = step_goal(learned[name], MOVED, settings)
+        yaw = {"eggplant": 60.0, "board": -10.0}[frame]
+        rolled = dict(MOVED, **{frame: np.array([*MOVED[frame][:3], *rpy_to_quat((25.0, -8.0, yaw))])})
+        goal, _ = step_goal(learned[name], rolled, settings)
+        np.testing.assert_allclose(goal.position, flat.position, atol=1e-12)
+        assert quat_angle(goal.quaternion, flat.quaternion) < 1e-9
 
 
 def test_speed_and_duration(taught, tmp_path: Path) -> None:

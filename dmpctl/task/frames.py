@@ -8,16 +8,23 @@ frame of an object (whose world pose is ``frame``) to the world:
 What a step's goal does (``docs/task-files.md``, ``dmpctl/task/schema.py``):
 
 - ``goal.frame``: ``world`` or a tracked object; the learned goal moves with that object's
-  *full* tracked pose (position and orientation, as the schema says; no yaw-only projection).
-- ``goal.rotate_with_frame`` (default true): the goal orientation turns with the frame. When
-  false only the position follows the frame (as a point fixed on the object); the orientation
-  stays the demonstrated world orientation.
-- ``goal.offset.position``: metres along the goal frame's axes (the object's current axes),
-  added after the goal is placed; ``goal.offset.fingers``: radians added to the finger goal.
+  current tracked pose. An object's goal frame is its *gravity-aligned* frame
+  (:func:`gravity_aligned`): origin at the object's frame, z up, x along the object's x
+  projected on the table (its yaw). The scripted teacher places a step's waypoints in the same
+  frame (``dmpctl/task/teaching.py``), so a goal lands where the task file's waypoints put it,
+  and an eggplant that rolled about its long axis (or a tracker's tilt noise) does not tilt the
+  grasp: for objects on a table only position and yaw matter.
+- ``goal.rotate_with_frame`` (default true): the goal orientation turns with the frame (its
+  yaw). When false only the position follows the frame (as a point fixed in it); the
+  orientation stays the demonstrated world orientation.
+- ``goal.offset.position``: metres along the goal frame's axes (x, y along the object's
+  heading on the table, z up: a press of z = -0.01 aims 1 cm straight down), added after the
+  goal is placed; ``goal.offset.fingers``: radians added to the finger goal.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -26,6 +33,8 @@ from numpy.typing import ArrayLike, NDArray
 from dmpctl.maths import matrix_from_quat, quat_conjugate, quat_multiply, quat_normalize
 
 WORLD = "world"
+#: How an object's goal frame is made from its tracked pose (primitives files record it).
+FRAME_CONVENTION = "gravity-aligned"
 
 
 class Pose(NamedTuple):
@@ -127,11 +136,23 @@ def offset_fingers(goal_fingers: ArrayLike, finger_offset: ArrayLike) -> NDArray
     return goal + offset
 
 
+def gravity_aligned(pose: Any) -> Pose:
+    """The frame at the pose's position with z up and x along the pose's x projected on the
+    horizontal (its yaw); when that x points (nearly) straight up or down, the pose's z gives
+    the heading. Same convention as the scripted teacher's waypoint frames."""
+    pose = as_pose(pose)
+    rotation = matrix_from_quat(pose.quaternion)
+    heading = rotation[:2, 0] if np.hypot(*rotation[:2, 0]) > 1e-3 else rotation[:2, 2]
+    half_yaw = 0.5 * math.atan2(heading[1], heading[0])
+    return Pose(pose.position.copy(), np.array([math.cos(half_yaw), 0.0, 0.0, math.sin(half_yaw)]))
+
+
 def frame_pose(frame: str, objects: dict[str, Any]) -> Pose:
-    """The current world pose of a goal frame: identity for ``world``, else the object's pose."""
+    """The current world pose of a goal frame: identity for ``world``, else the gravity-aligned
+    frame of the object's tracked pose (``objects[frame]``)."""
     if frame == WORLD:
         return IDENTITY
     if frame not in objects:
         known = ", ".join(sorted(objects)) or "none"
         raise KeyError(f"no tracked pose of {frame!r} (tracked: {known})")
-    return as_pose(objects[frame])
+    return gravity_aligned(objects[frame])

@@ -3,9 +3,10 @@
 For every step of every arm, :func:`learn` loads the step's recording (refused by name when it
 is missing, truncated, of another task, step or arm, or discontinuous), fits a
 :class:`~dmpctl.dmp.PoseDMP` (3 position, orientation, 15 finger joints) with the step's DMP
-settings, and keeps with it the demonstrated goal expressed in the step's goal frame (placed
-from the object's pose at the *start* of the demonstration: a grasped object moves with the hand
-afterwards), the demonstration's duration and the settings used. It writes one primitives file
+settings, and keeps with it the demonstrated goal expressed in the step's goal frame (the
+object's gravity-aligned frame, :mod:`dmpctl.task.frames`, at its pose at the *start* of the
+demonstration: a grasped object moves with the hand afterwards), the demonstration's duration
+and the settings used. It writes one primitives file
 per step and arm, ``<task dir>/<task name>/primitives/<arm>-<step>.npz`` (next to
 ``recordings/``), and returns the fit errors.
 
@@ -14,8 +15,8 @@ Primitives file (format ``dmpctl-learned-step``, version 1), a ``.npz`` that num
     data = numpy.load(path, allow_pickle=False)
     header = json.loads(str(data["header"]))
     header = {"format": "dmpctl-learned-step", "version": 1, "task", "arm", "step", "created_by",
-              "goal": {"frame", "rotate_with_frame", "position", "quaternion", "fingers",
-                       "frame_pose_at_demo"},      # position/quaternion relative to the frame
+              "goal": {"frame", "convention", "rotate_with_frame", "position", "quaternion",
+                       "fingers", "frame_pose_at_demo"},  # pose relative to the frame (frames.py)
               "demo": {"duration", "n_samples", "rate_hz", "source", "filled"},
               "dmp": {"n_basis", "orientation", "forcing_scaling"},
               "recording": {"path", "sha256", "size", "mtime_ns"},   # path relative to this file
@@ -49,7 +50,7 @@ from dmpctl.dmp import PoseDMP
 from dmpctl.errors import DmpctlError
 from dmpctl.fileio import atomic_open
 from dmpctl.maths import quat_angle, quat_normalize
-from dmpctl.task.frames import WORLD, Pose, as_pose, express_goal
+from dmpctl.task.frames import FRAME_CONVENTION, WORLD, Pose, as_pose, express_goal, frame_pose
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.recording import Recording, check_continuity
 from dmpctl.task.recording import load as load_recording
@@ -161,6 +162,7 @@ class LearnedStep:
             "created_by": self.created_by,
             "goal": {
                 "frame": self.goal_frame,
+                "convention": FRAME_CONVENTION,
                 "rotate_with_frame": self.rotate_with_frame,
                 "position": self.relative_goal.position.tolist(),
                 "quaternion": self.relative_goal.quaternion.tolist(),
@@ -259,15 +261,13 @@ def learn_step(task_file: TaskFile, arm: str, step_name: str) -> LearnedStep:
     fit_seconds = time.perf_counter() - started
     errors = reproduction_errors(primitive, recording.t, demo_samples(recording))
     frame = step.goal.frame
-    if frame == WORLD:
-        frame_at_demo = Pose(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
-    else:
-        if frame not in recording.object_names:
-            raise DmpctlError(
-                f"{where}: the step's goal frame {frame!r} was not tracked in this recording "
-                f"(it has: {', '.join(recording.object_names) or 'no objects'})"
-            )
-        frame_at_demo = as_pose(recording.object_pose(frame)[0])
+    if frame != WORLD and frame not in recording.object_names:
+        raise DmpctlError(
+            f"{where}: the step's goal frame {frame!r} was not tracked in this recording "
+            f"(it has: {', '.join(recording.object_names) or 'no objects'})"
+        )
+    at_start = {name: recording.objects[0, k] for k, name in enumerate(recording.object_names)}
+    frame_at_demo = frame_pose(frame, at_start)
     goal = primitive.goal
     relative = express_goal(Pose(goal[:3], goal[3:7]), frame_at_demo, step.goal.rotate_with_frame)
     stamp_dir = primitives_path(task_file, arm, step_name).parent
@@ -379,7 +379,9 @@ def load(path: str | Path, expect_task: str | None = None, expect_arm: str | Non
                 raise ValueError(f"array {name!r} must be finite float64")
         primitive = PoseDMP.from_arrays(spec["parameters"], {k.removeprefix("primitive."): v for k, v in contents.items()})
         goal, demo = header["goal"], header["demo"]
-        frame_pose = np.asarray(goal["frame_pose_at_demo"], dtype=float)
+        if goal["convention"] != FRAME_CONVENTION:
+            raise ValueError(f"goal frames of convention {goal['convention']!r}, this dmpctl uses {FRAME_CONVENTION!r}")
+        demo_frame = np.asarray(goal["frame_pose_at_demo"], dtype=float)
         learned = LearnedStep(
             task=header["task"],
             arm=header["arm"],
@@ -389,7 +391,7 @@ def load(path: str | Path, expect_task: str | None = None, expect_arm: str | Non
             rotate_with_frame=bool(goal["rotate_with_frame"]),
             relative_goal=as_pose((goal["position"], goal["quaternion"])),
             goal_fingers=np.asarray(goal["fingers"], dtype=float),
-            frame_pose_at_demo=as_pose(frame_pose),
+            frame_pose_at_demo=as_pose(demo_frame),
             demo_duration=float(demo["duration"]),
             demo_samples=int(demo["n_samples"]),
             demo_rate_hz=float(demo["rate_hz"]),
