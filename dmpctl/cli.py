@@ -192,6 +192,57 @@ def import_command(
     )
 
 
+class TeacherKind(str, Enum):
+    scripted = "scripted"
+    viewer = "viewer"
+
+
+@app.command()
+@user_errors
+def record(
+    task: Annotated[Path, typer.Argument(help="the task file (YAML)", show_default=False)],
+    arm: Annotated[str | None, typer.Option(help="the arm of the step: left or right")] = None,
+    step: Annotated[str | None, typer.Option(help="the step to teach (with --arm)")] = None,
+    all_steps: Annotated[bool, typer.Option("--all", help="teach every step of both arms, in the teaching order")] = False,
+    teacher: Annotated[TeacherKind, typer.Option(help="scripted: a virtual teacher drags the arm; viewer: you do, in the MuJoCo viewer")] = TeacherKind.scripted,
+    seed: Annotated[int | None, typer.Option(help="the scripted teacher's seed (default: the task file's teacher.seed)")] = None,
+    force: Annotated[bool, typer.Option(help="replace existing recordings")] = False,
+) -> None:
+    """Teach steps by kinesthetic teaching in the simulator, each from where the step before it ended."""
+    from dmpctl.task.loading import load_task
+    from dmpctl.task.schema import SIDES
+    from dmpctl.task.teaching import record_steps, successors, teaching_order
+
+    task_file = load_task(task)
+    order = teaching_order(task_file.task)
+    if all_steps == (step is not None) or (step is not None and arm is None) or (all_steps and arm is not None):
+        raise DmpctlError("give either --arm ARM --step NAME, or --all")
+    if all_steps:
+        chosen = order
+    else:
+        if arm not in SIDES:
+            raise DmpctlError(f"--arm {arm!r}: expected left or right")
+        if (arm, step) not in order:
+            known = ", ".join(s.name for s in task_file.task.steps(arm)) or "none"
+            raise DmpctlError(f"--step {step!r}: no such step of the {arm} arm (known: {known})")
+        chosen = [(arm, step)]
+
+    def progress(result) -> None:
+        rec, lag = result.recording, result.lag
+        lag_text = f", TCP {lag['mean_mm']:.1f} mm behind the teacher on average" if lag else ""
+        events = rec.extra.get("safety_events") or []
+        typer.echo(
+            f"{rec.arm}.{rec.step}: {rec.duration:.2f} s, {rec.n_samples} samples{lag_text} -> {result.path} "
+            f"({result.path.stat().st_size / 1e6:.1f} MB, {result.wall_seconds:.1f} s)" + (f"; safety: {events[0]}" if events else "")
+        )
+
+    results = record_steps(task_file, chosen, seed=seed, teacher=teacher.value, force=force, progress=progress)
+    if not all_steps and results:
+        stale = [f"{a}.{n}" for a, n in successors(task_file.task, arm, step) if task_file.recording_path(a, n).exists()]
+        if stale:
+            typer.echo(f"note: {', '.join(stale)} started from the old end of {arm}.{step}: record them again (or use --all --force)")
+
+
 @app.command()
 @user_errors
 def learn(

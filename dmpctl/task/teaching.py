@@ -1,0 +1,552 @@
+"""Kinesthetic teaching of a task's steps in the simulator: ``dmpctl record``.
+
+One demonstration is one step of one arm (paper, section 5.3): the arm is put in gravity
+compensation, a teacher moves it (the scripted :class:`~dmpctl.sim.teacher.VirtualTeacher`
+through forces along the step's ``teach.waypoints``, or a person in the MuJoCo viewer), and
+time, arm and finger joints, the TCP pose and the tracked objects' poses are recorded at 1 kHz
+together with the full MuJoCo state at the first and the last sample.
+
+Where a demonstration starts (the chaining rule)
+    Teaching follows one global order, :func:`teaching_order`: the arms' step lists merged so
+    that every ``wait_for`` is respected, the left arm first when both could go (the paper
+    teaches grasp and place, then the knife and the cut, then release and the final postures).
+    Each step starts from the ``state_end`` of the step taught just before it in that order; the
+    first from the task's initial posture. So the scene chains across arms (the cut is taught
+    with the eggplant lying where the left hand placed it) and every arm starts where its own
+    previous step ended, because an arm that does not teach holds its pose (Cartesian impedance
+    at its pose at the start of the step, its fingers at their last targets, so a grasp keeps
+    squeezing). Re-recording a step makes the recordings after it in the order stale (they
+    started from the old end state): ``record`` says so.
+
+Waypoints relative to an object are placed from the object's tracked pose (motion capture) at
+the start of the step, in its gravity-aligned frame: origin at the object's frame, z up, x along
+the object's x projected on the table (an eggplant that rolled about its long axis does not tilt
+the waypoints). Their orientations turn with the frame when the step's goal does
+(``goal.rotate_with_frame``).
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import time as wallclock
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from dmpctl import __version__
+from dmpctl.errors import DmpctlError
+from dmpctl.maths.rotations import matrix_from_quat, quat_from_matrix, quat_multiply
+from dmpctl.task.loading import TaskFile
+from dmpctl.task.recording import Recording, load, save
+from dmpctl.task.schema import SIDES, TEACH_DURATION_RANGE, WORLD, Step, Task
+
+if TYPE_CHECKING:  # MuJoCo is imported by the functions that simulate
+    from dmpctl.sim import Simulation
+    from dmpctl.sim.teacher import TeachWaypoint
+
+RATE_HZ = 1000.0
+KNIFE_GRIP_SETTLE = 1.5  # s the right hand closes on the knife and the scene settles before teaching
+
+
+# --------------------------------------------------------------------------------------------
+# Order and chaining (no simulator needed)
+
+
+def teaching_order(task: Task) -> list[tuple[str, str]]:
+    """Every (arm, step) once, each after its arm's previous step and after the steps it waits for.
+
+    Merges the two lists: the left arm's next step when it may start, else the right's. The task
+    file's validation has ruled out deadlocks, so this always finishes.
+    """
+    done: set[tuple[str, str]] = set()
+    order: list[tuple[str, str]] = []
+    next_index = {side: 0 for side in SIDES}
+    other = {"left": "right", "right": "left"}
+    while any(next_index[s] < len(task.steps(s)) for s in SIDES):
+        for side in SIDES:
+            steps = task.steps(side)
+            if next_index[side] < len(steps):
+                step = steps[next_index[side]]
+                if all((other[side], w) in done for w in step.wait_for):
+                    order.append((side, step.name))
+                    done.add((side, step.name))
+                    next_index[side] += 1
+                    break
+        else:  # pragma: no cover - validation refuses deadlocks
+            raise DmpctlError(f"{task.name}: the steps' waits cannot be satisfied")
+    return order
+
+
+def predecessor(task: Task, side: str, step: str) -> tuple[str, str] | None:
+    """The step whose end state this one is taught from (None: the task's initial posture)."""
+    order = teaching_order(task)
+    k = order.index((side, step))
+    return order[k - 1] if k else None
+
+
+def successors(task: Task, side: str, step: str) -> list[tuple[str, str]]:
+    """The steps taught after this one (their recordings depend on its end state)."""
+    order = teaching_order(task)
+    return order[order.index((side, step)) + 1 :]
+
+
+# --------------------------------------------------------------------------------------------
+# The scene at the start of a step
+
+
+@dataclass
+class StartState:
+    """Where a demonstration starts: a MuJoCo state and the finger targets of both hands."""
+
+    state: np.ndarray | None  # None: build the task's initial posture
+    finger_targets: dict[str, np.ndarray]
+    origin: str  # for messages: "initial posture" or "end of right.cut (path)"
+
+
+def initial_simulation(task_file: TaskFile) -> tuple[Simulation, dict[str, np.ndarray]]:
+    """The task's scene in its initial posture: keyframe, arm joint overrides, hand shapes, and
+    the held object (the knife) put into its hand, closed on by the fingers and let settle.
+
+    Returns the simulation and the finger targets of both hands.
+    """
+    from dmpctl.sim import SCENE_PATH, GoToPosture, SetFingers, Simulation
+
+    task = task_file.task
+    posture = task.initial_posture
+    scene = task_file.scene_model_path() or SCENE_PATH
+    try:
+        sim = Simulation.load(scene, keyframe=posture.keyframe)
+    except KeyError:
+        raise DmpctlError(f"{task_file.where(('initial_posture', 'keyframe'))}: the scene has no keyframe {posture.keyframe!r}") from None
+    _check_tracked(task_file, sim)
+    targets: dict[str, np.ndarray] = {}
+    for side in SIDES:
+        arm_posture = getattr(posture, side)
+        if arm_posture.joints:
+            q = sim.controller.q[sim.index.side_index(side)].copy()
+            for joint, value in arm_posture.joints.items():
+                q[int(joint.removeprefix(f"{side}_")[1:]) - 1] = value
+            sim.submit(GoToPosture(side, q, duration=2.0))
+    if any(getattr(posture, s).joints for s in SIDES):
+        sim.run(2.5)
+    for side in SIDES:
+        arm_posture = getattr(posture, side)
+        shape = task.hand_shape(arm_posture.hand) if arm_posture.hand else sim.controller.fingers[sim.index.side_index(side)].copy()
+        targets[side] = shape
+        if arm_posture.holding is not None:
+            sim.submit(SetFingers(side, task.hand_shape("open"), 0.2))
+        else:
+            sim.submit(SetFingers(side, shape, 0.5))
+    sim.run(0.4)
+    for side in SIDES:
+        held = getattr(posture, side).holding
+        if held is not None:
+            _put_in_hand(sim, side, task.scene.objects[held].body)
+            sim.submit(SetFingers(side, targets[side], 0.5))
+    sim.run(KNIFE_GRIP_SETTLE)
+    if sim.events:
+        raise DmpctlError(f"{task_file.path}: the initial posture does not hold: {sim.events[0]}")
+    return sim, targets
+
+
+def _check_tracked(task_file: TaskFile, sim: Simulation) -> None:
+    import mujoco
+
+    for name, obj in task_file.task.scene.objects.items():
+        if mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, obj.body) < 0:
+            raise DmpctlError(f"{task_file.where(('scene', 'objects', name, 'body'))}: the scene has no body {obj.body!r}")
+
+
+#: Pose of a held tool's body frame in the TCP frame: the handle's axis (body x) across the palm
+#: along TCP y, the blade's edge (body −z) along the fingers (TCP +z). See tasks/cut_eggplant.yaml.
+GRIP_ROTATION = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+
+
+def _put_in_hand(sim: Simulation, side: str, body: str) -> None:
+    """Set up the task's start (section 5.2: "the robot already holding the knife"): the free
+    body is put into the open hand, at rest, before any teaching; the fingers then close on it
+    and friction alone holds it. The simulator offers no such set-up, so it is done here, once,
+    as an initial condition (never during a demonstration)."""
+    import mujoco
+
+    m, d = sim.model, sim.data
+    body_id = m.body(body).id
+    joint = m.body_jntadr[body_id]
+    if joint < 0 or m.jnt_type[joint] != mujoco.mjtJoint.mjJNT_FREE:
+        raise DmpctlError(f"the held object {body!r} has no free joint: it cannot start in the hand")
+    position, quaternion = sim.tcp_pose(side)
+    rotation = matrix_from_quat(quaternion) @ GRIP_ROTATION
+    qadr, vadr = m.jnt_qposadr[joint], m.jnt_dofadr[joint]
+    d.qpos[qadr : qadr + 3] = position
+    d.qpos[qadr + 3 : qadr + 7] = quat_from_matrix(rotation)
+    d.qvel[vadr : vadr + 6] = 0.0
+    sim.set_state(sim.get_state())  # consistent kinematics; both arms hold where they are
+
+
+def resolve_waypoints(task: Task, side: str, step: Step, poses: dict[str, tuple[np.ndarray, np.ndarray]],
+                      start_quaternion: np.ndarray) -> list[TeachWaypoint]:
+    """The step's ``teach.waypoints`` in the world, from the objects' poses (name -> (p, q))."""
+    from dmpctl.sim.teacher import TeachWaypoint
+
+    if step.teach is None:
+        raise DmpctlError(f"step {side}.{step.name} has no teach.waypoints: teach it with --teacher viewer")
+    waypoints = []
+    for waypoint in step.teach.waypoints:
+        frame = waypoint.frame or step.goal.frame
+        position = np.asarray(waypoint.position, float)
+        quaternion = waypoint.quaternion()
+        if frame != WORLD:
+            origin, frame_quat = gravity_aligned(*poses[frame])
+            position = origin + matrix_from_quat(frame_quat) @ position
+            if quaternion is not None and step.goal.rotate_with_frame:
+                quaternion = quat_multiply(frame_quat, quaternion)
+        fingers = None if waypoint.hand is None else task.hand_shape(waypoint.hand)
+        waypoints.append(TeachWaypoint(position, quaternion, fingers, waypoint.duration, waypoint.dwell))
+    return waypoints
+
+
+def gravity_aligned(position: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The frame at ``position`` with z up and x along the frame's x projected on the horizontal
+    (its yaw); a frame whose x points (nearly) up falls back to its z for the heading."""
+    rotation = matrix_from_quat(quaternion)
+    heading = rotation[:2, 0] if np.hypot(*rotation[:2, 0]) > 1e-3 else rotation[:2, 2]
+    yaw = math.atan2(heading[1], heading[0])
+    return np.asarray(position, float).copy(), np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+# --------------------------------------------------------------------------------------------
+# Recording (shared by the scripted teacher and the viewer)
+
+
+def applied_force_slices(model) -> list[slice]:
+    """Where ``qfrc_applied`` and ``xfrc_applied`` sit in an ``mjSTATE_INTEGRATION`` vector."""
+    import mujoco
+
+    slices, offset = [], 0
+    for bit in range(15):
+        element = 1 << bit
+        if not element & int(mujoco.mjtState.mjSTATE_INTEGRATION):
+            continue
+        size = mujoco.mj_stateSize(model, element)
+        if element in (int(mujoco.mjtState.mjSTATE_QFRC_APPLIED), int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)):
+            slices.append(slice(offset, offset + size))
+        offset += size
+    return slices
+
+
+class StepRecorder:
+    """Samples one arm and the tracked objects at every tick: call :meth:`before_tick` before
+    ``sim.step()`` and :meth:`after_tick` after it; :meth:`finish` makes the :class:`Recording`.
+
+    Row k holds what the tick measured (``mj_step1``: state before its integration), so
+    ``state_start`` is the state before the first tick and ``state_end`` the state before the
+    last one, exactly the states the first and last rows describe (snapshots are taken before
+    the teacher sets the tick's force, an input). The teacher lets go at the last sample: the
+    applied forces of ``state_end`` are zero, so the next step starts with no force left over.
+    """
+
+    def __init__(self, sim: Simulation, side: str, object_bodies: dict[str, str], capacity: int = 20000) -> None:
+        self.sim, self.side = sim, side
+        self.arm = sim.index.side_index(side)
+        self.object_names = tuple(object_bodies)
+        self._bodies = np.array([sim.model.body(b).id for b in object_bodies.values()], dtype=int)
+        self._rows = np.empty((capacity, 7 + 15 + 3 + 4 + 7 * len(self._bodies)))
+        self._state = np.empty(0)
+        self.state_start: np.ndarray | None = None
+        self.n = 0
+
+    def before_tick(self) -> None:
+        self._state = self.sim.get_state()
+        if self.state_start is None:
+            self.state_start = self._state
+
+    def after_tick(self) -> None:
+        if self.n == len(self._rows):
+            self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
+        ctrl, d, arm = self.sim.controller, self.sim.data, self.arm
+        row = self._rows[self.n]
+        row[0:7] = ctrl.q[arm]
+        row[7:22] = ctrl.fingers[arm]
+        row[22:25] = ctrl.tcp_position[arm]
+        row[25:29] = ctrl.tcp_quaternion[arm]
+        poses = row[29:].reshape(-1, 7)
+        poses[:, :3] = d.xpos[self._bodies]
+        poses[:, 3:] = d.xquat[self._bodies]
+        self.n += 1
+
+    def finish(self, task: str, step: str, created_by: str, extra: dict[str, Any]) -> Recording:
+        import mujoco
+
+        if self.n < 2:
+            raise DmpctlError(f"{self.side}.{step}: nothing was recorded (start and stop the recording with Space)")
+        rows = self._rows[: self.n]
+        state_end = self._state.copy()
+        for part in applied_force_slices(self.sim.model):
+            state_end[part] = 0.0
+        return Recording(
+            task=task, step=step, arm=self.side,
+            t=np.arange(self.n) / RATE_HZ,
+            arm_q=rows[:, 0:7], hand_q=rows[:, 7:22], tcp_pos=rows[:, 22:25], tcp_quat=rows[:, 25:29],
+            objects=rows[:, 29:].reshape(self.n, -1, 7), object_names=self.object_names,
+            rate_hz=RATE_HZ, source="simulated", created_by=created_by,
+            state_start=self.state_start, state_end=state_end, state_spec=int(mujoco.mjtState.mjSTATE_INTEGRATION),
+            extra=extra,
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# One step
+
+
+@dataclass
+class StepResult:
+    recording: Recording
+    path: Path
+    lag: dict[str, float] = field(default_factory=dict)
+    wall_seconds: float = 0.0
+
+
+def step_seed(seed: int, side: str, step: str, task: Task) -> int:
+    """A per-step seed from the task's (or --seed) seed: steps vary independently, reproducibly."""
+    index = teaching_order(task).index((side, step))
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
+def start_state(task_file: TaskFile, side: str, step: str) -> StartState:
+    """Where a step is taught from: its predecessor's recorded ``state_end`` (see module doc)."""
+    task = task_file.task
+    before = predecessor(task, side, step)
+    if before is None:
+        return StartState(None, {}, "the initial posture")
+    path = task_file.recording_path(*before)
+    if not path.exists():
+        raise DmpctlError(
+            f"{side}.{step} is taught from where {before[0]}.{before[1]} ended, but {path} does not exist: "
+            f"record {before[0]}.{before[1]} first (or everything with --all)"
+        )
+    previous = load(path, expect_task=task.name, expect_step=before[1], expect_arm=before[0])
+    targets = (previous.extra.get("finger_targets_end") or {})
+    if previous.state_end is None or set(targets) != set(SIDES):
+        raise DmpctlError(f"{path}: has no end state and finger targets to continue from (imported?): record {before[0]}.{before[1]} in the simulator")
+    return StartState(previous.state_end, {s: np.asarray(targets[s], float) for s in SIDES}, f"the end of {before[0]}.{before[1]} ({path})")
+
+
+def prepare_simulation(task_file: TaskFile, start: StartState, sim: Simulation | None = None) -> tuple[Simulation, dict[str, np.ndarray]]:
+    """A simulation in the start state with both arms holding and both hands at their targets."""
+    from dmpctl.sim import SetFingers
+
+    if start.state is None:
+        return initial_simulation(task_file)
+    if sim is None:
+        from dmpctl.sim import SCENE_PATH, Simulation
+
+        sim = Simulation.load(task_file.scene_model_path() or SCENE_PATH, keyframe=None)
+    if start.state.shape != sim.get_state().shape:
+        raise DmpctlError(f"the recorded end state of {start.origin} does not fit this scene (another model?): record it again")
+    sim.set_state(start.state)
+    for side in SIDES:
+        sim.submit(SetFingers(side, start.finger_targets[side], 0.001))
+    return sim, dict(start.finger_targets)
+
+
+def _model_identity(sim: Simulation) -> dict[str, int]:
+    m = sim.model
+    return {"nq": int(m.nq), "nv": int(m.nv), "nu": int(m.nu), "nbody": int(m.nbody), "state_size": int(sim.get_state().size)}
+
+
+def record_step(
+    task_file: TaskFile,
+    side: str,
+    step_name: str,
+    seed: int | None = None,
+    teacher: str = "scripted",
+    sim: Simulation | None = None,
+    output: Path | None = None,
+) -> StepResult:
+    """Teach one step and save its recording (atomically); returns what was recorded and where."""
+    task = task_file.task
+    try:
+        step = task.step(side, step_name)
+    except KeyError as error:
+        raise DmpctlError(error.args[0]) from None
+    start = start_state(task_file, side, step_name)
+    sim, finger_targets = prepare_simulation(task_file, start, sim)
+    seed = task.teacher.seed if seed is None else seed
+    begun = wallclock.perf_counter()
+    if teacher == "scripted":
+        recorder, final_fingers, lag, extra = _teach_scripted(task, sim, side, step, finger_targets, step_seed(seed, side, step_name, task))
+    elif teacher == "viewer":
+        recorder, final_fingers, lag, extra = _teach_in_viewer(task, sim, side, step, finger_targets)
+    else:
+        raise DmpctlError(f"--teacher {teacher!r}: expected scripted or viewer")
+    finger_targets = {**finger_targets, side: final_fingers}
+    extra.update({
+        "teacher": {"kind": teacher, **extra.get("teacher", {})},
+        "started_from": start.origin if start.state is None else f"{predecessor(task, side, step_name)[0]}.{predecessor(task, side, step_name)[1]}",
+        "finger_targets_end": {s: [float(v) for v in finger_targets[s]] for s in SIDES},
+        "sim_time_start": float(recorder.state_start[0]),
+        "model": _model_identity(sim),
+        "safety_events": [str(e) for e in sim.events],
+    })
+    if lag:
+        extra["teacher"]["lag"] = lag
+    recording = recorder.finish(task.name, step_name, f"dmpctl {__version__} record --teacher {teacher}", extra)
+    path = output or task_file.recording_path(side, step_name)
+    save(recording, path)
+    return StepResult(recording, path, lag, wallclock.perf_counter() - begun)
+
+
+def _object_poses(task: Task, sim: Simulation) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Tracked poses (motion capture) of the task's objects now."""
+    sim.mocap.capture()
+    poses = {}
+    for name, obj in task.scene.objects.items():
+        if obj.body in sim.mocap.bodies:
+            tracked = sim.mocap.pose(obj.body)
+            poses[name] = (tracked.position, tracked.quaternion)
+        else:  # a body the motion capture does not follow: its simulated pose
+            body = sim.model.body(obj.body).id
+            poses[name] = (sim.data.xpos[body].copy(), sim.data.xquat[body].copy())
+    return poses
+
+
+def _teach_scripted(task: Task, sim: Simulation, side: str, step: Step, finger_targets: dict[str, np.ndarray],
+                    seed: int) -> tuple[StepRecorder, np.ndarray, dict[str, float], dict[str, Any]]:
+    from dmpctl.sim import Teach
+    from dmpctl.sim.teacher import DragGains, HumanVariability, VirtualTeacher, plan_demonstration
+
+    position, quaternion = sim.tcp_pose(side)  # fresh: set_state runs mj_forward
+    waypoints = resolve_waypoints(task, side, step, _object_poses(task, sim), quaternion)
+    settings = task.teacher
+    variability = HumanVariability(seed=seed, timing_jitter=settings.timing_jitter, drift=settings.drift, tremor=settings.tremor)
+    plan = plan_demonstration(position, quaternion, waypoints, variability, total_range=TEACH_DURATION_RANGE)
+    gains = DragGains()
+    drag = VirtualTeacher(sim, side, plan, gains)
+    recorder = StepRecorder(sim, side, {n: o.body for n, o in task.scene.objects.items()}, capacity=len(plan) + 1)
+    sim.submit(Teach(side, record=False))
+    fingers = finger_targets[side]
+    for k in range(len(plan)):
+        recorder.before_tick()  # the state this tick starts from (the drag is this tick's input)
+        if k == len(plan) - 1:
+            drag.release()  # let go at the last sample
+        else:
+            drag.apply()
+        sim.step()
+        recorder.after_tick()
+    for command in plan.hand_commands:
+        fingers = command.fingers
+    extra = {"teacher": {"seed": seed, "variability": {"timing_jitter": variability.timing_jitter, "drift": variability.drift,
+                                                       "tremor": variability.tremor},
+                         "gains": {"stiffness": gains.stiffness, "damping": gains.damping,
+                                   "rotational_stiffness": gains.rotational_stiffness, "rotational_damping": gains.rotational_damping},
+                         "segments": [[round(a, 4), round(b, 4)] for a, b in plan.durations],
+                         "reference_end": [float(v) for v in plan.position[-1]]}}
+    return recorder, np.asarray(fingers, float), drag.lag.summary(), extra
+
+
+# --------------------------------------------------------------------------------------------
+# The viewer: a person teaches
+
+
+VIEWER_KEYS = "Space start/stop recording, Enter finish, 6 open the hand, 7-9 the task's hand shapes, Up/Down close/open a little"
+
+
+def require_display() -> None:
+    """The viewer needs a display: say so in one line before anything is simulated."""
+    import os
+
+    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        raise DmpctlError("--teacher viewer needs a display (DISPLAY is not set): use --teacher scripted, or run under Xvfb")
+
+
+def _teach_in_viewer(task: Task, sim: Simulation, side: str, step: Step,
+                     finger_targets: dict[str, np.ndarray]) -> tuple[StepRecorder, np.ndarray, dict, dict]:
+    """The person drags the hand with Ctrl + right-drag in MuJoCo's passive viewer; keys only
+    queue commands (the callback runs on the render thread), the loop below acts on them."""
+    from dmpctl.sim import SetFingers, Teach
+
+    require_display()
+    try:
+        import mujoco.viewer
+    except ImportError as error:
+        raise DmpctlError(f"--teacher viewer: the MuJoCo viewer is not available ({error})") from None
+
+    keys: queue.Queue[int] = queue.Queue()
+    shapes = [task.hand_shape("open"), *(task.hand_shape(n) for n in task.hand_shapes if n != "open")]
+    fingers = finger_targets[side].copy()
+    recorder: StepRecorder | None = None
+    bodies = {n: o.body for n, o in task.scene.objects.items()}
+    sim.submit(Teach(side, record=False))
+    try:
+        viewer = mujoco.viewer.launch_passive(sim.model, sim.data, key_callback=keys.put)
+    except Exception as error:  # no GL context, display refused: one line, no traceback
+        raise DmpctlError(f"--teacher viewer: cannot open the viewer ({error})") from None
+    print(f"teaching {side}.{step.name}: {VIEWER_KEYS}; drag the hand with Ctrl + right mouse button")
+    recording, finished = False, False
+    with viewer:
+        while viewer.is_running() and not finished:
+            frame_start = wallclock.perf_counter()
+            while not keys.empty():
+                key = keys.get()
+                if key == 32:  # Space
+                    recording = not recording
+                    if recording and recorder is None:
+                        recorder = StepRecorder(sim, side, bodies)
+                elif key == 257:  # Enter
+                    finished = True
+                elif 54 <= key <= 57 and key - 54 < len(shapes):  # digits 6-9
+                    fingers = shapes[key - 54]
+                    sim.submit(SetFingers(side, fingers, 0.8))
+                elif key in (264, 265):  # Down, Up
+                    fingers = np.clip(fingers + (0.1 if key == 265 else -0.1) * (fingers.max() > 0 or 1.0), 0.0, 1.2)
+                    sim.submit(SetFingers(side, fingers, 0.3))
+            for _ in range(16):  # 16 ms of physics per frame, paced to real time
+                if recording and recorder is not None:
+                    recorder.before_tick()
+                sim.step()
+                if recording and recorder is not None:
+                    recorder.after_tick()
+            viewer.sync()
+            wallclock.sleep(max(0.0, 0.016 - (wallclock.perf_counter() - frame_start)))
+    if recorder is None:
+        raise DmpctlError(f"{side}.{step.name}: the viewer was closed before anything was recorded (Space starts recording)")
+    duration = recorder.n / RATE_HZ
+    low, high = TEACH_DURATION_RANGE
+    if not low <= duration <= high:
+        print(f"note: the demonstration lasted {duration:.1f} s; the paper's were {low:g}-{high:g} s")
+    return recorder, fingers, {}, {"teacher": {"person": True}}
+
+
+# --------------------------------------------------------------------------------------------
+# Several steps
+
+
+def record_steps(
+    task_file: TaskFile,
+    steps: list[tuple[str, str]],
+    seed: int | None = None,
+    teacher: str = "scripted",
+    force: bool = False,
+    progress: Callable[[StepResult], None] | None = None,
+) -> list[StepResult]:
+    """Record steps in the teaching order, each saved as soon as it is done (Ctrl-C keeps those)."""
+    task = task_file.task
+    order = teaching_order(task)
+    steps = sorted(steps, key=order.index)
+    if teacher == "viewer":
+        require_display()
+    if not force:
+        existing = [str(task_file.recording_path(*s)) for s in steps if task_file.recording_path(*s).exists()]
+        if existing:
+            raise DmpctlError(f"recordings exist already: {', '.join(existing)} (pass --force to replace them)")
+    results = []
+    for side, name in steps:
+        result = record_step(task_file, side, name, seed=seed, teacher=teacher)
+        results.append(result)
+        if progress is not None:
+            progress(result)
+    return results
