@@ -253,24 +253,28 @@ def learn_step(task_file: TaskFile, arm: str, step_name: str) -> LearnedStep:
     where = str(path)
     if not path.exists():
         raise DmpctlError(f"{path}: no recording of step {arm}.{step_name}: record it first (dmpctl record) or import one")
+    stamp_dir = primitives_path(task_file, arm, step_name).parent
+    stamp = RecordingStamp.of(path, stamp_dir)
     recording = load_recording(path, expect_task=task.name, expect_step=step_name, expect_arm=arm)
+    after = path.stat()
+    if (after.st_size, after.st_mtime_ns) != (stamp.size, stamp.mtime_ns):
+        raise DmpctlError(f"{path}: the recording changed while it was being learned: run dmpctl learn again")
     check_continuity(recording, where, max_tcp_speed=MAX_TCP_SPEED)
-    settings = dmp_settings(step)
-    started = time.perf_counter()
-    primitive = fit_recording(recording, settings, where)
-    fit_seconds = time.perf_counter() - started
-    errors = reproduction_errors(primitive, recording.t, demo_samples(recording))
     frame = step.goal.frame
     if frame != WORLD and frame not in recording.object_names:
         raise DmpctlError(
             f"{where}: the step's goal frame {frame!r} was not tracked in this recording "
             f"(it has: {', '.join(recording.object_names) or 'no objects'})"
         )
+    settings = dmp_settings(step)
+    started = time.perf_counter()
+    primitive = fit_recording(recording, settings, where)
+    fit_seconds = time.perf_counter() - started
+    errors = reproduction_errors(primitive, recording.t, demo_samples(recording))
     at_start = {name: recording.objects[0, k] for k, name in enumerate(recording.object_names)}
     frame_at_demo = frame_pose(frame, at_start)
     goal = primitive.goal
     relative = express_goal(Pose(goal[:3], goal[3:7]), frame_at_demo, step.goal.rotate_with_frame)
-    stamp_dir = primitives_path(task_file, arm, step_name).parent
     return LearnedStep(
         task=task.name,
         arm=arm,
@@ -286,7 +290,7 @@ def learn_step(task_file: TaskFile, arm: str, step_name: str) -> LearnedStep:
         demo_rate_hz=recording.rate_hz,
         demo_source=recording.source,
         settings=settings,
-        recording=RecordingStamp.of(path, stamp_dir),
+        recording=stamp,
         errors=errors,
         filled=dict(recording.filled),
         fit_seconds=fit_seconds,
