@@ -5,6 +5,7 @@ are stale."""
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -329,14 +330,31 @@ def test_discontinuous_recording_is_refused_by_name(tmp_path: Path) -> None:
         learn(task_file, arm="left", step="final")
 
 
-def test_finger_jump_is_refused_by_the_fit_with_the_path(tmp_path: Path) -> None:
+def test_finger_and_orientation_glitches_are_refused_by_name(tmp_path: Path) -> None:
     task_file = copy_task(tmp_path)
+    path = task_file.recording_path("left", "final")
     recording = synthetic_recording(task_file, "left", "final")
     recording.hand_q[6000:, 4] += 0.3  # a finger joint leaps 0.3 rad in 1 ms
-    path = task_file.recording_path("left", "final")
     save(recording, path, compress=False)
-    with pytest.raises(DmpctlError, match=f"{path}: cannot learn from this recording: .*discontinuit"):
+    with pytest.raises(DmpctlError, match=rf"{path}: discontinuous fingers: left_index_j1 steps 30\d\.\d\d mrad between samples 5999 and 6000"):
         learn(task_file, arm="left", step="final")
+    recording = synthetic_recording(task_file, "left", "final")
+    recording.tcp_quat[7000:] = quat_multiply(quat_exp(np.array([0.0, 0.0, 0.05])), recording.tcp_quat[7000:])  # 3 deg in 1 ms
+    save(recording, path, compress=False)
+    with pytest.raises(DmpctlError, match=rf"{path}: discontinuous orientation: rotation z steps (49\.9\d|50\.0\d) mrad between samples 6999 and 7000"):
+        learn(task_file, arm="left", step="final")
+
+
+def test_finger_contact_chatter_is_learned(tmp_path: Path) -> None:
+    # A simulated finger that meets an object chatters by about a milliradian from one sample to
+    # the next (seen in the scripted teacher's recordings): harmless, so not refused.
+    task_file = copy_task(tmp_path)
+    recording = synthetic_recording(task_file, "left", "final")
+    chatter = 1.3e-3 * (np.arange(2000) % 2)
+    recording.hand_q[7000:9000, [4, 13]] += chatter[:, None]
+    save(recording, task_file.recording_path("left", "final"), compress=False)
+    (item,) = learn(task_file, arm="left", step="final")
+    assert item.errors.finger_rmse_deg < 0.05
 
 
 def test_unknown_fingers_and_untracked_goal_frames_are_refused(tmp_path: Path) -> None:
@@ -424,3 +442,18 @@ def test_learning_an_imported_real_demonstration(shared: Path, tmp_path: Path) -
 
 DEMO_EGGPLANT_30 = np.array([0.5, 0.25, 0.78, *rpy_to_quat((0.0, 0.0, 30.0))])
 
+
+
+def test_shipped_recordings_are_learned(tmp_path: Path) -> None:
+    # The scripted teacher's recordings shipped with the task (when present): learned on a copy.
+    shipped = REPO_ROOT / "tasks" / "cut_eggplant" / "recordings"
+    if not shipped.is_dir():
+        pytest.skip("tasks/cut_eggplant/recordings is not there (yet)")
+    task_file = copy_task(tmp_path)
+    shutil.copytree(shipped, task_file.directory / "recordings")
+    learned = learn(task_file)
+    assert len(learned) == 7
+    for item in learned:  # a teacher's 0.5 mm tremor is smoothed away: RMSE below 2 mm
+        assert item.demo_source == "simulated"
+        assert item.errors.position_rmse_mm < 2.0 and item.errors.goal_position_mm < 1.0, item.name
+        assert item.errors.orientation_rmse_deg < 1.0 and item.errors.finger_rmse_deg < 1.0, item.name

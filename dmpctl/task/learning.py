@@ -46,10 +46,10 @@ from typing import Any
 import numpy as np
 
 from dmpctl import __version__
-from dmpctl.dmp import PoseDMP
+from dmpctl.dmp import PoseDMP, find_jumps
 from dmpctl.errors import DmpctlError
 from dmpctl.fileio import atomic_open
-from dmpctl.maths import quat_angle, quat_normalize
+from dmpctl.maths import make_sign_continuous, quat_angle, quat_conjugate, quat_log, quat_multiply, quat_normalize
 from dmpctl.task.frames import FRAME_CONVENTION, WORLD, Pose, as_pose, express_goal, frame_pose
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.recording import Recording, check_continuity
@@ -210,10 +210,44 @@ def demo_samples(recording: Recording) -> np.ndarray:
     return np.concatenate((recording.tcp_pos, recording.tcp_quat, recording.hand_q), axis=1)
 
 
+#: Per part of a recording, the change of velocity within one sample (m/s or rad/s) above which
+#: a sample step is a jump (``dmpctl.dmp.find_jumps``): lost samples or a glitch, refused.
+#: Fingers get more: when a simulated finger meets an object its joint chatters by about 1 mrad
+#: from one millisecond to the next, harmless for the fit; a glitch of 20 mrad in 1 ms is not.
+MAX_JUMP_SPEED = {"position": 0.5, "orientation": 0.5, "fingers": 20.0}
+
+
+def check_jumps(recording: Recording, where: str) -> None:
+    """Refuse a recording with a sample step no hand makes, naming the quantity and the samples.
+
+    Complements :func:`dmpctl.task.recording.check_continuity` (the TCP's speed between two
+    samples) with the DMP engine's test for sudden changes of velocity, per part and unit.
+    """
+    relative = make_sign_continuous(quat_multiply(recording.tcp_quat, quat_conjugate(recording.tcp_quat[-1])), anchor="end")
+    parts = {
+        "position": (recording.tcp_pos, ("x", "y", "z"), "m"),
+        "orientation": (quat_log(relative), ("rotation x", "rotation y", "rotation z"), "rad"),
+        "fingers": (recording.hand_q, recording.columns()["hand_q"], "rad"),
+    }
+    for part, (values, names, unit) in parts.items():
+        jumps = find_jumps(recording.t, values, MAX_JUMP_SPEED[part])
+        if len(jumps) == 0:
+            continue
+        k, dim = (int(v) for v in jumps[0])
+        step = abs(values[k + 1, dim] - values[k, dim])
+        raise DmpctlError(
+            f"{where}: discontinuous {part}: {names[dim]} steps {step * 1e3:.2f} m{unit} between samples {k} and {k + 1} "
+            f"(t = {recording.t[k]:.4f} s), a change of velocity above {MAX_JUMP_SPEED[part]:g} {unit}/s within one sample "
+            f"({len(np.unique(jumps[:, 0]))} such step(s))"
+        )
+
+
 def fit_recording(recording: Recording, settings: dict[str, Any], where: str) -> PoseDMP:
-    """Fit the 22-value primitive of a checked recording (``where`` names it in errors)."""
+    """Fit the 22-value primitive of a recording (``where`` names it in errors); the recording's
+    jumps are checked here, per part (:func:`check_jumps`), not by the engine's single limit."""
     if "hand_q" in recording.unknown:
         raise DmpctlError(f"{where}: the finger joints are unknown (all NaN): cannot learn the hand's primitive")
+    check_jumps(recording, where)
     try:
         return PoseDMP.fit(
             recording.t,
@@ -221,12 +255,10 @@ def fit_recording(recording: Recording, settings: dict[str, Any], where: str) ->
             n_basis=settings["n_basis"],
             orientation_mode=settings["orientation"],
             scale_forcing=settings["forcing_scaling"] == "goal_distance",
+            max_jump_speed=math.inf,  # checked above
         )
     except ValueError as error:
-        raise DmpctlError(
-            f"{where}: cannot learn from this recording: {error} "
-            "(position DMP dimensions: 0-2 x, y, z; 3-17 the fingers thumb_j0 ... little_j2)"
-        ) from None
+        raise DmpctlError(f"{where}: cannot learn from this recording: {error}") from None
 
 
 def reproduction_errors(primitive: PoseDMP, t: np.ndarray, Y: np.ndarray) -> FitErrors:
