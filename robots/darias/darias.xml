@@ -21,11 +21,9 @@
       </default>
       <default class="arm">
         <joint damping="0.2" armature="0.05"/>
-        <geom rgba="0.92 0.52 0.10 1"/>
       </default>
       <default class="finger">
         <joint damping="0.02" armature="0.0002"/>
-        <geom rgba="0.25 0.25 0.28 1"/>
       </default>
     </default>
   </default>
@@ -44,32 +42,32 @@
         <body name="left_link1" pos="0 0 0.11">
           <joint name="left_a1" axis="0 0 1" range="-2.967059728 2.967059728" actuatorfrcrange="-176 176" armature="0.1" damping="0.5"/>
           <inertial pos="0 0 0.11025" mass="2.3" diaginertia="0.01484463125 0.01484463125 0.005635"/>
-          <geom name="left_link1_visual" class="visual" fromto="0 0 0.02 0 0 0.2005" size="0.0686"/>
+          <geom name="left_link1_visual" class="visual" fromto="0 0 0.02 0 0 0.2005" size="0.0686" rgba="0.92 0.52 0.10 1"/>
           <geom name="left_link1_collision" class="collision" fromto="0 0 0.02 0 0 0.2005" size="0.07"/>
           <body name="left_link2" pos="0 0 0.2005">
             <joint name="left_a2" axis="0 -1 0" range="-2.094395102 2.094395102" actuatorfrcrange="-176 176" armature="0.1" damping="0.5"/>
             <inertial pos="0 0 0.1" mass="2.3" diaginertia="0.01679 0.01679 0.005635"/>
-            <geom name="left_link2_visual" class="visual" fromto="0 0 0 0 0 0.2" size="0.0686"/>
+            <geom name="left_link2_visual" class="visual" fromto="0 0 0 0 0 0.2" size="0.0686" rgba="0.92 0.52 0.10 1"/>
             <geom name="left_link2_collision" class="collision" fromto="0 0 0 0 0 0.2" size="0.07"/>
             <body name="left_link3" pos="0 0 0.2">
               <joint name="left_a3" axis="0 0 1" range="-2.967059728 2.967059728" actuatorfrcrange="-100 100" armature="0.08" damping="0.3"/>
               <inertial pos="0 0 0.1" mass="2.3" diaginertia="0.01588916667 0.01588916667 0.00485875"/>
-              <geom name="left_link3_visual" class="visual" fromto="0 0 0 0 0 0.2" size="0.0637"/>
+              <geom name="left_link3_visual" class="visual" fromto="0 0 0 0 0 0.2" size="0.0637" rgba="0.92 0.52 0.10 1"/>
               <geom name="left_link3_collision" class="collision" fromto="0 0 0 0 0 0.2" size="0.065"/>
               <body name="left_link4" pos="0 0 0.2">
                 <joint name="left_a4" axis="0 1 0" range="-2.094395102 2.094395102" actuatorfrcrange="-100 100" armature="0.08" damping="0.3"/>
                 <inertial pos="0 0 0.1" mass="2.3" diaginertia="0.01588916667 0.01588916667 0.00485875"/>
-                <geom name="left_link4_visual" class="visual" fromto="0 0 0 0 0 0.2" size="0.0637"/>
+                <geom name="left_link4_visual" class="visual" fromto="0 0 0 0 0 0.2" size="0.0637" rgba="0.92 0.52 0.10 1"/>
                 <geom name="left_link4_collision" class="collision" fromto="0 0 0 0 0 0.2" size="0.065"/>
                 <body name="left_link5" pos="0 0 0.2">
                   <joint name="left_a5" axis="0 0 1" range="-2.967059728 2.967059728" actuatorfrcrange="-100 100" armature="0.05" damping="0.2"/>
                   <inertial pos="0 0 0.095" mass="1.6" diaginertia="0.009773333333 0.009773333333 0.00288"/>
-                  <geom name="left_link5_visual" class="visual" fromto="0 0 0 0 0 0.19" size="0.0588"/>
+                  <geom name="left_link5_visual" class="visual" fromto="0 0 0 0 0 0.19" size="0.0588" rgba="0.92 0.52 0.10 1"/>
                   <geom name="left_link5_collision" class="collision" fromto="0 0 0 0 0 0.19" size="0.06"/>
                   <body name="left_link6" pos="0 0 0.19">
                     <joint name="left_a6" axis="0 -1 0" range="-2.094395102 2.094395102" actuatorfrcrange="-38 38" armature="0.03" damping="0.1"/>
                     <inertial pos="0 0 0.03" mass="1.49" diaginertia="0.002582666667 0.002582666667 0.002682"/>
-                    <geom name="left_link6_visual" class="visual" fromto="0 0 0 0 0 0.03" size="0.0588"/>
+                    <geom name="left_link6_visual" class="visual" fromto="0 0 0 0 0 0.03" size="0.0588" rgba="0.92 0.52 0.10 1"/>
                     <geom name="left_link6_collision" class="collision" fromto="0 0 0 0 0 0.03" size="0.06"/>
                     <body name="left_link7" pos="0 0 0.078">
                       <joint name="left_a7" axis="0 0 1" range="-2.967059728 2.967059728" actuatorfrcrange="-38 38" armature="0.03" damping="0.1"/>
@@ -90,21 +88,21 @@
                         <body name="left_thumb_knuckle" pos="0.0626 -0.0445 0.08" quat="0 0.3420201433 0 0.9396926208" childclass="finger">
                           <joint name="left_thumb_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
-                          <geom name="left_thumb_knuckle_visual" class="visual" type="sphere" size="0.011"/>
+                          <geom name="left_thumb_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
                           <body name="left_thumb_proximal" pos="0 0 0">
                             <joint name="left_thumb_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
-                            <geom name="left_thumb_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931"/>
+                            <geom name="left_thumb_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="left_thumb_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
                             <body name="left_thumb_medial" pos="0 0 0.055">
                               <joint name="left_thumb_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
-                              <geom name="left_thumb_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882"/>
+                              <geom name="left_thumb_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="left_thumb_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
                               <body name="left_thumb_distal" pos="0 0 0.025">
                                 <joint name="left_thumb_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
-                                <geom name="left_thumb_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833"/>
+                                <geom name="left_thumb_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
                                 <geom name="left_thumb_distal_pad" class="finger_pad" fromto="0 0 0 0 0 0.0165" size="0.0085"/>
                                 <site name="left_thumb_tip" pos="0 0 0.025"/>
                               </body>
@@ -114,21 +112,21 @@
                         <body name="left_index_knuckle" pos="-0.0025 -0.0368 0.1087" quat="1 0 0 0" childclass="finger">
                           <joint name="left_index_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
-                          <geom name="left_index_knuckle_visual" class="visual" type="sphere" size="0.011"/>
+                          <geom name="left_index_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
                           <body name="left_index_proximal" pos="0 0 0">
                             <joint name="left_index_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
-                            <geom name="left_index_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931"/>
+                            <geom name="left_index_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="left_index_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
                             <body name="left_index_medial" pos="0 0 0.055">
                               <joint name="left_index_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
-                              <geom name="left_index_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882"/>
+                              <geom name="left_index_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="left_index_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
                               <body name="left_index_distal" pos="0 0 0.025">
                                 <joint name="left_index_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
-                                <geom name="left_index_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833"/>
+                                <geom name="left_index_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
                                 <geom name="left_index_distal_pad" class="finger_pad" fromto="0 0 0 0 0 0.0165" size="0.0085"/>
                                 <site name="left_index_tip" pos="0 0 0.025"/>
                               </body>
@@ -138,21 +136,21 @@
                         <body name="left_middle_knuckle" pos="-0.0037 -0.01 0.119" quat="1 0 0 0" childclass="finger">
                           <joint name="left_middle_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
-                          <geom name="left_middle_knuckle_visual" class="visual" type="sphere" size="0.011"/>
+                          <geom name="left_middle_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
                           <body name="left_middle_proximal" pos="0 0 0">
                             <joint name="left_middle_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
-                            <geom name="left_middle_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931"/>
+                            <geom name="left_middle_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="left_middle_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
                             <body name="left_middle_medial" pos="0 0 0.055">
                               <joint name="left_middle_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
-                              <geom name="left_middle_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882"/>
+                              <geom name="left_middle_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="left_middle_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
                               <body name="left_middle_distal" pos="0 0 0.025">
                                 <joint name="left_middle_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
-                                <geom name="left_middle_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833"/>
+                                <geom name="left_middle_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
                                 <geom name="left_middle_distal_pad" class="finger_pad" fromto="0 0 0 0 0 0.0165" size="0.0085"/>
                                 <site name="left_middle_tip" pos="0 0 0.025"/>
                               </body>
@@ -162,21 +160,21 @@
                         <body name="left_ring_knuckle" pos="-0.0025 0.0168 0.114" quat="1 0 0 0" childclass="finger">
                           <joint name="left_ring_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
-                          <geom name="left_ring_knuckle_visual" class="visual" type="sphere" size="0.011"/>
+                          <geom name="left_ring_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
                           <body name="left_ring_proximal" pos="0 0 0">
                             <joint name="left_ring_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
-                            <geom name="left_ring_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931"/>
+                            <geom name="left_ring_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="left_ring_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
                             <body name="left_ring_medial" pos="0 0 0.055">
                               <joint name="left_ring_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
-                              <geom name="left_ring_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882"/>
+                              <geom name="left_ring_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="left_ring_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
                               <body name="left_ring_distal" pos="0 0 0.025">
                                 <joint name="left_ring_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
-                                <geom name="left_ring_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833"/>
+                                <geom name="left_ring_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
                                 <geom name="left_ring_distal_pad" class="finger_pad" fromto="0 0 0 0 0 0.0165" size="0.0085"/>
                                 <site name="left_ring_tip" pos="0 0 0.025"/>
                               </body>
@@ -186,21 +184,21 @@
                         <body name="left_little_knuckle" pos="0.001 0.0434 0.095" quat="1 0 0 0" childclass="finger">
                           <joint name="left_little_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
-                          <geom name="left_little_knuckle_visual" class="visual" type="sphere" size="0.011"/>
+                          <geom name="left_little_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
                           <body name="left_little_proximal" pos="0 0 0">
                             <joint name="left_little_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
-                            <geom name="left_little_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931"/>
+                            <geom name="left_little_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="left_little_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
                             <body name="left_little_medial" pos="0 0 0.055">
                               <joint name="left_little_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
-                              <geom name="left_little_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882"/>
+                              <geom name="left_little_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="left_little_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
                               <body name="left_little_distal" pos="0 0 0.025">
                                 <joint name="left_little_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
-                                <geom name="left_little_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833"/>
+                                <geom name="left_little_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
                                 <geom name="left_little_distal_pad" class="finger_pad" fromto="0 0 0 0 0 0.0165" size="0.0085"/>
                                 <site name="left_little_tip" pos="0 0 0.025"/>
                               </body>
@@ -223,32 +221,32 @@
         <body name="right_link1" pos="0 0 0.11">
           <joint name="right_a1" axis="0 0 1" range="-2.967059728 2.967059728" actuatorfrcrange="-176 176" armature="0.1" damping="0.5"/>
           <inertial pos="0 0 0.11025" mass="2.3" diaginertia="0.01484463125 0.01484463125 0.005635"/>
-          <geom name="right_link1_visual" class="visual" fromto="0 0 0.02 0 0 0.2005" size="0.0686"/>
+          <geom name="right_link1_visual" class="visual" fromto="0 0 0.02 0 0 0.2005" size="0.0686" rgba="0.92 0.52 0.10 1"/>
           <geom name="right_link1_collision" class="collision" fromto="0 0 0.02 0 0 0.2005" size="0.07"/>
           <body name="right_link2" pos="0 0 0.2005">
             <joint name="right_a2" axis="0 -1 0" range="-2.094395102 2.094395102" actuatorfrcrange="-176 176" armature="0.1" damping="0.5"/>
             <inertial pos="0 0 0.1" mass="2.3" diaginertia="0.01679 0.01679 0.005635"/>
-            <geom name="right_link2_visual" class="visual" fromto="0 0 0 0 0 0.2" size="0.0686"/>
+            <geom name="right_link2_visual" class="visual" fromto="0 0 0 0 0 0.2" size="0.0686" rgba="0.92 0.52 0.10 1"/>
             <geom name="right_link2_collision" class="collision" fromto="0 0 0 0 0 0.2" size="0.07"/>
             <body name="right_link3" pos="0 0 0.2">
               <joint name="right_a3" axis="0 0 1" range="-2.967059728 2.967059728" actuatorfrcrange="-100 100" armature="0.08" damping="0.3"/>
               <inertial pos="0 0 0.1" mass="2.3" diaginertia="0.01588916667 0.01588916667 0.00485875"/>
-              <geom name="right_link3_visual" class="visual" fromto="0 0 0 0 0 0.2" size="0.0637"/>
+              <geom name="right_link3_visual" class="visual" fromto="0 0 0 0 0 0.2" size="0.0637" rgba="0.92 0.52 0.10 1"/>
               <geom name="right_link3_collision" class="collision" fromto="0 0 0 0 0 0.2" size="0.065"/>
               <body name="right_link4" pos="0 0 0.2">
                 <joint name="right_a4" axis="0 1 0" range="-2.094395102 2.094395102" actuatorfrcrange="-100 100" armature="0.08" damping="0.3"/>
                 <inertial pos="0 0 0.1" mass="2.3" diaginertia="0.01588916667 0.01588916667 0.00485875"/>
-                <geom name="right_link4_visual" class="visual" fromto="0 0 0 0 0 0.2" size="0.0637"/>
+                <geom name="right_link4_visual" class="visual" fromto="0 0 0 0 0 0.2" size="0.0637" rgba="0.92 0.52 0.10 1"/>
                 <geom name="right_link4_collision" class="collision" fromto="0 0 0 0 0 0.2" size="0.065"/>
                 <body name="right_link5" pos="0 0 0.2">
                   <joint name="right_a5" axis="0 0 1" range="-2.967059728 2.967059728" actuatorfrcrange="-100 100" armature="0.05" damping="0.2"/>
                   <inertial pos="0 0 0.095" mass="1.6" diaginertia="0.009773333333 0.009773333333 0.00288"/>
-                  <geom name="right_link5_visual" class="visual" fromto="0 0 0 0 0 0.19" size="0.0588"/>
+                  <geom name="right_link5_visual" class="visual" fromto="0 0 0 0 0 0.19" size="0.0588" rgba="0.92 0.52 0.10 1"/>
                   <geom name="right_link5_collision" class="collision" fromto="0 0 0 0 0 0.19" size="0.06"/>
                   <body name="right_link6" pos="0 0 0.19">
                     <joint name="right_a6" axis="0 -1 0" range="-2.094395102 2.094395102" actuatorfrcrange="-38 38" armature="0.03" damping="0.1"/>
                     <inertial pos="0 0 0.03" mass="1.49" diaginertia="0.002582666667 0.002582666667 0.002682"/>
-                    <geom name="right_link6_visual" class="visual" fromto="0 0 0 0 0 0.03" size="0.0588"/>
+                    <geom name="right_link6_visual" class="visual" fromto="0 0 0 0 0 0.03" size="0.0588" rgba="0.92 0.52 0.10 1"/>
                     <geom name="right_link6_collision" class="collision" fromto="0 0 0 0 0 0.03" size="0.06"/>
                     <body name="right_link7" pos="0 0 0.078">
                       <joint name="right_a7" axis="0 0 1" range="-2.967059728 2.967059728" actuatorfrcrange="-38 38" armature="0.03" damping="0.1"/>
@@ -269,21 +267,21 @@
                         <body name="right_thumb_knuckle" pos="0.0626 0.0445 0.08" quat="0 0.3420201433 0 0.9396926208" childclass="finger">
                           <joint name="right_thumb_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
-                          <geom name="right_thumb_knuckle_visual" class="visual" type="sphere" size="0.011"/>
+                          <geom name="right_thumb_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
                           <body name="right_thumb_proximal" pos="0 0 0">
                             <joint name="right_thumb_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
-                            <geom name="right_thumb_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931"/>
+                            <geom name="right_thumb_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="right_thumb_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
                             <body name="right_thumb_medial" pos="0 0 0.055">
                               <joint name="right_thumb_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
-                              <geom name="right_thumb_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882"/>
+                              <geom name="right_thumb_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="right_thumb_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
                               <body name="right_thumb_distal" pos="0 0 0.025">
                                 <joint name="right_thumb_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
-                                <geom name="right_thumb_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833"/>
+                                <geom name="right_thumb_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
                                 <geom name="right_thumb_distal_pad" class="finger_pad" fromto="0 0 0 0 0 0.0165" size="0.0085"/>
                                 <site name="right_thumb_tip" pos="0 0 0.025"/>
                               </body>
@@ -293,21 +291,21 @@
                         <body name="right_index_knuckle" pos="-0.0025 0.0368 0.1087" quat="1 0 0 0" childclass="finger">
                           <joint name="right_index_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
-                          <geom name="right_index_knuckle_visual" class="visual" type="sphere" size="0.011"/>
+                          <geom name="right_index_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
                           <body name="right_index_proximal" pos="0 0 0">
                             <joint name="right_index_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
-                            <geom name="right_index_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931"/>
+                            <geom name="right_index_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="right_index_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
                             <body name="right_index_medial" pos="0 0 0.055">
                               <joint name="right_index_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
-                              <geom name="right_index_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882"/>
+                              <geom name="right_index_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="right_index_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
                               <body name="right_index_distal" pos="0 0 0.025">
                                 <joint name="right_index_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
-                                <geom name="right_index_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833"/>
+                                <geom name="right_index_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
                                 <geom name="right_index_distal_pad" class="finger_pad" fromto="0 0 0 0 0 0.0165" size="0.0085"/>
                                 <site name="right_index_tip" pos="0 0 0.025"/>
                               </body>
@@ -317,21 +315,21 @@
                         <body name="right_middle_knuckle" pos="-0.0037 0.01 0.119" quat="1 0 0 0" childclass="finger">
                           <joint name="right_middle_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
-                          <geom name="right_middle_knuckle_visual" class="visual" type="sphere" size="0.011"/>
+                          <geom name="right_middle_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
                           <body name="right_middle_proximal" pos="0 0 0">
                             <joint name="right_middle_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
-                            <geom name="right_middle_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931"/>
+                            <geom name="right_middle_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="right_middle_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
                             <body name="right_middle_medial" pos="0 0 0.055">
                               <joint name="right_middle_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
-                              <geom name="right_middle_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882"/>
+                              <geom name="right_middle_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="right_middle_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
                               <body name="right_middle_distal" pos="0 0 0.025">
                                 <joint name="right_middle_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
-                                <geom name="right_middle_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833"/>
+                                <geom name="right_middle_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
                                 <geom name="right_middle_distal_pad" class="finger_pad" fromto="0 0 0 0 0 0.0165" size="0.0085"/>
                                 <site name="right_middle_tip" pos="0 0 0.025"/>
                               </body>
@@ -341,21 +339,21 @@
                         <body name="right_ring_knuckle" pos="-0.0025 -0.0168 0.114" quat="1 0 0 0" childclass="finger">
                           <joint name="right_ring_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
-                          <geom name="right_ring_knuckle_visual" class="visual" type="sphere" size="0.011"/>
+                          <geom name="right_ring_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
                           <body name="right_ring_proximal" pos="0 0 0">
                             <joint name="right_ring_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
-                            <geom name="right_ring_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931"/>
+                            <geom name="right_ring_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="right_ring_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
                             <body name="right_ring_medial" pos="0 0 0.055">
                               <joint name="right_ring_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
-                              <geom name="right_ring_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882"/>
+                              <geom name="right_ring_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="right_ring_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
                               <body name="right_ring_distal" pos="0 0 0.025">
                                 <joint name="right_ring_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
-                                <geom name="right_ring_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833"/>
+                                <geom name="right_ring_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
                                 <geom name="right_ring_distal_pad" class="finger_pad" fromto="0 0 0 0 0 0.0165" size="0.0085"/>
                                 <site name="right_ring_tip" pos="0 0 0.025"/>
                               </body>
@@ -365,21 +363,21 @@
                         <body name="right_little_knuckle" pos="0.001 -0.0434 0.095" quat="1 0 0 0" childclass="finger">
                           <joint name="right_little_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
-                          <geom name="right_little_knuckle_visual" class="visual" type="sphere" size="0.011"/>
+                          <geom name="right_little_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
                           <body name="right_little_proximal" pos="0 0 0">
                             <joint name="right_little_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
-                            <geom name="right_little_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931"/>
+                            <geom name="right_little_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="right_little_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
                             <body name="right_little_medial" pos="0 0 0.055">
                               <joint name="right_little_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
-                              <geom name="right_little_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882"/>
+                              <geom name="right_little_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="right_little_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
                               <body name="right_little_distal" pos="0 0 0.025">
                                 <joint name="right_little_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
-                                <geom name="right_little_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833"/>
+                                <geom name="right_little_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
                                 <geom name="right_little_distal_pad" class="finger_pad" fromto="0 0 0 0 0 0.0165" size="0.0085"/>
                                 <site name="right_little_tip" pos="0 0 0.025"/>
                               </body>

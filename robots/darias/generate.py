@@ -45,6 +45,8 @@ ARM_LINK_SHAPES = {
     "link6": (0.060, 0.00, 0.030),
 }
 TORSO_MASS = 30.0
+ARM_RGBA = "0.92 0.52 0.10 1"  # KUKA orange
+FINGER_RGBA = "0.25 0.25 0.28 1"
 BASE_RADIUS = 0.070
 FLANGE_RADIUS = 0.040
 FLANGE_THICKNESS = 0.020
@@ -210,11 +212,9 @@ def write_defaults(x: Xml) -> None:
     x.close("default")
     x.open("default", **{"class": "arm"})
     x.leaf("joint", damping="0.2", armature="0.05")
-    x.leaf("geom", rgba="0.92 0.52 0.10 1")
     x.close("default")
     x.open("default", **{"class": "finger"})
     x.leaf("joint", damping=fmt(spec.FINGER_DAMPING), armature=fmt(spec.FINGER_ARMATURE))
-    x.leaf("geom", rgba="0.25 0.25 0.28 1")
     x.close("default")
     x.close("default")
     x.close("default")
@@ -254,7 +254,7 @@ def write_arm(x: Xml, side: str) -> None:
             shape_len = 0.10 if link == "link6" else length + r
             inertial(x, [0, 0, com_z], mass, cylinder_inertia(mass, r, shape_len))
             x.leaf("geom", name=f"{side}_{link}_visual", **{"class": "visual"},
-                   fromto=capsule_z(z0, z1), size=fmt(r * 0.98))
+                   fromto=capsule_z(z0, z1), size=fmt(r * 0.98), rgba=ARM_RGBA)
             x.leaf("geom", name=f"{side}_{link}_collision", **{"class": "collision"},
                    fromto=capsule_z(z0, z1), size=fmt(r))
         else:  # link7: the flange disc, its frame at the flange
@@ -318,7 +318,7 @@ def write_finger(x: Xml, side: str, finger: str) -> None:
     r = radii[0]
     inertial(x, [0, 0, 0], masses[0], np.full(3, 0.4 * masses[0] * r**2))
     x.leaf("geom", name=f"{name}_knuckle_visual", **{"class": "visual"}, type="sphere",
-           size=fmt(r))
+           size=fmt(r), rgba=FINGER_RGBA)
     segments = [("proximal", 0.0), ("medial", lengths[0]), ("distal", lengths[1])]
     for k, (link, offset) in enumerate(segments, start=1):
         x.open("body", name=f"{name}_{link}", pos=fmt([0, 0, offset]))
@@ -327,7 +327,7 @@ def write_finger(x: Xml, side: str, finger: str) -> None:
         z1 = L - r if link == "distal" else L
         inertial(x, [0, 0, L / 2], m, cylinder_inertia(m, r, L))
         x.leaf("geom", name=f"{name}_{link}_visual", **{"class": "visual"},
-               fromto=capsule_z(0, z1), size=fmt(r * 0.98))
+               fromto=capsule_z(0, z1), size=fmt(r * 0.98), rgba=FINGER_RGBA)
         x.leaf("geom", name=f"{name}_{link}_pad", **{"class": "finger_pad"},
                fromto=capsule_z(0, z1), size=fmt(r))
     x.leaf("site", name=f"{name}_tip", pos=fmt([0, 0, lengths[2]]))
