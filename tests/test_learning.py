@@ -277,7 +277,8 @@ def test_load_learned_relearns_only_what_is_stale(tmp_path: Path) -> None:
     learn(task_file)
     save(synthetic_recording(task_file, "right", "cut", duration=12.0), task_file.recording_path("right", "cut"), compress=False)
     steps, reasons = learning.load_learned(task_file)
-    assert len(steps) == 7 and len(reasons) == 1 and "right-cut" in reasons[0]
+    assert list(steps) == learning.select_steps(task_file)  # in task order
+    assert len(reasons) == 1 and "right-cut" in reasons[0]
     assert steps[("right", "cut")].demo_duration == pytest.approx(12.0)
     assert staleness(task_file, "right", "cut") is None
     with pytest.raises(DmpctlError, match="no primitives yet.*dmpctl learn"):

@@ -530,7 +530,7 @@ def load_learned(task_file: TaskFile, relearn: bool = True) -> tuple[dict[tuple[
     for item in fresh:
         save(item, primitives_path(task_file, item.arm, item.step))
         learned[(item.arm, item.step)] = item
-    return learned, reasons
+    return {pair: learned[pair] for pair in select_steps(task_file)}, reasons
 
 
 # --------------------------------------------------------------------------------------------
