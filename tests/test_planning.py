@@ -229,3 +229,19 @@ def test_untracked_goal_frame_and_bad_states_are_refused(taught) -> None:
         ArmState(position=np.zeros(3), quaternion=np.array([1.0, 0, 0, 0]), fingers=np.zeros(14))
     with pytest.raises(ValueError, match="exactly one of speed and duration"):
         ExecutionSettings(np.zeros(3), np.zeros(15))
+
+
+@pytest.mark.parametrize("mode", ["so3", "components"])
+def test_sign_of_the_actual_quaternion_does_not_matter(tmp_path: Path, mode: str) -> None:
+    # q and -q are one orientation: a tracker may report either; the reference must not swing.
+    task_file = copy_task(tmp_path, ("orientation: so3", f"orientation: {mode}"))
+    (item,) = teach(task_file, steps=(("left", "final"),)).values()
+    settings = ExecutionSettings.of_step(task_file.task, "left", "final")
+    state = moving_state(item)
+    flipped = ArmState(position=state.position, quaternion=-state.quaternion, fingers=state.fingers,
+                       velocity=state.velocity, finger_velocity=state.finger_velocity)
+    a = plan_step(item, state, MOVED, settings)
+    b = plan_step(item, flipped, MOVED, settings)
+    assert np.degrees(quat_angle(a.quaternion, b.quaternion)).max() < 1e-6
+    np.testing.assert_allclose(a.velocity, b.velocity, atol=1e-9)
+    assert np.linalg.norm(b.velocity[:, 3:], axis=1).max() < 2.0  # rad/s: no half-turn swing
