@@ -90,8 +90,9 @@ class ControllerConfig:
     cartesian: CartesianGains = field(default_factory=CartesianGains)
     joint: JointGains = field(default_factory=JointGains)
     fingers: FingerGains = field(default_factory=FingerGains)
-    #: Extra joint damping in gravity compensation, N·m·s/rad (the model has its own).
-    gravity_compensation_damping: float = 0.0
+    #: Extra joint damping in gravity compensation, N·m·s/rad (on top of the model's own):
+    #: the feel of a real arm's friction, so that a taught arm stays where it is left.
+    gravity_compensation_damping: float = 5.0
     #: Velocity limiting: a damping barrier from this fraction of each joint's limit on.
     velocity_margin: float = 0.9
     velocity_barrier_damping: float = 20.0  # N·m·s/rad

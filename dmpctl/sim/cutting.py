@@ -28,9 +28,12 @@ DEPTH_SLOT = 0  # index in data.userdata
 @dataclass
 class CuttingParameters:
     #: Depth per newton above threshold per metre slid, 1/N.
-    rate: float = 0.012
+    rate: float = 0.025
     #: Normal force below which the blade only rubs, N.
-    force_threshold: float = 4.0
+    force_threshold: float = 2.0
+    #: The cut is through when the floor is this close to the bottom of the eggplant: the blade
+    #: cannot go lower than the surface the eggplant lies on, the last skin tears, m.
+    skin: float = 0.004
 
 
 class CuttingModel:
@@ -52,7 +55,7 @@ class CuttingModel:
         self._kerf_contype = int(model.geom_contype[self.kerf_geom])
         # The floor starts at the top of the eggplant's cross-section and ends at its bottom.
         self.radius = float(model.geom("eggplant_neck").size[0])
-        self.full_depth = 2.0 * self.radius
+        self.full_depth = 2.0 * self.radius - self.parameters.skin
         self._kerf_top = float(model.geom_pos[self.kerf_geom, 2])
         self._synced_depth = -1.0
         self._velocity = np.zeros(6)

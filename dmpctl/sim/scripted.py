@@ -68,3 +68,89 @@ def concatenate(references: list[Reference]) -> Reference:
         np.concatenate([r.velocity for r in references]),
         np.concatenate([r.fingers for r in references]) if all(with_fingers) else None,
     )
+
+
+# --- scripted grasps of the scene's objects ---------------------------------------------------
+
+#: Left-hand grasp of the eggplant (from trials on the DLR-HIT model): palm down, fingers along
+#: the eggplant pointing toward its cut end, pitched 25 deg fingers-down so that the thumb's
+#: knuckle clears the table; the index and little fingers straddle it and close on its sides.
+EGGPLANT_GRASP_PITCH = np.deg2rad(25.0)
+#: Where along the eggplant (its local x) and how far above its axis (TCP frame x) the TCP goes.
+EGGPLANT_GRASP_ALONG = -0.085
+EGGPLANT_GRASP_ABOVE = -0.035
+
+
+def _rotation_x(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _quaternion(rotation: np.ndarray) -> np.ndarray:
+    import mujoco
+
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(rotation).ravel())
+    return q
+
+
+def left_hand_fingers(spread: float, flexion: float, thumb_flexion: float) -> np.ndarray:
+    """Left finger targets: index and little abducted outward by ``spread`` (negative: squeeze
+    inward), all fingers flexed by ``flexion`` (proximal) and 0.9 ``flexion`` (medial)."""
+    fingers = np.tile([0.0, flexion, 0.9 * flexion], 5)
+    fingers[0:3] = [-0.26 if spread < 0 else 0.26, thumb_flexion, 0.2 if spread >= 0 else 0.4]
+    fingers[3] = -spread  # index j0: negative is outward on the left hand
+    fingers[12] = spread  # little j0: positive is outward
+    fingers[9] = 0.5 * spread  # ring follows the little finger half-way
+    return fingers
+
+
+EGGPLANT_PRESHAPE = left_hand_fingers(0.26, 0.3, 0.6)
+EGGPLANT_SQUEEZE = left_hand_fingers(-0.15, 1.0, 0.7)
+
+
+def eggplant_grasp_pose(eggplant_position: np.ndarray, eggplant_rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Left TCP pose (position, quaternion) that grasps an eggplant lying on a surface.
+
+    The hand's fingers point along the eggplant's +x (its cut end); the pose follows the
+    eggplant's yaw (its x axis projected on the table).
+    """
+    axis = eggplant_rotation[:, 0].copy()
+    axis[2] = 0.0
+    axis /= np.linalg.norm(axis)
+    # Palm normal down, palm y = world direction 90 deg to the left of the fingers, fingers = axis.
+    fingers = axis
+    palm_y = np.cross(fingers, [0.0, 0.0, -1.0])
+    base = np.column_stack([[0.0, 0.0, -1.0], palm_y, fingers])
+    rotation = _axis_angle_matrix(palm_y, EGGPLANT_GRASP_PITCH) @ base
+    point = eggplant_position + eggplant_rotation @ np.array([EGGPLANT_GRASP_ALONG, 0.0, 0.0])
+    position = point - rotation @ np.array([EGGPLANT_GRASP_ABOVE, 0.0, 0.0])
+    return position, _quaternion(rotation)
+
+
+def _axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def move_tcp(sim, side: str, position: np.ndarray, quaternion: np.ndarray | None = None,
+             duration: float = 1.0, fingers: np.ndarray | None = None, settle: float = 0.3,
+             record: bool = False):
+    """Execute a minimum-jerk TCP move from the measured pose and wait for it (plus ``settle``).
+
+    Returns the ``Recording`` when ``record`` is set. A convenience for scripts and tests.
+    """
+    from concurrent.futures import Future
+
+    from dmpctl.sim.commands import ExecuteReference
+
+    p0, q0 = sim.tcp_pose(side)
+    arm = sim.index.side_index(side)
+    f0 = sim.controller.finger_target[arm].copy()
+    reference = minimum_jerk_reference(p0, q0, position, q0 if quaternion is None else quaternion, duration,
+                                       f0, f0 if fingers is None else fingers)
+    result = Future() if record else None
+    sim.submit(ExecuteReference(side, reference, record=record, result=result))
+    sim.run(duration + settle)
+    return result.result() if record else None
