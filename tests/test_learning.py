@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import os
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from conftest import REPO_ROOT
 from dmpctl.errors import DmpctlError
@@ -92,15 +94,26 @@ def synthetic_recording(
     )
 
 
-def copy_task(directory: Path, text_edit: tuple[str, str] | None = None) -> TaskFile:
-    """The example task in ``directory`` (so its recordings and primitives go there)."""
+def copy_task(directory: Path, edit: Callable[[dict], None] | None = None) -> TaskFile:
+    """The example task in ``directory`` (so its recordings and primitives go there), optionally
+    changed by ``edit`` on its parsed YAML (structurally: the tests follow the shipped file)."""
     path = directory / "cut_eggplant.yaml"
-    text = EXAMPLE.read_text()
-    if text_edit is not None:
-        assert text_edit[0] in text
-        text = text.replace(*text_edit)
-    path.write_text(text)
+    if edit is None:
+        shutil.copy(EXAMPLE, path)
+    else:
+        data = yaml.safe_load(EXAMPLE.read_text())
+        edit(data)
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
     return load_task(path)
+
+
+def step_entry(data: dict, arm: str, name: str) -> dict:
+    """The YAML mapping of a step, for ``copy_task`` edits."""
+    return next(step for step in data["arms"][arm] if step["name"] == name)
+
+
+def set_default_dmp(**settings) -> Callable[[dict], None]:
+    return lambda data: data.setdefault("defaults", {}).setdefault("dmp", {}).update(settings)
 
 
 def record_all(task_file: TaskFile, **options) -> None:
@@ -171,16 +184,19 @@ def test_goal_is_stored_in_the_goal_frame_at_the_demos_start(learned) -> None:
         assert item.demo_duration == pytest.approx(10.0)
 
 
-def test_settings_used_are_the_steps(learned) -> None:
-    by_name = {item.name: item for item in learned}
-    assert by_name["right.cut"].settings == {"n_basis": 30, "orientation": "so3", "forcing_scaling": "none"}
-    assert by_name["left.grasp_eggplant"].settings["forcing_scaling"] == "goal_distance"
-    assert by_name["right.cut"].primitive.position.scale_forcing is False
-    assert by_name["left.grasp_eggplant"].primitive.position.scale_forcing is True
+def test_settings_used_are_the_steps(taught: TaskFile, learned) -> None:
+    for item in learned:
+        dmp = taught.task.step(item.arm, item.step).dmp
+        assert item.settings == {"n_basis": dmp.n_basis, "orientation": dmp.orientation, "forcing_scaling": dmp.forcing_scaling}
+        assert item.primitive.position.n_basis == dmp.n_basis and item.primitive.orientation.n_basis == dmp.n_basis
+        assert item.primitive.position.scale_forcing is (dmp.forcing_scaling == "goal_distance")
+        assert item.primitive.orientation.mode == dmp.orientation
+    # the example exercises both forcing modes (the repeated cut keeps its stroke unscaled)
+    assert {item.settings["forcing_scaling"] for item in learned} == {"goal_distance", "none"}
 
 
 def test_component_orientation_mode_is_used_when_asked(tmp_path: Path) -> None:
-    task_file = copy_task(tmp_path, ("orientation: so3", "orientation: components"))
+    task_file = copy_task(tmp_path, set_default_dmp(orientation="components"))
     save(synthetic_recording(task_file, "left", "final"), task_file.recording_path("left", "final"), compress=False)
     (item,) = learn(task_file, arm="left", step="final")
     assert item.primitive.orientation.mode == "components"
@@ -261,9 +277,9 @@ def test_staleness(tmp_path: Path) -> None:
     learn(task_file, arm="left", step="final")
     assert staleness(task_file, "left", "final") is None
     # other DMP settings in the task file do; offsets and speed do not
-    fewer = copy_task(tmp_path, ("n_basis: 30 ", "n_basis: 20 "))
+    fewer = copy_task(tmp_path, set_default_dmp(n_basis=task_file.task.defaults.dmp.n_basis + 5))
     assert "DMP settings" in staleness(fewer, "left", "final")
-    faster = copy_task(tmp_path, ("speed: 2.0 ", "speed: 3.0 "))
+    faster = copy_task(tmp_path, lambda data: data["defaults"].update(speed=data["defaults"].get("speed", 2.0) + 1.0))
     assert staleness(faster, "left", "final") is None
     # a damaged primitives file is stale (and says why)
     path = primitives_path(task_file, "left", "final")

@@ -10,13 +10,13 @@ import pytest
 
 from dmpctl.errors import DmpctlError
 from dmpctl.maths import angular_velocity_from_quats, matrix_from_quat, quat_angle
-from dmpctl.task.frames import Pose, as_pose, compose, inverse
+from dmpctl.task.frames import Pose, as_pose, compose, gravity_aligned, inverse
 from dmpctl.task.learning import LearnedStep, learn
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.planning import CONTROL_PERIOD, ArmState, ExecutionSettings, plan_step, step_goal
 from dmpctl.task.recording import save
 from dmpctl.task.schema import rpy_to_quat
-from test_learning import DEMO_OBJECTS, copy_task, synthetic_recording
+from test_learning import DEMO_OBJECTS, copy_task, set_default_dmp, step_entry, synthetic_recording
 
 STEPS = (("left", "grasp_eggplant"), ("left", "place_on_board"), ("right", "cut"), ("left", "final"))
 MOVED = {
@@ -89,22 +89,24 @@ def test_reference_ends_at_the_goal_at_the_objects_current_pose_plus_offsets(tau
 
 def test_offsets_are_those_of_the_task_file(taught) -> None:
     task_file, learned = taught
-    place = ExecutionSettings.of_step(task_file.task, "left", "place_on_board")
-    np.testing.assert_allclose(place.position_offset, [0.0, 0.0, -0.01])
-    np.testing.assert_allclose(place.finger_offset[[1, 2, 4, 5]], 0.2)  # thumb and index flexions
-    np.testing.assert_allclose(place.finger_offset[[0, 3]], 0.0)  # abductions untouched
-    # the press aims 1 cm into the board along the board's z, whatever its yaw
-    item = learned["left.place_on_board"]
     no_offset = ExecutionSettings(np.zeros(3), np.zeros(15), speed=2.0)
-    pressed, _ = step_goal(item, MOVED, place)
-    plain, _ = step_goal(item, MOVED, no_offset)
-    np.testing.assert_allclose(pressed.position - plain.position, [0.0, 0.0, -0.01], atol=1e-12)
-    # the goal frame is gravity-aligned: on a tilted board "2 cm lower" is still straight down
-    cut = ExecutionSettings.of_step(task_file.task, "right", "cut")
-    tilted = dict(MOVED, board=np.array([0.6, -0.12, 0.76, *rpy_to_quat((5.0, 10.0, 30.0))]))
-    pressed, _ = step_goal(learned["right.cut"], tilted, cut)
-    plain, _ = step_goal(learned["right.cut"], tilted, no_offset)
-    np.testing.assert_allclose(pressed.position - plain.position, [0.0, 0.0, -0.02], atol=1e-12)
+    for name, board in (("left.place_on_board", MOVED["board"]), ("right.cut", np.array([0.6, -0.12, 0.76, *rpy_to_quat((5.0, 10.0, 30.0))]))):
+        arm, step = name.split(".")
+        spec = task_file.task.step(arm, step)
+        settings = ExecutionSettings.of_step(task_file.task, arm, step)
+        np.testing.assert_array_equal(settings.position_offset, spec.goal.offset.position)
+        np.testing.assert_array_equal(settings.finger_offset, task_file.task.finger_offset(arm, step))
+        assert np.any(settings.position_offset != 0.0), "the example presses on the board here"
+        objects = dict(MOVED, board=board)
+        pressed, pressed_fingers = step_goal(learned[name], objects, settings)
+        plain, plain_fingers = step_goal(learned[name], objects, no_offset)
+        # along the board's gravity-aligned axes: x, y turned by its yaw, z straight up
+        axes = matrix_from_quat(gravity_aligned(as_pose(board)).quaternion)
+        np.testing.assert_allclose(pressed.position - plain.position, axes @ settings.position_offset, atol=1e-12)
+        assert pressed.position[2] - plain.position[2] == pytest.approx(settings.position_offset[2], abs=1e-12)
+        np.testing.assert_allclose(pressed_fingers - plain_fingers, settings.finger_offset, atol=1e-12)
+    squeeze = ExecutionSettings.of_step(task_file.task, "left", "grasp_eggplant").finger_offset
+    assert squeeze.max() > 0 and np.all(squeeze[[0, 3, 6, 9, 12]] == 0.0)  # flexions squeeze, abductions stay
 
 
 def test_only_position_and_heading_of_an_object_matter(taught) -> None:
@@ -126,14 +128,19 @@ def test_speed_and_duration(taught, tmp_path: Path) -> None:
     item = learned["left.final"]
     state = moving_state(item)
     default = plan_step(item, state, MOVED, ExecutionSettings.of_step(task_file.task, "left", "final"))
-    assert default.duration == pytest.approx(5.0)  # the task's default speed 2: 10 s taught, 5 s run
-    assert len(default) == 5001
+    speed = task_file.task.step("left", "final").speed
+    assert default.duration == pytest.approx(round(10.0 / speed, 3))  # 10 s taught, run at the step's speed
+    assert len(default) == round(10.0 / speed / CONTROL_PERIOD) + 1
     taught_speed = plan_step(item, state, MOVED, ExecutionSettings.of_step(task_file.task, "left", "final", speed=1.0))
     assert len(taught_speed) == 10001
     odd = plan_step(item, state, MOVED, ExecutionSettings(np.zeros(3), np.zeros(15), speed=3.0))
     assert len(odd) == round(10.0 / 3.0 / CONTROL_PERIOD) + 1  # whole control periods
-    fixed_file = copy_task(tmp_path, ("    - name: final\n      goal:\n        frame: world\n      teach:\n        waypoints:\n          - {position: [0.45, 0.28",
-                                       "    - name: final\n      duration: 4.0\n      goal:\n        frame: world\n      teach:\n        waypoints:\n          - {position: [0.45, 0.28"))
+    def fixed_duration(data: dict) -> None:
+        entry = step_entry(data, "left", "final")
+        entry.pop("speed", None)
+        entry["duration"] = 4.0
+
+    fixed_file = copy_task(tmp_path, fixed_duration)
     fixed = ExecutionSettings.of_step(fixed_file.task, "left", "final", speed=1.0)
     assert fixed.duration == 4.0 and fixed.speed is None  # a fixed duration wins over a speed override
     assert len(plan_step(item, state, MOVED, fixed)) == 4001
@@ -201,11 +208,7 @@ def test_planning_is_deterministic(taught) -> None:
 
 
 def test_goal_that_does_not_rotate_with_the_board(tmp_path: Path) -> None:
-    task_file = copy_task(
-        tmp_path,
-        ("        frame: board\n      teach:\n        waypoints:\n          - {position: [-0.06, 0.0, 0.042], hand: open",
-         "        frame: board\n        rotate_with_frame: false\n      teach:\n        waypoints:\n          - {position: [-0.06, 0.0, 0.042], hand: open"),
-    )
+    task_file = copy_task(tmp_path, lambda data: step_entry(data, "left", "release")["goal"].update(rotate_with_frame=False))
     (item,) = teach(task_file, steps=(("left", "release"),)).values()
     assert item.goal_frame == "board" and not item.rotate_with_frame
     turned = dict(MOVED, board=np.array([0.55, -0.05, 0.76, *rpy_to_quat((0.0, 0.0, 50.0))]))
@@ -234,7 +237,7 @@ def test_untracked_goal_frame_and_bad_states_are_refused(taught) -> None:
 @pytest.mark.parametrize("mode", ["so3", "components"])
 def test_sign_of_the_actual_quaternion_does_not_matter(tmp_path: Path, mode: str) -> None:
     # q and -q are one orientation: a tracker may report either; the reference must not swing.
-    task_file = copy_task(tmp_path, ("orientation: so3", f"orientation: {mode}"))
+    task_file = copy_task(tmp_path, set_default_dmp(orientation=mode))
     (item,) = teach(task_file, steps=(("left", "final"),)).values()
     settings = ExecutionSettings.of_step(task_file.task, "left", "final")
     state = moving_state(item)
