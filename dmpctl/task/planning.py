@@ -11,6 +11,19 @@ layout of :class:`dmpctl.sim.commands.Reference` (position (N, 3) m, unit quater
 wxyz, velocity (N, 6) linear m/s then angular rad/s, world-aligned; fingers (N, 15) rad in the
 robot contract's order): :meth:`PlannedMotion.reference` builds one. The simulator package
 imports MuJoCo, so it is imported only there.
+
+How ``run`` uses it, per execution of a step (each repeat plans again from where the arm is)::
+
+    learned, relearned = learning.load_learned(task_file)      # learns stale steps again
+    settings = ExecutionSettings.of_step(task, arm, step, speed=None)   # or run's --speed
+    objects = {name: sim.mocap.pose(obj.body) for name, obj in task.scene.objects.items()}
+    state = ArmState(position=..., quaternion=..., fingers=..., velocity=..., finger_velocity=...)
+    motion = plan_step(learned[(arm, step)], state, objects, settings)
+    sim.submit(ExecuteReference(arm, motion.reference()))
+
+The objects are keyed by the task file's names (``board``), not MuJoCo body names
+(``cutting_board``). :func:`step_goal` alone gives every step's goal for a placement, so
+reachability can be checked before anything moves.
 """
 
 from __future__ import annotations
