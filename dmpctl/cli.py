@@ -276,5 +276,41 @@ def learn(
     typer.echo(f"wrote {len(learned)} primitives file(s) to {task_file.directory / 'primitives'}")
 
 
+@app.command()
+@user_errors
+def plot(
+    targets: Annotated[list[Path], typer.Argument(help="a task file (YAML), or recordings (.npz) to compare", show_default=False)],
+    step: Annotated[str | None, typer.Option(help="with a task: this step over time (demonstration, DMP, execution)")] = None,
+    arm: Annotated[str | None, typer.Option(help="with --step: the arm, when both arms have a step of that name")] = None,
+    output: Annotated[Path | None, typer.Option("--output", "-o", help="the figure file: .png, .svg or .pdf "
+                                                "(default: the task's figures/ folder, or comparison.png)")] = None,
+) -> None:
+    """Plot a task's trajectories (the paper's Fig. 6), one step over time, or recordings against each other."""
+    from dmpctl.viz import figures
+
+    if output is not None:
+        figures.figure_format(output)  # refuse an unknown format before plotting
+    tasks = [t for t in targets if t.suffix.lower() in (".yaml", ".yml")]
+    if tasks:
+        if len(targets) != 1:
+            raise DmpctlError("give one task file, or recordings (.npz) to compare, not both")
+        from dmpctl.task.loading import load_task
+
+        task_file = load_task(tasks[0])
+        if step is None:
+            if arm is not None:
+                raise DmpctlError("--arm goes with --step")
+            fig, default = figures.task_figure(task_file), "trajectories.png"
+        else:
+            fig = figures.step_figure(task_file, step, arm)
+            default = f"{fig.get_label()}.png"
+        path = output or task_file.directory / "figures" / default
+    else:
+        if step is not None or arm is not None:
+            raise DmpctlError("--step and --arm go with a task file, not with recordings")
+        fig, path = figures.compare_figure(targets), output or Path("comparison.png")
+    typer.echo(f"wrote {figures.save_figure(fig, path)}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(app())
