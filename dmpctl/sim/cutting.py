@@ -7,12 +7,16 @@ deepens by
 
     Δdepth = k · max(F_n − F_0, 0) · |v_slide| · dt,
 
-and the floor moves down with it. At full depth (the eggplant's diameter) the weld is switched
+and the floor moves down with it (the block shrinks). At full depth (the eggplant's diameter) the weld is switched
 off and the floor stops colliding: the halves are then free to part.
 
-State: the depth lives in ``data.userdata[0]`` and the cut-through in ``data.eq_active``, both
-part of ``mj_getState(..., mjSTATE_INTEGRATION)``, so a reset or restore carries them. The kerf
-floor's height and collision bits are derived from them at every update (``sync``).
+The cut goes in from above: until it starts, the floor is kept on top of the eggplant however the
+eggplant has rolled (a roll angle about its axis); once it has started, that direction is fixed in
+the eggplant's material.
+
+State: the depth and the direction live in ``data.userdata[0:2]`` and the cut-through in
+``data.eq_active``, all part of ``mj_getState(..., mjSTATE_INTEGRATION)``, so a reset or restore
+carries them. The kerf floor's pose and collision bits are derived from them (``sync``).
 """
 
 from __future__ import annotations
@@ -22,7 +26,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-DEPTH_SLOT = 0  # index in data.userdata
+DEPTH_SLOT = 0  # index in data.userdata: cut depth, m
+DIRECTION_SLOT = 1  # the cut's direction: roll angle of the floor about the eggplant's axis, rad
 
 
 @dataclass
@@ -41,8 +46,8 @@ class CuttingModel:
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData,
                  parameters: CuttingParameters | None = None) -> None:
-        if model.nuserdata <= DEPTH_SLOT:
-            raise ValueError("the scene needs <size nuserdata> >= 1 for the cut depth")
+        if model.nuserdata <= DIRECTION_SLOT:
+            raise ValueError("the scene needs <size nuserdata> >= 2 for the cut state")
         self.model, self.data = model, data
         self.parameters = parameters or CuttingParameters()
         self.kerf_geom = model.geom("eggplant_kerf").id
@@ -56,8 +61,10 @@ class CuttingModel:
         # The floor starts at the top of the eggplant's cross-section and ends at its bottom.
         self.radius = float(model.geom("eggplant_neck").size[0])
         self.full_depth = 2.0 * self.radius - self.parameters.skin
-        self._kerf_top = float(model.geom_pos[self.kerf_geom, 2])
-        self._synced_depth = -1.0
+        self._cut_x = float(model.geom_pos[self.kerf_geom, 0])
+        # The kerf turns in its body at run time: tell MuJoCo not to take the body's rotation.
+        model.geom_sameframe[self.kerf_geom] = mujoco.mjtSameFrame.mjSAMEFRAME_NONE
+        self._synced = (-1.0, 0.0)
         self._velocity = np.zeros(6)
         self._kerf_velocity = np.zeros(6)
         self.last_normal_force = 0.0
@@ -73,16 +80,32 @@ class CuttingModel:
         return not bool(self.data.eq_active[self.weld])
 
     def sync(self) -> None:
-        """Put the kerf floor where the state's depth says (call after restoring a state)."""
+        """Put the kerf floor where the state says (call after restoring a state)."""
         depth = self.depth
-        self.model.geom_pos[self.kerf_geom, 2] = self._kerf_top - min(depth, self.full_depth)
-        self.model.geom_contype[self.kerf_geom] = 0 if self.cut_through else self._kerf_contype
-        self._synced_depth = depth
+        roll = float(self.data.userdata[DIRECTION_SLOT])
+        depth = min(depth, self.full_depth)
+        # The uncut block reaches from the cut's floor (radius - depth) to the bottom (-radius).
+        centre = -0.5 * depth
+        m = self.model
+        m.geom_size[self.kerf_geom, 2] = self.radius - 0.5 * depth
+        m.geom_pos[self.kerf_geom] = [self._cut_x, -np.sin(roll) * centre, np.cos(roll) * centre]
+        m.geom_quat[self.kerf_geom] = [np.cos(roll / 2), np.sin(roll / 2), 0.0, 0.0]
+        m.geom_contype[self.kerf_geom] = 0 if self.cut_through else self._kerf_contype
+        self._synced = (depth, roll)
+
+    def _roll_to_top(self) -> None:
+        """Before the cut starts, turn the floor to the top of the eggplant (it may have rolled)."""
+        up_local = self.data.xmat[self.kept_body].reshape(3, 3)[2]  # world z in the body frame
+        roll = float(np.arctan2(-up_local[1], up_local[2]))
+        if abs(roll - self.data.userdata[DIRECTION_SLOT]) > 1e-3:
+            self.data.userdata[DIRECTION_SLOT] = roll
 
     def update(self) -> None:
         d = self.data
-        if self.depth != self._synced_depth:
-            self.sync()  # the state was restored or set since the last tick
+        if self.depth == 0.0:
+            self._roll_to_top()
+        if (self.depth, float(d.userdata[DIRECTION_SLOT])) != self._synced:
+            self.sync()  # the cut advanced, turned, or the state was restored
         reading = d.sensordata[self._sensor]
         if reading[0] == 0.0 or self.cut_through:
             self.last_normal_force = 0.0

@@ -5,11 +5,13 @@
   Collision bits (contype / conaffinity):
     1  everything solid (robot, table, board, eggplant halves, knife handle)
     2  the blade: it meets only the table and the board ...
-    4  ... and the eggplant's kerf floor (contype 4, conaffinity 0), so it slides through the
-       eggplant's flesh and presses only on the floor of the cut, which dmpctl.sim.cutting lowers
-       as the cut deepens.
+    4  ... and the eggplant's kerf (contype 4, conaffinity 0): a block of the still uncut flesh
+       under the cut's floor, 40 mm wide along the eggplant, which dmpctl.sim.cutting shrinks as
+       the cut deepens; the blade slides through the rest of the eggplant and presses only on it.
   Inertias are explicit (<inertial>): darias.xml compiles with inertiafromgeom="false"; geom
   masses below only document the split.
+  The blade is 50 mm high and hangs below the handle, so that its edge reaches the board before
+  the fingers wrapped around the handle do.
   Dimensions: a long eggplant, 0.202 m long, radius 0.022 m, 0.3 kg, cut plane 0.05 m from its centre
   (keeps the left hand's fingers clear of the blade); knife blade 0.2 m, handle 0.11 m;
   board 0.35 x 0.25 x 0.02 m.
@@ -21,7 +23,7 @@
             contype="1" conaffinity="1"/>
     </default>
     <default class="blade">
-      <geom contype="2" conaffinity="6" condim="3" friction="0.15 0.005 0.0001" solref="0.004 1"
+      <geom contype="2" conaffinity="6" condim="3" friction="0.03 0.005 0.0001" solref="0.004 1"
             solimp="0.95 0.99 0.001"/>
     </default>
   </default>
@@ -65,8 +67,8 @@
             size="0.022" mass="0.19" material="eggplant"/>
       <geom name="eggplant_neck" class="object" type="cylinder" fromto="0 0 0 0.05 0 0"
             size="0.022" mass="0.045" material="eggplant"/>
-      <geom name="eggplant_kerf" type="box" pos="0.05 0 0.022" size="0.012 0.026 0.001" mass="0"
-            contype="4" conaffinity="0" condim="3" friction="0.15 0.005 0.0001"
+      <geom name="eggplant_kerf" type="box" pos="0.05 0 0" size="0.02 0.026 0.022" mass="0"
+            contype="4" conaffinity="0" condim="3" friction="0.03 0.005 0.0001"
             solref="0.004 1" solimp="0.95 0.99 0.001" group="3" rgba="1 0.5 0 0.5"/>
       <site name="eggplant_cut_plane" pos="0.05 0 0" size="0.004" rgba="1 0.5 0 1"/>
     </body>
@@ -82,13 +84,13 @@
     <!-- Knife frame: handle centre, handle and blade along +x, blade edge down (-z). -->
     <body name="knife" pos="0.40 -0.40 0.78">
       <freejoint name="knife"/>
-      <inertial pos="0.0723 0 -0.0028" mass="0.15" diaginertia="0.000018 0.0012 0.0012"/>
+      <inertial pos="0.0723 0 -0.0117" mass="0.15" diaginertia="0.000035 0.0012 0.0012"/>
       <geom name="knife_handle" class="object" type="box" size="0.055 0.016 0.015" mass="0.08"
             material="handle"/>
-      <geom name="knife_blade" class="blade" type="box" pos="0.155 0 -0.006"
-            size="0.1 0.001 0.02" mass="0.07" material="steel"/>
-      <site name="knife_edge" pos="0.155 0 -0.026" size="0.003"/>
-      <site name="knife_tip" pos="0.255 0 -0.006" size="0.003"/>
+      <geom name="knife_blade" class="blade" type="box" pos="0.155 0 -0.025"
+            size="0.1 0.001 0.025" mass="0.07" material="steel"/>
+      <site name="knife_edge" pos="0.155 0 -0.05" size="0.003"/>
+      <site name="knife_tip" pos="0.255 0 -0.025" size="0.003"/>
     </body>
   </worldbody>
 

@@ -9,7 +9,7 @@
 
   <option timestep="0.001" integrator="implicitfast" cone="elliptic" impratio="10"
           noslip_iterations="2">
-    <flag autoreset="disable"/>
+    <flag autoreset="disable" midphase="disable"/>
   </option>
   <size nuserdata="4"/>
   <statistic center="0.5 0 1.0" extent="1.2"/>

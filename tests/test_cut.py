@@ -1,0 +1,173 @@
+"""Cutting the eggplant: depth grows with blade force and sliding; the weld between the halves
+releases at full depth; cut-through is checked physically by lifting one half."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+from dmpctl.sim import ExecuteReference, SetFingers, Simulation  # noqa: E402
+from dmpctl.sim.cutting import DEPTH_SLOT  # noqa: E402
+from dmpctl.sim.scripted import (  # noqa: E402
+    EGGPLANT_PRESHAPE, EGGPLANT_SQUEEZE, concatenate, eggplant_grasp_pose, minimum_jerk_reference, move_tcp,
+)
+
+TABLE_TOP = 0.75
+#: Where on the blade the cut is made, in the knife frame (mid-blade); strokes slide ±0.09 m
+BLADE_POINT = np.array([0.15, 0.0, -0.05])
+
+
+class Cutter:
+    """The right hand's knife, kept level along world x, positioned by a point of its edge."""
+
+    def __init__(self, sim: Simulation) -> None:
+        d, m = sim.data, sim.model
+        tcp = sim.index.tcp_site[1]
+        R_tcp = d.site_xmat[tcp].reshape(3, 3)
+        knife = m.body("knife").id
+        self.knife_in_tcp = R_tcp.T @ (d.xpos[knife] - d.site_xpos[tcp])
+        self.rotation = (R_tcp.T @ d.xmat[knife].reshape(3, 3)).T  # TCP rotation for a level knife
+        self.quaternion = np.zeros(4)
+        mujoco.mju_mat2Quat(self.quaternion, self.rotation.ravel())
+
+    def tcp_for(self, edge_point: np.ndarray) -> np.ndarray:
+        return edge_point - BLADE_POINT - self.rotation @ self.knife_in_tcp
+
+
+@pytest.fixture(scope="module")
+def ready_to_cut():
+    """Task start, the left hand holding the eggplant on the table, the knife above the cut."""
+    sim = Simulation.load_task_start()
+    d = sim.data
+    eggplant = d.body("eggplant")
+    grasp_p, grasp_q = eggplant_grasp_pose(eggplant.xpos.copy(), eggplant.xmat.reshape(3, 3).copy())
+    sim.submit(SetFingers("left", EGGPLANT_PRESHAPE, 0.5))
+    move_tcp(sim, "left", grasp_p + [0.0, 0.0, 0.10], grasp_q, 2.0)
+    move_tcp(sim, "left", grasp_p, grasp_q, 1.5)
+    sim.submit(SetFingers("left", EGGPLANT_SQUEEZE, 1.0))
+    sim.run(1.3)
+    cutter = Cutter(sim)
+    cut = d.site(sim.model.site("eggplant_cut_plane").id).xpos.copy()
+    move_tcp(sim, "right", cutter.tcp_for(cut + [0.0, 0.0, 0.05]), cutter.quaternion, 1.5)
+    assert not sim.events
+    return sim.get_state(), sim.controller.finger_target.copy(), grasp_p, grasp_q
+
+
+def _stroke(sim: Simulation, cutter: Cutter, goal_z: float, travel: float, duration: float,
+            passes: int = 1) -> float:
+    """Down onto the cut, ``passes`` slides of ``travel`` along the blade (forth, back, ...)
+    pressing toward ``goal_z`` (edge height), up again. Returns the largest normal force, N."""
+    d = sim.data
+    cut = d.site(sim.model.site("eggplant_cut_plane").id).xpos.copy()
+    top = cut[2] + 0.03
+    q = cutter.quaternion
+    back = cutter.tcp_for(np.array([cut[0] - travel / 2, cut[1], top]))
+    start = cutter.tcp_for(np.array([cut[0] - travel / 2, cut[1], goal_z]))
+    end = cutter.tcp_for(np.array([cut[0] + travel / 2, cut[1], goal_z]))
+    lift = cutter.tcp_for(np.array([cut[0] + travel / 2, cut[1], top + 0.02]))
+    p, _ = sim.tcp_pose("right")
+    slides = [minimum_jerk_reference(*((start, q, end, q) if k % 2 == 0 else (end, q, start, q)), duration)
+              for k in range(passes)]
+    if passes % 2 == 0:
+        lift = cutter.tcp_for(np.array([cut[0] - travel / 2, cut[1], top + 0.02]))
+    last = end if passes % 2 else start
+    reference = concatenate([minimum_jerk_reference(p, q, back, q, 0.6), minimum_jerk_reference(back, q, start, q, 0.5),
+                             *slides, minimum_jerk_reference(last, q, lift, q, 0.5)])
+    sim.submit(ExecuteReference("right", reference))
+    peak = 0.0
+    for _ in range(len(reference) + 300):
+        sim.step()
+        peak = max(peak, sim.cutting.last_normal_force)
+    return peak
+
+
+def _lift_one_half(sim: Simulation, grasp_p: np.ndarray, grasp_q: np.ndarray) -> tuple[float, float]:
+    """Open the left hand and take it away, then lift the held half ("eggplant") by an upward
+    force of 1.6 times its weight for 0.3 s: how far each half rose, m."""
+    d, m = sim.data, sim.model
+    sim.submit(SetFingers("left", np.zeros(15), 0.3))
+    sim.run(0.4)
+    move_tcp(sim, "left", grasp_p + [0.0, 0.0, 0.20], grasp_q, 1.0)
+    kept = m.body("eggplant").id
+    z_kept, z_end = d.body("eggplant").xpos[2], d.body("eggplant_end").xpos[2]
+    lift = 1.6 * m.body_mass[kept] * -m.opt.gravity[2]
+    for _ in range(300):
+        d.xfrc_applied[kept, 2] = lift
+        sim.step()
+    d.xfrc_applied[kept] = 0.0
+    return d.body("eggplant").xpos[2] - z_kept, d.body("eggplant_end").xpos[2] - z_end
+
+
+def _restore(sim_state) -> tuple[Simulation, Cutter]:
+    state, fingers, *_ = sim_state
+    sim = Simulation.load()
+    sim.set_state(state, finger_targets=fingers)
+    return sim, Cutter(sim)
+
+
+def _knife_in_hand(sim: Simulation) -> np.ndarray:
+    d = sim.data
+    tcp = sim.index.tcp_site[1]
+    return d.site_xmat[tcp].reshape(3, 3).T @ (d.body("knife").xpos - d.site_xpos[tcp])
+
+
+def test_a_stroke_with_force_and_travel_cuts_through_and_the_halves_part(ready_to_cut):
+    sim, cutter = _restore(ready_to_cut)
+    knife_before = _knife_in_hand(sim)
+    peak = _stroke(sim, cutter, goal_z=TABLE_TOP - 0.005, travel=0.18, duration=1.2, passes=3)
+    assert peak > 10.0
+    assert sim.cutting.cut_through and sim.cutting.depth == pytest.approx(sim.cutting.full_depth)
+    assert not sim.data.eq_active[sim.model.equality("eggplant_cut").id]
+    # The right hand kept the knife through the stroke.
+    assert np.linalg.norm(_knife_in_hand(sim) - knife_before) < 0.005
+    kept, end = _lift_one_half(sim, *ready_to_cut[2:])
+    assert kept > 0.03, f"the lifted half rose {kept * 1e3:.0f} mm"
+    assert abs(end) < 0.005, f"the cut-off end followed by {end * 1e3:.0f} mm"
+    assert not sim.events
+
+
+def test_a_light_short_stroke_does_not_cut_through(ready_to_cut):
+    sim, cutter = _restore(ready_to_cut)
+    cut_z = sim.data.site(sim.model.site("eggplant_cut_plane").id).xpos[2]
+    _stroke(sim, cutter, goal_z=cut_z + 0.022 - 0.005, travel=0.05, duration=0.5)
+    assert 0.0 < sim.cutting.depth < 0.5 * sim.cutting.full_depth
+    assert not sim.cutting.cut_through
+    kept, end = _lift_one_half(sim, *ready_to_cut[2:])
+    assert kept > 0.01 and end > 0.5 * kept, (kept, end)  # still one piece: the end comes along
+
+
+def test_repeated_strokes_deepen_the_cut_until_through(ready_to_cut):
+    sim, cutter = _restore(ready_to_cut)
+    depths = []
+    for _ in range(3):
+        _stroke(sim, cutter, goal_z=TABLE_TOP, travel=0.12, duration=1.0)
+        depths.append(sim.cutting.depth)
+        if sim.cutting.cut_through:
+            break
+    assert len(depths) >= 2, "a single taught stroke should not be enough (paper, 5.4)"
+    assert np.all(np.diff(depths) > 0) and sim.cutting.cut_through
+
+
+def test_cut_depth_and_weld_survive_a_state_restore():
+    sim = Simulation.load()
+    state0 = sim.get_state()
+    sim.data.userdata[DEPTH_SLOT] = 0.02
+    sim.run(0.01)  # the kerf floor follows the depth
+    kerf = sim.model.geom("eggplant_kerf").id
+    z_cut = sim.model.geom_pos[kerf, 2]
+    saved = sim.get_state()
+    sim.data.eq_active[sim.model.equality("eggplant_cut").id] = 0
+    sim.set_state(state0)
+    assert sim.cutting.depth == 0.0 and sim.model.geom_pos[kerf, 2] > z_cut
+    sim.set_state(saved)
+    assert sim.cutting.depth == pytest.approx(0.02) and not sim.cutting.cut_through
+    assert sim.model.geom_pos[kerf, 2] == pytest.approx(z_cut)
+    # A full-depth state restores the released weld and a floor the blade no longer meets.
+    sim.data.userdata[DEPTH_SLOT] = sim.cutting.full_depth
+    sim.data.eq_active[sim.model.equality("eggplant_cut").id] = 0
+    through = sim.get_state()
+    sim.set_state(state0)
+    sim.set_state(through)
+    assert sim.cutting.cut_through and sim.model.geom_contype[kerf] == 0
