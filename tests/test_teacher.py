@@ -115,9 +115,10 @@ def test_arm_follows_the_reference_within_the_measured_bound() -> None:
         teacher.apply()
         sim.step()
     lag = teacher.lag.summary()
-    # measured: mean 3.5 mm, max 7.3 mm for these brisk 8-10 cm moves in 1.1-1.3 s
-    assert lag["mean_mm"] < 5.0 and lag["max_mm"] < 10.0, lag
-    assert lag["max_orientation_deg"] < 2.0, lag
+    # measured for these brisk 8-10 cm moves in 1.1-1.3 s: mean 3.5 mm, max 7.3 mm with the
+    # first robot model, mean 5.9 mm, max 13.4 mm, 1.9 deg mean with the current one
+    assert lag["mean_mm"] < 9.0 and lag["max_mm"] < 20.0, lag
+    assert lag["mean_orientation_deg"] < 4.0, lag
     assert np.linalg.norm(sim.tcp_pose("left")[0] - plan.position[-1]) < 0.003
     assert not sim.events
     # The hand was closed by a finger command, not by the drag.

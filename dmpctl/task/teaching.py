@@ -8,8 +8,9 @@ together with the full MuJoCo state at the first and the last sample.
 
 Where a demonstration starts (the chaining rule)
     Teaching follows one global order, :func:`teaching_order`: the arms' step lists merged so
-    that every ``wait_for`` is respected, the left arm first when both could go (the paper
-    teaches grasp and place, then the knife and the cut, then release and the final postures).
+    that every ``wait_for`` is respected, the arm that taught last going on while it can (the
+    paper teaches grasp and place, then the knife and the cut, then release and the final
+    postures; here the knife leaves the cut before the left hand lets go).
     Each step starts from the ``state_end`` of the step taught just before it in that order; the
     first from the task's initial posture. So the scene chains across arms (the cut is taught
     with the eggplant lying where the left hand placed it) and every arm starts where its own
@@ -39,7 +40,7 @@ import numpy as np
 
 from dmpctl import __version__
 from dmpctl.errors import DmpctlError
-from dmpctl.maths.rotations import matrix_from_quat, quat_from_matrix, quat_multiply
+from dmpctl.maths.rotations import matrix_from_quat, quat_multiply
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.recording import Recording, load, save
 from dmpctl.task.schema import SIDES, TEACH_DURATION_RANGE, WORLD, Step, Task
@@ -49,7 +50,6 @@ if TYPE_CHECKING:  # MuJoCo is imported by the functions that simulate
     from dmpctl.sim.teacher import TeachWaypoint
 
 RATE_HZ = 1000.0
-KNIFE_GRIP_SETTLE = 1.5  # s the right hand closes on the knife and the scene settles before teaching
 
 
 # --------------------------------------------------------------------------------------------
@@ -59,15 +59,18 @@ KNIFE_GRIP_SETTLE = 1.5  # s the right hand closes on the knife and the scene se
 def teaching_order(task: Task) -> list[tuple[str, str]]:
     """Every (arm, step) once, each after its arm's previous step and after the steps it waits for.
 
-    Merges the two lists: the left arm's next step when it may start, else the right's. The task
-    file's validation has ruled out deadlocks, so this always finishes.
+    Merges the two lists: the arm that taught last goes on while its next step may start (the
+    left arm first), else the other arm. So the knife is lifted out of the cut (right.final)
+    before the left hand lets go of the eggplant. The task file's validation has ruled out
+    deadlocks, so this always finishes.
     """
     done: set[tuple[str, str]] = set()
     order: list[tuple[str, str]] = []
     next_index = {side: 0 for side in SIDES}
     other = {"left": "right", "right": "left"}
+    current = SIDES[0]
     while any(next_index[s] < len(task.steps(s)) for s in SIDES):
-        for side in SIDES:
+        for side in (current, other[current]):
             steps = task.steps(side)
             if next_index[side] < len(steps):
                 step = steps[next_index[side]]
@@ -75,6 +78,7 @@ def teaching_order(task: Task) -> list[tuple[str, str]]:
                     order.append((side, step.name))
                     done.add((side, step.name))
                     next_index[side] += 1
+                    current = side
                     break
         else:  # pragma: no cover - validation refuses deadlocks
             raise DmpctlError(f"{task.name}: the steps' waits cannot be satisfied")
@@ -108,46 +112,54 @@ class StartState:
 
 
 def initial_simulation(task_file: TaskFile) -> tuple[Simulation, dict[str, np.ndarray]]:
-    """The task's scene in its initial posture: keyframe, arm joint overrides, hand shapes, and
-    the held object (the knife) put into its hand, closed on by the fingers and let settle.
+    """The task's scene in its initial posture: the simulator's task start (the knife held by
+    the right hand through friction, section 5.2) when the right hand holds the knife, else the
+    keyframe; then the arm joint overrides and the hand shapes of the hands that hold nothing.
 
-    Returns the simulation and the finger targets of both hands.
+    Returns the simulation and the finger targets of both hands (a holding hand keeps the
+    simulator's grip targets, which squeeze beyond the joint range).
     """
     from dmpctl.sim import SCENE_PATH, GoToPosture, SetFingers, Simulation
 
     task = task_file.task
     posture = task.initial_posture
     scene = task_file.scene_model_path() or SCENE_PATH
+    for side in SIDES:
+        held = getattr(posture, side).holding
+        if held is not None and (side, task.scene.objects[held].body) != ("right", "knife"):
+            raise DmpctlError(
+                f"{task_file.where(('initial_posture', side, 'holding'))}: the simulator can start with the knife "
+                f"in the right hand only, not {held!r} in the {side} hand"
+            )
     try:
-        sim = Simulation.load(scene, keyframe=posture.keyframe)
+        if posture.right.holding is not None:
+            if posture.keyframe != "home":
+                raise DmpctlError(f"{task_file.where(('initial_posture', 'keyframe'))}: the knife-in-hand start is built from 'home'")
+            sim = Simulation.load_task_start(scene)
+        else:
+            sim = Simulation.load(scene, keyframe=posture.keyframe)
     except KeyError:
         raise DmpctlError(f"{task_file.where(('initial_posture', 'keyframe'))}: the scene has no keyframe {posture.keyframe!r}") from None
     _check_tracked(task_file, sim)
     targets: dict[str, np.ndarray] = {}
+    moved = False
     for side in SIDES:
         arm_posture = getattr(posture, side)
+        arm = sim.index.side_index(side)
         if arm_posture.joints:
-            q = sim.controller.q[sim.index.side_index(side)].copy()
+            q = sim.controller.q[arm].copy()
             for joint, value in arm_posture.joints.items():
                 q[int(joint.removeprefix(f"{side}_")[1:]) - 1] = value
             sim.submit(GoToPosture(side, q, duration=2.0))
-    if any(getattr(posture, s).joints for s in SIDES):
-        sim.run(2.5)
-    for side in SIDES:
-        arm_posture = getattr(posture, side)
-        shape = task.hand_shape(arm_posture.hand) if arm_posture.hand else sim.controller.fingers[sim.index.side_index(side)].copy()
-        targets[side] = shape
-        if arm_posture.holding is not None:
-            sim.submit(SetFingers(side, task.hand_shape("open"), 0.2))
+            moved = True
+        if arm_posture.holding is not None or arm_posture.hand is None:
+            targets[side] = sim.controller.finger_target[arm].copy()
         else:
-            sim.submit(SetFingers(side, shape, 0.5))
-    sim.run(0.4)
-    for side in SIDES:
-        held = getattr(posture, side).holding
-        if held is not None:
-            _put_in_hand(sim, side, task.scene.objects[held].body)
+            targets[side] = task.hand_shape(arm_posture.hand)
             sim.submit(SetFingers(side, targets[side], 0.5))
-    sim.run(KNIFE_GRIP_SETTLE)
+            moved = True
+    if moved:
+        sim.run(2.5 if any(getattr(posture, s).joints for s in SIDES) else 1.0)
     if sim.events:
         raise DmpctlError(f"{task_file.path}: the initial posture does not hold: {sim.events[0]}")
     return sim, targets
@@ -159,32 +171,6 @@ def _check_tracked(task_file: TaskFile, sim: Simulation) -> None:
     for name, obj in task_file.task.scene.objects.items():
         if mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, obj.body) < 0:
             raise DmpctlError(f"{task_file.where(('scene', 'objects', name, 'body'))}: the scene has no body {obj.body!r}")
-
-
-#: Pose of a held tool's body frame in the TCP frame: the handle's axis (body x) across the palm
-#: along TCP y, the blade's edge (body −z) along the fingers (TCP +z). See tasks/cut_eggplant.yaml.
-GRIP_ROTATION = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-
-
-def _put_in_hand(sim: Simulation, side: str, body: str) -> None:
-    """Set up the task's start (section 5.2: "the robot already holding the knife"): the free
-    body is put into the open hand, at rest, before any teaching; the fingers then close on it
-    and friction alone holds it. The simulator offers no such set-up, so it is done here, once,
-    as an initial condition (never during a demonstration)."""
-    import mujoco
-
-    m, d = sim.model, sim.data
-    body_id = m.body(body).id
-    joint = m.body_jntadr[body_id]
-    if joint < 0 or m.jnt_type[joint] != mujoco.mjtJoint.mjJNT_FREE:
-        raise DmpctlError(f"the held object {body!r} has no free joint: it cannot start in the hand")
-    position, quaternion = sim.tcp_pose(side)
-    rotation = matrix_from_quat(quaternion) @ GRIP_ROTATION
-    qadr, vadr = m.jnt_qposadr[joint], m.jnt_dofadr[joint]
-    d.qpos[qadr : qadr + 3] = position
-    d.qpos[qadr + 3 : qadr + 7] = quat_from_matrix(rotation)
-    d.qvel[vadr : vadr + 6] = 0.0
-    sim.set_state(sim.get_state())  # consistent kinematics; both arms hold where they are
 
 
 def resolve_waypoints(task: Task, side: str, step: Step, poses: dict[str, tuple[np.ndarray, np.ndarray]],
@@ -337,8 +323,6 @@ def start_state(task_file: TaskFile, side: str, step: str) -> StartState:
 
 def prepare_simulation(task_file: TaskFile, start: StartState, sim: Simulation | None = None) -> tuple[Simulation, dict[str, np.ndarray]]:
     """A simulation in the start state with both arms holding and both hands at their targets."""
-    from dmpctl.sim import SetFingers
-
     if start.state is None:
         return initial_simulation(task_file)
     if sim is None:
@@ -347,9 +331,7 @@ def prepare_simulation(task_file: TaskFile, start: StartState, sim: Simulation |
         sim = Simulation.load(task_file.scene_model_path() or SCENE_PATH, keyframe=None)
     if start.state.shape != sim.get_state().shape:
         raise DmpctlError(f"the recorded end state of {start.origin} does not fit this scene (another model?): record it again")
-    sim.set_state(start.state)
-    for side in SIDES:
-        sim.submit(SetFingers(side, start.finger_targets[side], 0.001))
+    sim.set_state(start.state, finger_targets=np.stack([start.finger_targets[side] for side in sim.index.sides]))
     return sim, dict(start.finger_targets)
 
 
