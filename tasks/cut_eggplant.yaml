@@ -46,7 +46,9 @@ scene:
       # never randomized: it starts in the right hand
 
 # The robot starts in the scene's `home` keyframe (TCPs over the table, palms down), the left hand
-# open and the knife in the right hand (for safety, as in the paper: section 5.2).
+# open and the knife in the right hand (for safety, as in the paper: section 5.2). With `holding:
+# knife` the simulator's own knife-in-hand start is used (dmpctl/sim/knife.py), fingers included:
+# the right hand's `hand` shape is then not applied.
 initial_posture:
   keyframe: home
   left: {hand: open}
@@ -56,8 +58,10 @@ initial_posture:
 # its two flexion joints (j1 proximal, j2 medial; the distal j3 follows j2) to one value, or all
 # three [j0 abduction, j1, j2]; a joint name like index_j1 sets one joint. 'open' is all zeros.
 hand_shapes:
-  preshape:   {thumb: [0.25, 0.30, 0.20], index: 0.30, middle: 0.30, ring: 0.30, little: 0.30}
-  wrap:       {thumb: [0.25, 0.80, 0.55], index: 0.90, middle: 0.90, ring: 0.90, little: 0.85}  # around a 3 cm radius
+  # The left hand's grasp of the eggplant (trials in the simulator): fingers along the eggplant,
+  # index and little spread to straddle it, then closed on its sides with the thumb from behind.
+  preshape:   {thumb: [0.26, 0.60, 0.20], index: [-0.26, 0.30, 0.27], middle: [0, 0.30, 0.27], ring: [0.13, 0.30, 0.27], little: [0.26, 0.30, 0.27]}
+  wrap:       {thumb: [-0.26, 0.70, 0.40], index: [0.15, 1.0, 0.90], middle: [0, 1.0, 0.90], ring: [-0.075, 1.0, 0.90], little: [-0.15, 1.0, 0.90]}
   knife_grip: {thumb: [0.15, 0.95, 0.75], index: [0, 1.20, 0.95], middle: [0, 1.25, 1.0], ring: [0, 1.25, 1.0], little: [0, 1.20, 0.95]}
 
 # Applied to every step that does not say otherwise.
@@ -74,7 +78,8 @@ teacher: {seed: 7, timing_jitter: 0.12, tremor: 0.0005, drift: 0.003}
 
 arms:
   left:
-    # (a) reach the eggplant and grasp it from above, fingers across its long axis.
+    # (a) reach the eggplant and grasp it from above: palm down over its back end, the fingers
+    # along it toward the cut end, pitched 25 deg down (rpy [0, 115, 0]) so the thumb clears the table.
     - name: grasp_eggplant
       goal:
         frame: eggplant       # wherever the eggplant lies (and however it is turned), grasp it there
@@ -84,11 +89,14 @@ arms:
           fingers: {thumb: 0.2, index: 0.2, middle: 0.2, ring: 0.2, little: 0.2}
       teach:                  # the waypoints' frame is the goal frame unless a waypoint says otherwise
         waypoints:
-          - {position: [-0.04, 0.0, 0.14], rpy_deg: [0, 90, -90], hand: preshape, duration: 5.0, dwell: 1.0}   # above the grasp
-          - {position: [-0.04, 0.0, 0.005], duration: 3.5, dwell: 0.5}                                         # palm on top
-          - {position: [-0.04, 0.0, 0.005], hand: wrap, duration: 2.0, dwell: 1.0}                             # close the hand
+          - {position: [-0.10, 0.0, 0.08], rpy_deg: [0, 115, 0], hand: preshape, duration: 5.0, dwell: 1.0}    # above the grasp
+          - {position: [-0.10, 0.0, -0.032], duration: 3.5, dwell: 0.5}                                        # palm on its back
+          - {position: [-0.10, 0.0, -0.032], hand: wrap, duration: 2.0, dwell: 1.0}                            # close the hand
 
-    # (b) lift it, carry it over the board and set it down; then hold it there.
+    # (b) lift it, carry it over the board and set it down; then hold it there. The hand keeps
+    # its orientation (rpy [0, 115, -90] in the board's frame is the grasp's at the eggplant's
+    # start pose), so the eggplant lies across the board along the world y, its cut end toward
+    # the knife; its centre 2 cm left of the board's centre.
     - name: place_on_board
       goal:
         frame: board
@@ -97,9 +105,9 @@ arms:
           fingers: {thumb: 0.2, index: 0.2, middle: 0.2, ring: 0.2, little: 0.2}   # keep squeezing
       teach:
         waypoints:
-          - {frame: eggplant, position: [-0.04, 0.0, 0.15], duration: 3.5, dwell: 0.5}    # lift straight up
-          - {position: [-0.06, 0.0, 0.16], rpy_deg: [0, 90, -90], duration: 4.5, dwell: 0.5}  # over the board
-          - {position: [-0.06, 0.0, 0.042], duration: 3.5, dwell: 1.0}                     # eggplant on the board
+          - {frame: eggplant, position: [-0.10, 0.0, 0.09], duration: 3.5, dwell: 0.5}     # lift straight up
+          - {position: [0.0, 0.12, 0.13], rpy_deg: [0, 115, -90], duration: 4.5, dwell: 0.5}  # over the board
+          - {position: [0.0, 0.12, 0.005], duration: 3.5, dwell: 1.0}                        # eggplant on the board
 
     # (e) after the cut, open the hand and move it up and away from the knife.
     - name: release
@@ -108,36 +116,40 @@ arms:
         frame: board
       teach:
         waypoints:
-          - {position: [-0.06, 0.0, 0.042], hand: open, duration: 2.0, dwell: 0.5}
-          - {position: [-0.06, 0.02, 0.18], duration: 5.0, dwell: 1.0}
-          - {position: [-0.08, 0.15, 0.22], duration: 3.0, dwell: 0.5}
+          - {position: [0.0, 0.12, 0.005], hand: open, duration: 2.0, dwell: 0.5}
+          - {position: [0.0, 0.14, 0.15], duration: 5.0, dwell: 1.0}
+          - {position: [-0.02, 0.25, 0.20], duration: 3.0, dwell: 0.5}
 
-    # (f) the final posture, in the world frame: it does not depend on where the objects are.
+    # (f) the final posture, in the world frame: it does not depend on where the objects are
+    # (the home pose: palm down, fingers toward the other hand).
     - name: final
       goal:
         frame: world
       teach:
         waypoints:
-          - {position: [0.45, 0.28, 1.00], rpy_deg: [0, 90, 0], hand: open, duration: 9.0, dwell: 2.0}
+          - {position: [0.55, 0.25, 0.95], quat: [0.5, 0.5, 0.5, -0.5], hand: open, duration: 9.0, dwell: 2.0}
 
   right:
-    # (c) bring the knife next to the cut, blade across where the eggplant will lie. It runs while
-    # the left arm brings the eggplant, so it waits high and to the right (the blade's lower edge
-    # 4 cm above the carried eggplant, its tip short of the eggplant's side).
-    # Knife grip assumed (the knife_grip shape with the knife body's frame at the TCP): handle
-    # across the palm along the TCP's y, so with rpy [0, 180, 0] (palm toward the robot, fingers
-    # down) the blade points to +y and its edge down, 2.6 cm below the TCP.
+    # The knife as the simulator's task start holds it (dmpctl/sim/knife.py). A person aligns the
+    # blade, not the hand: the orientations below put the blade in a vertical plane, pointing
+    # forward (away from the robot) and tilted 8 deg tip-down, so that its middle reaches the
+    # board while the fingers around the handle stay above it (the knife settles in the grip
+    # turned about 25 deg from the hand's axes: the quaternions are that hold's, measured).
+    #
+    # (c) bring the knife next to the cut. It runs while the left arm brings the eggplant, so it
+    # waits high and to the right of where the eggplant will lie.
     - name: position_knife
       goal:
         frame: board
       teach:
         waypoints:
-          - {position: [0.03, -0.25, 0.30], rpy_deg: [0, 180, 0], duration: 6.0, dwell: 1.0}
-          - {position: [0.03, -0.25, 0.26], duration: 4.0, dwell: 1.0}
+          - {position: [-0.158, -0.166, 0.22], quat: [0.3175, -0.5371, 0.4329, 0.6507], duration: 6.0, dwell: 1.0}
+          - {position: [-0.158, -0.136, 0.18], duration: 4.0, dwell: 1.0}
 
-    # (d) one sawing stroke: over the cut plane (board x = 0.03: the eggplant lies at x = -0.02,
-    # its cut plane 5 cm further) and down onto the eggplant, then push, pull, push, pull while
-    # descending.
+    # (d) one sawing stroke, taught where the eggplant now lies (a person looks: the waypoints
+    # are in the eggplant's frame, the blade in its cut plane x = 0.05, across it), down onto it,
+    # then push, pull, push, pull along the blade while pressing down (the hand aims 1-2 cm below
+    # where the blade can go: about 10 N on the cut), until the edge's middle is on the board. The learned goal is relative to the board.
     # A taught stroke alone does not cut through (section 5.4): it is repeated three times, and
     # the goal offset makes the blade aim 2 cm lower than taught, so that it presses.
     - name: cut
@@ -152,11 +164,11 @@ arms:
         forcing_scaling: none
       teach:
         waypoints:
-          - {position: [0.03, -0.155, 0.10], duration: 2.5, dwell: 0.5}   # edge on the eggplant
-          - {position: [0.03, -0.095, 0.085], duration: 2.0}              # push
-          - {position: [0.03, -0.195, 0.07], duration: 2.5}               # pull
-          - {position: [0.03, -0.115, 0.055], duration: 2.5}              # push
-          - {position: [0.03, -0.155, 0.045], duration: 2.0, dwell: 1.0}  # pull, about 1 cm above the board
+          - {frame: eggplant, position: [0.005, -0.158, 0.068], quat: [0.2356, 0.6859, 0.0737, -0.6846], duration: 2.5, dwell: 0.5}  # edge 1 cm above it
+          - {frame: eggplant, position: [0.005, -0.118, 0.029], duration: 2.0}     # push, pressing down (aim 2 cm into it)
+          - {frame: eggplant, position: [0.005, -0.198, 0.028], duration: 2.5}     # pull
+          - {frame: eggplant, position: [0.005, -0.118, 0.005], duration: 2.5}     # push
+          - {frame: eggplant, position: [0.005, -0.158, 0.005], duration: 2.0, dwell: 1.0}  # pull, the edge pressing on the board
 
     # (f) lift the knife out of the cut and go to the final posture.
     - name: final
@@ -164,5 +176,5 @@ arms:
         frame: world
       teach:
         waypoints:
-          - {frame: board, position: [0.03, -0.155, 0.25], duration: 4.0, dwell: 0.5}
-          - {position: [0.45, -0.28, 1.00], rpy_deg: [0, 180, 0], duration: 6.0, dwell: 1.5}
+          - {frame: eggplant, position: [0.005, -0.158, 0.165], duration: 4.0, dwell: 0.5}
+          - {position: [0.55, -0.25, 0.95], quat: [0.5, -0.5, 0.5, 0.5], duration: 6.0, dwell: 1.5}
