@@ -28,6 +28,8 @@ import numpy as np
 
 DEPTH_SLOT = 0  # index in data.userdata: cut depth, m
 DIRECTION_SLOT = 1  # the cut's direction: roll angle of the floor about the eggplant's axis, rad
+#: Ticks between checks of the eggplant's roll before the cut starts (it rolls slowly, if at all).
+ROLL_CHECK_PERIOD = 10
 
 
 @dataclass
@@ -55,6 +57,8 @@ class CuttingModel:
         self.kept_body = model.body("eggplant").id
         sensor = model.sensor("blade_on_kerf")
         self._sensor = slice(sensor.adr[0], sensor.adr[0] + sensor.dim[0])
+        self._found = int(sensor.adr[0])
+        self._ticks = 0
         self._edge_site = model.site("knife_edge").id
         self._knife_body = model.body("knife").id
         self._kerf_contype = int(model.geom_contype[self.kerf_geom])
@@ -81,6 +85,8 @@ class CuttingModel:
 
     def sync(self) -> None:
         """Put the kerf floor where the state says (call after restoring a state)."""
+        if self.depth == 0.0:
+            self._roll_to_top()
         depth = self.depth
         roll = float(self.data.userdata[DIRECTION_SLOT])
         depth = min(depth, self.full_depth)
@@ -91,7 +97,7 @@ class CuttingModel:
         m.geom_pos[self.kerf_geom] = [self._cut_x, -np.sin(roll) * centre, np.cos(roll) * centre]
         m.geom_quat[self.kerf_geom] = [np.cos(roll / 2), np.sin(roll / 2), 0.0, 0.0]
         m.geom_contype[self.kerf_geom] = 0 if self.cut_through else self._kerf_contype
-        self._synced = (depth, roll)
+        self._synced = (self.data.userdata[DEPTH_SLOT], self.data.userdata[DIRECTION_SLOT])
 
     def _roll_to_top(self) -> None:
         """Before the cut starts, turn the floor to the top of the eggplant (it may have rolled)."""
@@ -102,15 +108,17 @@ class CuttingModel:
 
     def update(self) -> None:
         d = self.data
-        if self.depth == 0.0:
+        userdata = d.userdata
+        self._ticks += 1
+        if userdata[DEPTH_SLOT] == 0.0 and self._ticks % ROLL_CHECK_PERIOD == 0:
             self._roll_to_top()
-        if (self.depth, float(d.userdata[DIRECTION_SLOT])) != self._synced:
+        if (userdata[DEPTH_SLOT], userdata[DIRECTION_SLOT]) != self._synced:
             self.sync()  # the cut advanced, turned, or the state was restored
-        reading = d.sensordata[self._sensor]
-        if reading[0] == 0.0 or self.cut_through:
+        if d.sensordata[self._found] == 0.0:  # no blade on the floor (none at all once through)
             self.last_normal_force = 0.0
             self.last_slide_speed = 0.0
             return
+        reading = d.sensordata[self._sensor]
         m = self.model
         normal = d.geom_xmat[self.kerf_geom].reshape(3, 3)[:, 2]  # the floor's up, world frame
         normal_force = abs(float(reading[1:4] @ normal))

@@ -186,10 +186,10 @@ class Simulation:
         their current positions (which lets a squeezing grasp relax).
         """
         mujoco.mj_setState(self.model, self.data, np.asarray(state, float), mujoco.mjtState.mjSTATE_INTEGRATION)
-        self.cutting.sync()
         self.mocap.reset()
         self._end_recordings()
-        self._initialise_targets()
+        self._initialise_targets()  # runs mj_forward
+        self.cutting.sync()
         if finger_targets is not None:
             self.controller.finger_target[:] = finger_targets
 

@@ -81,8 +81,9 @@
             mass="0.025" material="eggplant"/>
     </body>
 
-    <!-- Knife frame: handle centre, handle and blade along +x, blade edge down (-z). -->
-    <body name="knife" pos="0.40 -0.40 0.78">
+    <!-- Knife frame: handle centre, handle and blade along +x, blade edge down (-z). It lies flat
+         on the table here; the task starts with it in the right hand (dmpctl.sim.knife). -->
+    <body name="knife" pos="0.40 -0.40 0.767" quat="0.70710678 0.70710678 0 0">
       <freejoint name="knife"/>
       <inertial pos="0.0723 0 -0.0117" mass="0.15" diaginertia="0.000035 0.0012 0.0012"/>
       <geom name="knife_handle" class="object" type="box" size="0.055 0.016 0.015" mass="0.08"
