@@ -131,10 +131,10 @@ arms:
 
   right:
     # The knife as the simulator's task start holds it (dmpctl/sim/knife.py). A person aligns the
-    # blade, not the hand: the orientations below put the blade in a vertical plane, pointing
-    # forward (away from the robot) and tilted 8 deg tip-down, so that its middle reaches the
-    # board while the fingers around the handle stay above it (the knife settles in the grip
-    # turned about 25 deg from the hand's axes: the quaternions are that hold's, measured).
+    # blade, not the hand: the orientations below keep the blade level and vertical, its edge
+    # down, pointing forward (away from the robot) along the cut plane (the knife sits in the
+    # grip turned from the hand's axes: the quaternions are that hold's, measured in the
+    # simulator); the middle of the edge is about 5 cm below the handle, below the fingers.
     #
     # (c) bring the knife next to the cut. It runs while the left arm brings the eggplant, so it
     # waits high and to the right of where the eggplant will lie.
@@ -143,15 +143,16 @@ arms:
         frame: board
       teach:
         waypoints:
-          - {position: [-0.158, -0.166, 0.22], quat: [0.3175, -0.5371, 0.4329, 0.6507], duration: 6.0, dwell: 1.0}
-          - {position: [-0.158, -0.136, 0.18], duration: 4.0, dwell: 1.0}
+          - {position: [-0.214, -0.12, 0.22], quat: [0.3752, -0.5804, 0.4201, 0.5881], duration: 6.0, dwell: 1.0}
+          - {position: [-0.214, -0.05, 0.19], duration: 4.0, dwell: 1.0}
 
     # (d) one sawing stroke, taught where the eggplant now lies (a person looks: the waypoints
     # are in the eggplant's frame, the blade in its cut plane x = 0.05, across it), down onto it,
-    # then push, pull, push, pull along the blade while pressing down (the hand aims 1-2 cm below
-    # where the blade can go: about 10 N on the cut), until the edge's middle is on the board. The learned goal is relative to the board.
-    # A taught stroke alone does not cut through (section 5.4): it is repeated three times, and
-    # the goal offset makes the blade aim 2 cm lower than taught, so that it presses.
+    # then push, pull, push, pull along the blade (12 cm) while pressing down (the hand aims
+    # about a centimetre below where the blade can go), until the edge presses on the board.
+    # The learned goal is relative to the board. A taught stroke alone does not cut through
+    # (section 5.4): it is repeated three times, and the goal offset makes the blade aim 2 cm
+    # lower than taught, so that it presses.
     - name: cut
       wait_for: [place_on_board]      # the eggplant must lie on the board first
       repeat: 3
@@ -164,11 +165,11 @@ arms:
         forcing_scaling: none
       teach:
         waypoints:
-          - {frame: eggplant, position: [0.005, -0.158, 0.068], quat: [0.2356, 0.6859, 0.0737, -0.6846], duration: 2.5, dwell: 0.5}  # edge 1 cm above it
-          - {frame: eggplant, position: [0.005, -0.118, 0.029], duration: 2.0}     # push, pressing down (aim 2 cm into it)
-          - {frame: eggplant, position: [0.005, -0.198, 0.028], duration: 2.5}     # pull
-          - {frame: eggplant, position: [0.005, -0.118, 0.005], duration: 2.5}     # push
-          - {frame: eggplant, position: [0.005, -0.158, 0.005], duration: 2.0, dwell: 1.0}  # pull, the edge pressing on the board
+          - {frame: eggplant, position: [0.036, -0.217, 0.081], quat: [0.1662, 0.7215, 0.1142, -0.6624], duration: 2.5, dwell: 0.5}  # edge 2 cm above it
+          - {frame: eggplant, position: [0.036, -0.097, 0.041], duration: 2.0}     # push, pressing down
+          - {frame: eggplant, position: [0.036, -0.217, 0.028], duration: 2.5}     # pull
+          - {frame: eggplant, position: [0.036, -0.097, 0.016], duration: 2.5}     # push
+          - {frame: eggplant, position: [0.036, -0.157, 0.008], duration: 2.0, dwell: 1.0}  # pull, the edge pressing on the board
 
     # (f) lift the knife out of the cut and go to the final posture.
     - name: final
@@ -176,5 +177,5 @@ arms:
         frame: world
       teach:
         waypoints:
-          - {frame: eggplant, position: [0.005, -0.158, 0.165], duration: 4.0, dwell: 0.5}
+          - {frame: eggplant, position: [0.036, -0.157, 0.136], duration: 4.0, dwell: 0.5}
           - {position: [0.55, -0.25, 0.95], quat: [0.5, -0.5, 0.5, 0.5], duration: 6.0, dwell: 1.5}
