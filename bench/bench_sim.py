@@ -71,7 +71,7 @@ def main() -> None:
     start = (sim.get_state(), sim.controller.finger_target.copy())
     rows = []
     ctrl = None
-    for period in (1, 2, 4):
+    for period in (1, 4, 8):
         config = ControllerConfig(dynamics_period=period)
         walls = []
         for _ in range(args.repeats):

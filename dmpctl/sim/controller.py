@@ -138,15 +138,20 @@ class ImpedanceController:
         self.damping_ratio = np.full(n_arms, self.config.cartesian.damping_ratio)
         self.nullspace_stiffness = np.full((n_arms, 1), self.config.cartesian.nullspace_stiffness)
         self.nullspace_damping = np.full((n_arms, 1), self.config.cartesian.nullspace_damping)
-        # What safety watches, in one array so that one comparison checks it all:
-        # [external wrench at the TCP (6) | pose error (6) | joint velocities (22)].
-        self._monitor = np.zeros((n_arms, 34))
-        self.external_wrench = self._monitor[:, 0:6]  # contact wrench on arm + hand at the TCP
+        # One row per arm holds everything the tick computes, laid out so that safety checks a
+        # single slice (the monitor) and the whole control law is one product with another (z):
+        # [ext. wrench 6 | pose error 6 | joint velocities 22 | v_d - v 6 | q_n - q 7 | f_d - f 15]
+        self._buffer = np.zeros((n_arms, 62))
+        b = self._buffer
+        self.external_wrench = b[:, 0:6]  # contact wrench on arm + hand at the TCP, filtered
+        self.error = b[:, 6:12]  # pose error (position, axis-angle) in Cartesian mode
+        self.joint_velocity = b[:, 12:34]  # 7 arm joints, then 15 finger joints
+        self.qd, self.finger_velocity = b[:, 12:19], b[:, 19:34]
+        self._velocity_error, self._posture_error, self._finger_error = b[:, 34:40], b[:, 40:47], b[:, 47:62]
+        self._monitor = b[:, 0:34]
+        self._z = b[:, 6:62]
         self.raw_external_wrench = np.zeros((n_arms, 6))  # unfiltered, last step
-        self._wrench_filter = model.opt.timestep / 0.010
-        self.error = self._monitor[:, 6:12]  # pose error (position, axis-angle) in Cartesian mode
-        self.joint_velocity = self._monitor[:, 12:34]  # 7 arm joints, then 15 finger joints
-        self.qd, self.finger_velocity = self.joint_velocity[:, :7], self.joint_velocity[:, 7:]
+        self._wrench_filter = model.opt.timestep / 0.010  # 10 ms low-pass
         self._monitor_abs = np.zeros_like(self._monitor)
         self._monitor_flags = np.zeros(self._monitor.shape, bool)
         limits_v = np.concatenate([index.arm_velocity_limit, index.finger_velocity_limit], axis=1)
@@ -169,9 +174,9 @@ class ImpedanceController:
         self.joint_error = np.zeros(n_arms)  # max |q_d - q| in joint mode
         self.torques = np.zeros((n_arms, 22))  # commanded: 7 arm joints, 15 finger joints
         self.torque, self.finger_torque = self.torques[:, :7], self.torques[:, 7:]
-        # The law's input z and matrix G.
-        self._z = np.zeros((n_arms, 26))
-        self._law = np.zeros((n_arms, 7, 26))
+        # The law's matrix G: 22 torques from z (56); the finger rows are constant.
+        self._law = np.zeros((n_arms, 22, 56))
+        self._set_finger_law()
         # Index maps.
         self._qpos_index = np.concatenate([index.arm_qpos, index.hand_qpos], axis=1)
         self._dof_index = np.concatenate([index.arm_dof, index.hand_dof], axis=1)
@@ -245,37 +250,46 @@ class ImpedanceController:
         self._build_law()
 
     def _build_law(self) -> None:
+        """G for the Cartesian law, z = [e, q̇ (22), v_d − v, q_n − q, f_d − f]:
+        τ_arm = Jᵀ K e + Jᵀ D (v_d − v) + N K_n (q_n − q) − N D_n q̇."""
         lam_diag = np.diagonal(self.operational_inertia, axis1=1, axis2=2)
         np.multiply(np.sqrt(self.stiffness * lam_diag), 2.0 * self.damping_ratio[:, None], out=self._damping)
         Jt = self.jacobian.transpose(0, 2, 1)
         G = self._law
-        np.multiply(Jt, self.stiffness[:, None, :], out=G[:, :, 0:6])
-        np.multiply(Jt, self._damping[:, None, :], out=G[:, :, 6:12])
-        np.multiply(self._nullspace_projector, self.nullspace_stiffness[:, :, None], out=G[:, :, 12:19])
-        np.multiply(self._nullspace_projector, -self.nullspace_damping[:, :, None], out=G[:, :, 19:26])
+        np.multiply(Jt, self.stiffness[:, None, :], out=G[:, 0:7, 0:6])
+        np.multiply(self._nullspace_projector, -self.nullspace_damping[:, :, None], out=G[:, 0:7, 6:13])
+        np.multiply(Jt, self._damping[:, None, :], out=G[:, 0:7, 28:34])
+        np.multiply(self._nullspace_projector, self.nullspace_stiffness[:, :, None], out=G[:, 0:7, 34:41])
+
+    def _set_finger_law(self) -> None:
+        """Finger rows of G: τ_f = K_f (f_d − f) − D_f ḟ (joint impedance)."""
+        g = self.config.fingers
+        eye = np.eye(15)
+        self._law[:, 7:22, 13:28] = -g.damping * eye
+        self._law[:, 7:22, 41:56] = g.stiffness * eye
 
     def compute(self) -> list[SafetyEvent]:
         """Torques for this tick into ``data.ctrl``; returns the safety stops it decided."""
         d, cfg = self.data, self.config
         self._ticks += 1
-        # External wrench at the TCP from last step's constraint forces (contacts, limits).
-        # Low-pass filtered (10 ms) so that the one-tick impulse of a stiff impact does not
-        # read as a sustained force.
-        np.matvec(self._jbar_T, d.qfrc_constraint[self._arm_dof], out=self.raw_external_wrench)
-        self.external_wrench += self._wrench_filter * (self.raw_external_wrench - self.external_wrench)
-        z = self._z
+        # External wrench at the TCP from last step's constraint forces (contacts, limits),
+        # low-pass filtered (10 ms) so that the one-tick impulse of a stiff impact does not read
+        # as a sustained force.
+        raw = self.raw_external_wrench
+        np.matvec(self._jbar_T, d.qfrc_constraint[self._arm_dof], out=raw)
+        wrench = self.external_wrench
+        wrench *= 1.0 - self._wrench_filter
+        wrench += self._wrench_filter * raw
         err = self.error
         np.subtract(self.position_target, self.tcp_position, out=err[:, :3])
         # q_err = q_d ⊗ q⁻¹ (world frame); error = 2 sign(w) vec(q_err) = 2 sin(θ/2) · axis.
-        outer = (self.quaternion_target[:, :, None] * self.tcp_quaternion[:, None, :]).reshape(-1, 16)
-        q_err = outer @ _QUAT_ERROR_TENSOR
+        q_err = (self.quaternion_target[:, :, None] * self.tcp_quaternion[:, None, :]).reshape(-1, 16) @ _QUAT_ERROR_TENSOR
         np.multiply(q_err[:, 1:], np.copysign(2.0, q_err[:, :1]), out=err[:, 3:])
-        z[:, 0:6] = err
-        np.subtract(self.velocity_target, self.tcp_velocity, out=z[:, 6:12])
-        np.subtract(self.nullspace_posture, self.q, out=z[:, 12:19])
-        z[:, 19:26] = self.qd
+        np.subtract(self.velocity_target, self.tcp_velocity, out=self._velocity_error)
+        np.subtract(self.nullspace_posture, self.q, out=self._posture_error)
+        np.subtract(self.finger_target, self.fingers, out=self._finger_error)
         tau = self.torques
-        np.matvec(self._law, z, out=tau[:, :7])
+        np.matvec(self._law, self._z, out=tau)  # Cartesian law for the arms, joint law for fingers
         for arm, mode in enumerate(self.modes):
             if mode is ArmMode.CARTESIAN:
                 continue
@@ -287,11 +301,6 @@ class ImpedanceController:
                 tau[arm, :7] = g.stiffness * joint_error + g.damping * (self.joint_velocity_target[arm] - self.qd[arm])
             else:
                 tau[arm, :7] = -cfg.gravity_compensation_damping * self.qd[arm]
-        # Fingers: joint impedance.
-        gf = cfg.fingers
-        np.subtract(self.finger_target, self.fingers, out=tau[:, 7:])
-        tau[:, 7:] *= gf.stiffness
-        tau[:, 7:] -= gf.damping * self.finger_velocity
         # Gravity and Coriolis (minus what the model compensates passively).
         tau += d.qfrc_bias[self._dof_index]
         if self._gravcomp:
