@@ -85,9 +85,9 @@ def test_readable_with_numpy_alone(tmp_path: Path) -> None:
     with np.load(path, allow_pickle=False) as archive:
         for name, dtype in STORED_DTYPE.items():
             assert archive[name].dtype == np.dtype(dtype), name
-        assert archive["hand_q"].flags.f_contiguous and archive["objects"].flags.f_contiguous  # column-major: smaller
             if name in header["arrays"]:
                 assert header["arrays"][name]["dtype"] == dtype
+        assert archive["hand_q"].flags.f_contiguous and archive["objects"].flags.f_contiguous  # column-major: smaller
 
 
 def test_version_2_is_about_half_the_size_of_version_1(tmp_path: Path) -> None:
