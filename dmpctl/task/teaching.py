@@ -434,7 +434,7 @@ def _teach_scripted(task: Task, sim: Simulation, side: str, step: Step, finger_t
 # The viewer: a person teaches
 
 
-VIEWER_KEYS = "Space start/stop recording, Enter finish, 6 open the hand, 7-9 the task's hand shapes, Up/Down close/open a little"
+VIEWER_KEYS = "Space start/stop recording, Enter finish, 6 open the hand, 7-9 the task's first hand shapes, Up/Down close/open a little"
 
 
 def require_display() -> None:
@@ -483,8 +483,10 @@ def _teach_in_viewer(task: Task, sim: Simulation, side: str, step: Step,
                 elif 54 <= key <= 57 and key - 54 < len(shapes):  # digits 6-9
                     fingers = shapes[key - 54]
                     sim.submit(SetFingers(side, fingers, 0.8))
-                elif key in (264, 265):  # Down, Up
-                    fingers = np.clip(fingers + (0.1 if key == 265 else -0.1) * (fingers.max() > 0 or 1.0), 0.0, 1.2)
+                elif key in (264, 265):  # Down opens, Up closes: the flexion joints by 0.1 rad
+                    fingers = fingers.copy()
+                    flexion = np.r_[1:15:3, 2:15:3]
+                    fingers[flexion] = np.clip(fingers[flexion] + (0.1 if key == 265 else -0.1), 0.0, 1.4)
                     sim.submit(SetFingers(side, fingers, 0.3))
             for _ in range(16):  # 16 ms of physics per frame, paced to real time
                 if recording and recorder is not None:
