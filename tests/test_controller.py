@@ -157,3 +157,30 @@ def test_teaching_records_until_stop_through_the_command_queue(sim):
     assert np.allclose(np.diff(recording.time), 0.001)
     assert recording.tcp_quaternion.shape == (300, 4) and recording.fingers.shape == (300, 15)
     assert sim.mode("left") is ArmMode.CARTESIAN  # stopped: holding
+
+
+def test_the_controller_model_agrees_with_the_robot_contract(sim):
+    """The loop uses MuJoCo's quantities of the tick; the contract's Darias (Pinocchio) agrees."""
+    from dmpctl.robot import Darias
+
+    robot = Darias.load()
+    sim.submit(SetFingers("left", np.full(15, 0.4), 0.2))
+    p0, q0 = sim.tcp_pose("right")
+    sim.submit(ExecuteReference("right", minimum_jerk_reference(p0, q0, p0 + [0.05, 0.05, 0.0], q0, 0.3)))
+    sim.run(0.2)
+    robot.data.qpos[:] = sim.data.qpos
+    robot.data.qvel[:] = sim.data.qvel
+    robot.update_kinematics()
+    mujoco.mj_step1(sim.model, sim.data)
+    sim.controller.refresh_dynamics()
+    sim.controller.measure()
+    for arm, side in enumerate(("left", "right")):
+        p, q = robot.tcp_pose(side)
+        assert np.allclose(p, sim.controller.tcp_position[arm], atol=1e-9)
+        assert abs(abs(q @ sim.controller.tcp_quaternion[arm]) - 1.0) < 1e-9
+        assert np.allclose(robot.tcp_jacobian(side), sim.controller.jacobian[arm], atol=1e-9)
+        assert np.allclose(robot.tcp_velocity(side), sim.controller.tcp_velocity[arm], atol=1e-8)
+        bias = sim.data.qfrc_bias[sim.index.arm_dof[arm]]
+        # (Pinocchio treats the distal finger joints as exact mimics; MuJoCo's coupling is stiff but
+        # soft, so velocity-dependent terms differ by ~1e-6 N·m.)
+        assert np.allclose(robot.arm_bias(side), bias, atol=1e-5)

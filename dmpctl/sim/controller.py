@@ -182,6 +182,7 @@ class ImpedanceController:
         self._dof_index = np.concatenate([index.arm_dof, index.hand_dof], axis=1)
         self._actuator_index = np.concatenate([index.arm_actuator, index.hand_actuator], axis=1)
         self._arm_dof = index.arm_dof
+        self._distal_dof = index.hand_distal_dof
         # [0]: the TCP Jacobians (full width), [1]: (M^-1 J^T)^T with M^-1 from MuJoCo's
         # factorization of the whole tree (so the hand's inertia counts).
         self._jac_and_minv = np.zeros((2, n_arms, 6, nv))
@@ -301,10 +302,13 @@ class ImpedanceController:
                 tau[arm, :7] = g.stiffness * joint_error + g.damping * (self.joint_velocity_target[arm] - self.qd[arm])
             else:
                 tau[arm, :7] = -cfg.gravity_compensation_damping * self.qd[arm]
-        # Gravity and Coriolis (minus what the model compensates passively).
+        # Gravity and Coriolis (minus what the model compensates passively); the distal finger
+        # joints ride on the medial ones through the coupling, so their share goes to j2.
         tau += d.qfrc_bias[self._dof_index]
+        tau[:, 9::3] += d.qfrc_bias[self._distal_dof]
         if self._gravcomp:
             tau -= d.qfrc_gravcomp[self._dof_index]
+            tau[:, 9::3] -= d.qfrc_gravcomp[self._distal_dof]
         events = self._check_safety()
         np.clip(tau, -self._torque_limit, self._torque_limit, out=tau)
         d.ctrl[self._actuator_index] = tau

@@ -34,6 +34,7 @@ class RobotIndex:
     hand_qpos: np.ndarray  # (2, 15) actuated finger joints, contract order
     hand_dof: np.ndarray  # (2, 15)
     hand_actuator: np.ndarray  # (2, 15)
+    hand_distal_dof: np.ndarray  # (2, 5) the coupled distal joints (j3), thumb..little
     tcp_site: np.ndarray  # (2,)
     arm_range: np.ndarray  # (2, 7, 2) joint position limits, rad
     arm_velocity_limit: np.ndarray  # (2, 7) rad/s
@@ -60,6 +61,8 @@ class RobotIndex:
             hand_qpos=np.array([model.jnt_qposadr[j] for j in hand_joints]),
             hand_dof=np.array([model.jnt_dofadr[j] for j in hand_joints]),
             hand_actuator=hand_act,
+            hand_distal_dof=np.array([model.jnt_dofadr[_ids(model, J, [f"{s}_{f}_j3" for f in darias.FINGERS])]
+                                      for s in sides]),
             tcp_site=_ids(model, S, [f"{s}_tcp" for s in sides]),
             arm_range=np.array([model.jnt_range[j] for j in arm_joints]),
             arm_velocity_limit=np.tile(darias.ARM_VELOCITY_LIMIT, (len(sides), 1)),
