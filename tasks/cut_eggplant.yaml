@@ -143,8 +143,8 @@ arms:
         frame: board
       teach:
         waypoints:
-          - {position: [-0.214, -0.12, 0.22], quat: [0.3752, -0.5804, 0.4201, 0.5881], duration: 6.0, dwell: 1.0}
-          - {position: [-0.214, -0.05, 0.19], duration: 4.0, dwell: 1.0}
+          - {position: [-0.14, -0.12, 0.22], quat: [0.3752, -0.5804, 0.4201, 0.5881], duration: 6.0, dwell: 1.0}
+          - {position: [-0.14, -0.05, 0.19], duration: 4.0, dwell: 1.0}
 
     # (d) one sawing stroke, taught where the eggplant now lies (a person looks: the waypoints
     # are in the eggplant's frame, the blade in its cut plane x = 0.05, across it), down onto it,
