@@ -1,6 +1,18 @@
 """The simulated robot at 1 kHz: impedance controller, safety, commands, cutting, motion capture.
 
-Knows MuJoCo, nothing of YAML. Entry point: ``Simulation.load()`` (the cutting scene).
+Knows MuJoCo, nothing of YAML.
+
+    sim = Simulation.load_task_start()          # cutting scene, knife held by the right hand
+    sim.submit(ExecuteReference("left", reference, record=True, result=future))
+    sim.run(reference.duration + 0.5)           # or sim.step() / sim.run_until_idle("left")
+    future.result()                             # Recording: time, joints, TCP pose/velocity, fingers
+    sim.submit(Teach("right", result=future))   # gravity compensation + recording, until Stop
+    sim.external_wrench("left")                 # contact wrench on arm + hand at the TCP
+    sim.contact_force(["left_hand"], ["eggplant"])
+    sim.mocap.pose("cutting_board")             # motion capture (rate, latency, seeded noise)
+    sim.cutting.depth, sim.cutting.cut_through
+    sim.events                                  # SafetyEvent(side, time, reason)
+    state = sim.get_state(); sim.set_state(state, finger_targets=...)
 """
 
 from dmpctl.sim.commands import (

@@ -278,7 +278,7 @@ class Simulation:
     def step(self) -> None:
         """One control period: commands, physics, controller, cut, motion capture."""
         m, d, ctrl = self.model, self.data, self.controller
-        if not self.commands.empty():
+        if self.commands.queue:  # unlocked peek; the get below takes the lock
             while True:
                 try:
                     self._apply(self.commands.get_nowait())
@@ -311,7 +311,7 @@ class Simulation:
                 recorder.append(d.time, ctrl, arm)
         mujoco.mj_step2(m, d)
         self.tick = tick + 1
-        if not math.isfinite(d.qpos.sum() + d.qvel.sum()):
+        if not math.isfinite(d.qvel.sum()):  # a NaN anywhere reaches the velocities within a step
             for arm in (0, 1):
                 self._arm_source[arm] = None
             self._end_recordings()
