@@ -184,3 +184,19 @@ def test_the_controller_model_agrees_with_the_robot_contract(sim):
         # (Pinocchio treats the distal finger joints as exact mimics; MuJoCo's coupling is stiff but
         # soft, so velocity-dependent terms differ by ~1e-6 N·m.)
         assert np.allclose(robot.arm_bias(side), bias, atol=1e-5)
+
+
+def test_go_to_posture_moves_in_joint_space_and_holds(sim):
+    from dmpctl.sim import GoToPosture
+
+    q0 = sim.data.qpos[sim.index.arm_qpos[0]].copy()
+    goal = q0 + np.array([0.2, -0.1, 0.1, 0.15, -0.2, 0.1, 0.3])
+    fingers = np.tile([0.0, 0.5, 0.4], 5)
+    sim.submit(GoToPosture("left", goal, fingers, duration=2.0))
+    assert sim.run_until_idle("left", timeout=3.0)
+    sim.run(0.5)
+    assert sim.mode("left") is ArmMode.JOINT
+    assert np.abs(sim.data.qpos[sim.index.arm_qpos[0]] - goal).max() < 0.01
+    # (thumb and index touch each other in this pre-shape; the other three reach their targets)
+    assert np.abs(sim.controller.fingers[0, 6:] - fingers[6:]).max() < 0.01
+    assert not sim.events
