@@ -312,5 +312,43 @@ def plot(
     typer.echo(f"wrote {figures.save_figure(fig, path)}")
 
 
+@app.command()
+@user_errors
+def run(
+    task: Annotated[Path, typer.Argument(help="the task file (YAML)", show_default=False)],
+    speed: Annotated[float | None, typer.Option(help="execution speed relative to the demonstrations (default: the task's, 2)")] = None,
+    place: Annotated[list[str] | None, typer.Option(help="move an object before the start: OBJ=x,y[,z],YAWdeg "
+                                                    "(yaw relative to the scene's pose), e.g. eggplant=0.55,0.10,30deg")] = None,
+    randomize: Annotated[bool, typer.Option(help="place the objects at random within the task's randomize bounds")] = False,
+    seed: Annotated[int | None, typer.Option(help="with --randomize: the seed of the draw")] = None,
+    out: Annotated[Path | None, typer.Option(help="where the executed recordings go (default: the task's runs/latest)")] = None,
+) -> None:
+    """Execute the task on the simulated robot; print each step and the outcome (exit 1 when it failed)."""
+    from dmpctl.task.execution import run_task
+    from dmpctl.task.loading import load_task
+    from dmpctl.task.outcome import format_executions
+
+    if seed is not None and not randomize:
+        raise DmpctlError("--seed goes with --randomize")
+    task_file = load_task(task)
+
+    def progress(log) -> None:
+        waited = "" if log.waited_from is None else f" after waiting {log.start - log.waited_from:.2f} s"
+        typer.echo(f"  {log.label}: {log.start:.3f}-{log.end:.3f} s{waited}, ends {log.goal_error_mm:.1f} mm / {log.goal_error_deg:.1f}° from its goal")
+
+    result = run_task(task_file, speed=speed, place=place or [], randomize_seed=(seed or 0) if randomize else None,
+                      out=out, progress=progress, notify=typer.echo)
+    typer.echo("")
+    typer.echo(format_executions(result.executions))
+    if result.stop is not None:
+        typer.echo(f"run stopped: {result.stop}", err=True)
+    typer.echo("")
+    typer.echo(result.outcome.table())
+    typer.echo(f"simulated {result.simulated_seconds:.1f} s in {result.wall_seconds:.1f} s of wall time "
+               f"({result.simulated_seconds / max(result.wall_seconds, 1e-9):.1f}x real time); recordings in {result.directory}")
+    if not result.succeeded:
+        raise typer.Exit(1)
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(app())

@@ -1,0 +1,478 @@
+"""Executing a task: both arms' step sequences on one simulation at 1 kHz (``dmpctl run``).
+
+Each arm runs its own list of steps, each step ``repeat`` times in a row. Every execution is
+planned when it starts, from the arm's *actual* state (TCP pose and velocity, fingers) and the
+objects' *current* tracked poses (:func:`dmpctl.task.planning.plan_step`), so the
+demonstrations need not chain and the goals follow the objects. A step with ``wait_for``
+starts only once the named step of the other arm has finished all its repeats; meanwhile the
+arm holds its last goal: the simulator keeps the last sample of the last reference as its
+target, so a goal offset keeps pressing (the left hand holds the eggplant during the cut).
+
+Every execution is recorded in the recording format of demonstrations (source ``executed``,
+``docs/recording-format.md``), one file per execution, at
+:func:`dmpctl.viz.figures.execution_path` (``<task dir>/<task name>/runs/latest/ARM-STEP[-k].npz``,
+or under ``--out DIR``), together with ``run.json`` (what happened, the outcome). The files go
+into a staging folder next to the run folder that replaces it only when the run is over: Ctrl-C
+leaves the previous run's folder as it was and no half-written file.
+
+A safety stop or a physics blow-up ends the run (no traceback): the result says which arm, when
+and why, and the outcome reports the task as failed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import shutil
+import tempfile
+import time as wallclock
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from dmpctl import __version__
+from dmpctl.errors import DmpctlError
+from dmpctl.fileio import atomic_write_text
+from dmpctl.maths import quat_angle
+from dmpctl.task.learning import LearnedStep
+from dmpctl.task.loading import TaskFile
+from dmpctl.task.planning import ArmState, ExecutionSettings, PlannedMotion, plan_step
+from dmpctl.task.recording import Recording, save
+from dmpctl.task.schema import SIDES
+
+if TYPE_CHECKING:
+    from dmpctl.sim import Simulation
+
+OTHER = {"left": "right", "right": "left"}
+RATE_HZ = 1000.0
+#: Seconds both arms keep holding after the last step ends, so the final state has settled a little.
+SETTLE_AFTER = 0.2
+
+
+# --------------------------------------------------------------------------------------------
+# What happened
+
+
+@dataclass
+class ExecutionLog:
+    """One execution of a step: when it ran (simulated s) and how close it ended to its goal."""
+
+    arm: str
+    step: str
+    repeat: int  # 1-based
+    repeats: int
+    start: float
+    end: float
+    waited_from: float | None  # when the arm began waiting for the other arm (None: no wait)
+    goal_position: list[float]
+    goal_quaternion: list[float]
+    goal_error_mm: float = float("nan")
+    goal_error_deg: float = float("nan")
+    path: str | None = None
+
+    @property
+    def label(self) -> str:
+        return f"{self.arm}.{self.step}" + (f" [{self.repeat}/{self.repeats}]" if self.repeats > 1 else "")
+
+
+@dataclass
+class RunStop:
+    """Why a run ended early: a safety stop or a physics blow-up."""
+
+    arm: str | None
+    time: float
+    reason: str
+
+    def __str__(self) -> str:
+        who = f"the {self.arm} arm" if self.arm else "the simulation"
+        return f"{who} stopped at t = {self.time:.3f} s: {self.reason}"
+
+
+@dataclass
+class RunResult:
+    """What a run did: the executions in order, the executed recordings, why it stopped (if it
+    did), timing, and the outcome (:mod:`dmpctl.task.outcome`)."""
+
+    executions: list[ExecutionLog]
+    recordings: list[Recording]
+    stop: RunStop | None
+    speed: float | None
+    placements: dict[str, list[float]]
+    simulated_seconds: float
+    wall_seconds: float
+    start_time: float
+    outcome: Any = None  # dmpctl.task.outcome.Outcome
+    directory: Path | None = None
+    profile: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def succeeded(self) -> bool:
+        return self.stop is None and self.outcome is not None and self.outcome.succeeded
+
+    def summary(self) -> dict[str, Any]:
+        """``run.json``: JSON-ready facts of the run."""
+        return {
+            "format": "dmpctl-run",
+            "version": 1,
+            "created_by": f"dmpctl {__version__} run",
+            "speed": self.speed,
+            "placements": self.placements,
+            "start_time": self.start_time,
+            "simulated_seconds": self.simulated_seconds,
+            "wall_seconds": self.wall_seconds,
+            "stop": None if self.stop is None else {"arm": self.stop.arm, "time": self.stop.time, "reason": self.stop.reason},
+            "executions": [
+                {k: v for k, v in vars(e).items()} for e in self.executions
+            ],
+            "outcome": None if self.outcome is None else self.outcome.to_json(),
+            "succeeded": self.succeeded,
+            "profile": self.profile,
+        }
+
+
+# --------------------------------------------------------------------------------------------
+# Recording an execution
+
+
+class ExecutionRecorder:
+    """Samples one arm and the tracked objects once a tick, like the teaching recorder: row k is
+    what tick k measured (the state before its integration); ``state_start`` / ``state_end`` are
+    the MuJoCo states the first and the last row describe."""
+
+    def __init__(self, sim: Simulation, side: str, bodies: dict[str, int], n_samples: int) -> None:
+        self.sim, self.side = sim, side
+        self.arm = sim.index.side_index(side)
+        self.object_names = tuple(bodies)
+        self._bodies = np.array(list(bodies.values()), dtype=int)
+        self._rows = np.empty((n_samples, 29 + 7 * len(self._bodies)))
+        self.n_samples = n_samples
+        self.n = 0
+        self.state_start: np.ndarray | None = None
+        self.state_end: np.ndarray | None = None
+        self.time_start = float("nan")
+
+    @property
+    def complete(self) -> bool:
+        return self.n == self.n_samples
+
+    def before_tick(self) -> None:
+        if self.n == 0:
+            self.state_start = self.sim.get_state()
+            self.time_start = self.sim.time
+        if self.n == self.n_samples - 1:
+            self.state_end = self.sim.get_state()
+
+    def after_tick(self) -> None:
+        ctrl, d, arm = self.sim.controller, self.sim.data, self.arm
+        row = self._rows[self.n]
+        row[0:7] = ctrl.q[arm]
+        row[7:22] = ctrl.fingers[arm]
+        row[22:25] = ctrl.tcp_position[arm]
+        row[25:29] = ctrl.tcp_quaternion[arm]
+        poses = row[29:].reshape(-1, 7)
+        poses[:, :3] = d.xpos[self._bodies]
+        poses[:, 3:] = d.xquat[self._bodies]
+        self.n += 1
+
+    def finish(self, task: str, step: str, extra: dict[str, Any]) -> Recording:
+        import mujoco
+
+        rows = self._rows[: self.n]
+        return Recording(
+            task=task, step=step, arm=self.side,
+            t=np.arange(self.n) / RATE_HZ,
+            arm_q=rows[:, 0:7], hand_q=rows[:, 7:22], tcp_pos=rows[:, 22:25], tcp_quat=rows[:, 25:29],
+            objects=rows[:, 29:].reshape(self.n, -1, 7), object_names=self.object_names,
+            rate_hz=RATE_HZ, source="executed", created_by=f"dmpctl {__version__} run",
+            state_start=self.state_start, state_end=self.state_end,
+            state_spec=int(mujoco.mjtState.mjSTATE_INTEGRATION), extra=extra,
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# One arm's sequence
+
+
+@dataclass
+class _Execution:
+    step: str
+    repeat: int
+    repeats: int
+    motion: PlannedMotion
+    recorder: ExecutionRecorder
+    log: ExecutionLog
+    end_tick: int  # the tick of the last sample
+
+
+class _ArmSequence:
+    """The steps of one arm as a queue of executions; ``finished`` holds the fully done steps."""
+
+    def __init__(self, task_file: TaskFile, side: str) -> None:
+        self.side = side
+        self.queue = [(step.name, k, step.repeat, tuple(step.wait_for))
+                      for step in task_file.task.steps(side) for k in range(1, step.repeat + 1)]
+        self.current: _Execution | None = None
+        self.finished: set[str] = set()
+        self.waiting_since: float | None = None
+
+    @property
+    def done(self) -> bool:
+        return self.current is None and not self.queue
+
+
+def arm_state(sim: Simulation, side: str) -> ArmState:
+    """The arm's measured state now (the last tick's measurement)."""
+    ctrl = sim.controller
+    arm = sim.index.side_index(side)
+    return ArmState(
+        position=ctrl.tcp_position[arm].copy(), quaternion=ctrl.tcp_quaternion[arm].copy(),
+        fingers=ctrl.fingers[arm].copy(), velocity=ctrl.tcp_velocity[arm].copy(),
+        finger_velocity=ctrl.finger_velocity[arm].copy(),
+    )
+
+
+def tracked_poses(task_file: TaskFile, sim: Simulation) -> dict[str, Any]:
+    """The task's objects by their task-file names: motion capture where it tracks the body,
+    else the simulated pose (as the teacher does)."""
+    poses: dict[str, Any] = {}
+    for name, obj in task_file.task.scene.objects.items():
+        if obj.body in sim.mocap.bodies:
+            poses[name] = sim.mocap.pose(obj.body)
+        else:
+            body = sim.model.body(obj.body).id
+            poses[name] = (sim.data.xpos[body].copy(), sim.data.xquat[body].copy())
+    return poses
+
+
+# --------------------------------------------------------------------------------------------
+# The run
+
+
+def run_directory(task_file: TaskFile, out: str | Path | None = None) -> Path:
+    """Where a run's recordings go: ``--out DIR`` or the figures' ``runs/latest``."""
+    from dmpctl.viz.figures import runs_directory
+
+    return Path(out) if out is not None else runs_directory(task_file)
+
+
+def _execution_file(directory: Path, arm: str, step: str, repeat: int) -> Path:
+    """``ARM-STEP[-k].npz`` inside ``directory`` (the figures' naming, :func:`execution_path`)."""
+    suffix = "" if repeat == 1 else f"-{repeat}"
+    return directory / f"{arm}-{step}{suffix}.npz"
+
+
+@contextlib.contextmanager
+def staged_directory(target: Path):
+    """A fresh folder next to ``target`` that replaces it when the block succeeds; on any
+    exception (Ctrl-C included) it is removed and ``target`` stays as it was."""
+    target = Path(target)
+    if target.exists() and not target.is_dir():
+        raise DmpctlError(f"{target}: exists and is not a directory (--out needs a directory)")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".staging", dir=target.parent))
+    try:
+        yield staging
+        old = None
+        if target.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
+            old.rmdir()
+            target.rename(old)
+        staging.rename(target)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+
+
+def execute(
+    task_file: TaskFile,
+    learned: dict[tuple[str, str], LearnedStep],
+    sim: Simulation,
+    speed: float | None = None,
+    directory: Path | None = None,
+    progress: Callable[[ExecutionLog], None] | None = None,
+    monitor: Any = None,
+    max_seconds: float = 600.0,
+) -> RunResult:
+    """Run both arms' sequences on ``sim`` (already in the task's initial state, objects placed).
+
+    ``speed`` replaces the task's speeds (``--speed``); ``directory`` receives each executed
+    recording as soon as the execution ends (atomically); ``progress`` is called after each
+    execution; ``monitor`` (an :class:`dmpctl.task.outcome.OutcomeMonitor`) samples the physics
+    every tick. Stops at the first safety event or physics blow-up (see :class:`RunStop`).
+    """
+    from dmpctl.sim import ExecuteReference, SimulationDiverged
+
+    task = task_file.task
+    missing = [f"{arm}.{s.name}" for arm in SIDES for s in task.steps(arm) if (arm, s.name) not in learned]
+    if missing:
+        raise DmpctlError(f"no learned primitives for {', '.join(missing)}: run dmpctl learn {task_file.path}")
+    bodies = {name: sim.model.body(obj.body).id for name, obj in task.scene.objects.items()}
+    arms = {side: _ArmSequence(task_file, side) for side in SIDES}
+    executions: list[ExecutionLog] = []
+    recordings: list[Recording] = []
+    stop: RunStop | None = None
+    events_seen = len(sim.events)
+    begun = wallclock.perf_counter()
+    start_time = sim.time
+    timing = {"planning": 0.0, "saving": 0.0, "physics": 0.0}
+    deadline = sim.tick + int(round(max_seconds * RATE_HZ))
+
+    def start_next(seq: _ArmSequence) -> None:
+        while seq.current is None and seq.queue:
+            name, k, repeats, waits = seq.queue[0]
+            if not all(w in arms[OTHER[seq.side]].finished for w in waits):
+                if seq.waiting_since is None:
+                    seq.waiting_since = sim.time
+                return
+            seq.queue.pop(0)
+            t0 = wallclock.perf_counter()
+            settings = ExecutionSettings.of_step(task, seq.side, name, speed=speed)
+            motion = plan_step(learned[(seq.side, name)], arm_state(sim, seq.side), tracked_poses(task_file, sim), settings)
+            sim.submit(ExecuteReference(seq.side, motion.reference()))
+            timing["planning"] += wallclock.perf_counter() - t0
+            recorder = ExecutionRecorder(sim, seq.side, bodies, len(motion))
+            log = ExecutionLog(
+                arm=seq.side, step=name, repeat=k, repeats=repeats, start=sim.time,
+                end=float("nan"), waited_from=seq.waiting_since if k == 1 else None,
+                goal_position=[float(v) for v in motion.goal.position],
+                goal_quaternion=[float(v) for v in motion.goal.quaternion],
+            )
+            seq.waiting_since = None
+            seq.current = _Execution(name, k, repeats, motion, recorder, log, sim.tick + len(motion) - 1)
+
+    def finish(seq: _ArmSequence, complete: bool) -> None:
+        current = seq.current
+        seq.current = None
+        if current.recorder.n < 2:
+            return
+        log = current.log
+        recording = current.recorder.finish(task.name, current.step, {
+            "run": {"repeat": current.repeat, "repeats": current.repeats, "speed": speed,
+                    "complete": complete, "waited_from": log.waited_from},
+            "sim_time_start": current.recorder.time_start,
+            "goal": {"position": log.goal_position, "quaternion": log.goal_quaternion,
+                     "fingers": [float(v) for v in current.motion.goal_fingers]},
+            "reference": {"duration": current.motion.duration, "n_samples": len(current.motion)},
+        })
+        log.end = current.recorder.time_start + (recording.n_samples - 1) / RATE_HZ
+        log.goal_error_mm = float(np.linalg.norm(recording.tcp_pos[-1] - current.motion.goal.position) * 1e3)
+        log.goal_error_deg = float(np.degrees(quat_angle(recording.tcp_quat[-1], current.motion.goal.quaternion)))
+        if complete and current.repeat == current.repeats:
+            seq.finished.add(current.step)
+        if directory is not None and recording.state_end is not None:
+            t0 = wallclock.perf_counter()
+            path = _execution_file(directory, seq.side, current.step, current.repeat)
+            save(recording, path)
+            log.path = path.name
+            timing["saving"] += wallclock.perf_counter() - t0
+        executions.append(log)
+        recordings.append(recording)
+        if progress is not None:
+            progress(log)
+
+    step = sim.step
+    settle_end: int | None = None
+    t_loop = wallclock.perf_counter()
+    while True:
+        for seq in arms.values():
+            start_next(seq)
+        if all(seq.done for seq in arms.values()):
+            if settle_end is None:
+                settle_end = sim.tick + int(round(SETTLE_AFTER * RATE_HZ))
+            if sim.tick >= settle_end:
+                break
+        if sim.tick >= deadline:
+            stop = RunStop(None, sim.time, f"the task did not finish within {max_seconds:g} s (an arm waits forever?)")
+            break
+        active = [seq.current for seq in arms.values() if seq.current is not None]
+        for current in active:
+            current.recorder.before_tick()
+        try:
+            step()
+        except SimulationDiverged as error:
+            stop = RunStop(None, sim.time, str(error))
+            for seq in arms.values():
+                if seq.current is not None:
+                    seq.current.recorder.state_end = None  # nothing valid to continue from
+                    finish(seq, complete=False)
+            break
+        for current in active:
+            current.recorder.after_tick()
+        if monitor is not None:
+            monitor.sample(sim)
+        if len(sim.events) > events_seen:
+            event = sim.events[events_seen]
+            stop = RunStop(event.side, event.time, event.reason)
+            for seq in arms.values():
+                if seq.current is not None:
+                    seq.current.recorder.state_end = sim.get_state()
+                    finish(seq, complete=False)
+            break
+        for seq in arms.values():
+            if seq.current is not None and seq.current.recorder.complete:
+                finish(seq, complete=True)
+    wall = wallclock.perf_counter() - begun
+    timing["physics"] = wallclock.perf_counter() - t_loop - timing["saving"] - timing["planning"]
+    return RunResult(
+        executions=executions, recordings=recordings, stop=stop, speed=speed, placements={},
+        simulated_seconds=sim.time - start_time, wall_seconds=wall, start_time=start_time,
+        directory=directory, profile=timing,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# The whole command
+
+
+def run_task(
+    task_file: TaskFile,
+    speed: float | None = None,
+    place: list[str] | tuple[str, ...] = (),
+    randomize_seed: int | None = None,
+    out: str | Path | None = None,
+    progress: Callable[[ExecutionLog], None] | None = None,
+    notify: Callable[[str], None] | None = None,
+    learned: dict[tuple[str, str], LearnedStep] | None = None,
+) -> RunResult:
+    """``dmpctl run``: learn what is stale, build the initial state, place the objects (refused
+    before anything moves when unreachable or overlapping), execute, judge the outcome, and
+    publish the executed recordings and ``run.json`` in the run directory."""
+    from dmpctl.task import learning, placement
+    from dmpctl.task.outcome import evaluate_run
+    from dmpctl.task.teaching import initial_simulation
+
+    say = notify or (lambda message: None)
+    if speed is not None and not (0.05 < speed <= 5.0):
+        raise DmpctlError(f"--speed {speed:g}: expected a factor in (0.05, 5] (2: twice as fast as taught)")
+    placements = placement.parse_placements(place, task_file.task)
+    if learned is None:
+        learned, reasons = learning.load_learned(task_file)
+        for reason in reasons:
+            say(f"learned again: {reason}")
+    sim, _ = initial_simulation(task_file)
+    if randomize_seed is not None:
+        placements = placement.random_placements(
+            task_file.task, randomize_seed, fixed=placements,
+            footprints=placement.footprints(task_file.task, sim), scene_poses=placement.scene_poses(task_file.task, sim))
+    for p in placements.values():
+        say(f"placing {p}")
+    placement.prepare(task_file, learned, sim, placements, speed)
+    target = run_directory(task_file, out)
+    with staged_directory(target) as staging:
+        result = execute(task_file, learned, sim, speed=speed, directory=staging, progress=progress)
+        result.placements = {name: p.to_json() for name, p in placements.items()}
+        result.outcome = evaluate_run(task_file, result, sim)
+        atomic_write_text(staging / "run.json", json.dumps(result.summary(), indent=1, default=_json_default))
+    result.directory = target
+    return result
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
