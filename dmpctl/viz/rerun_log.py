@@ -1,0 +1,484 @@
+"""Logging a simulated run to Rerun without slowing the 1 kHz loop.
+
+The scene's geoms are logged once, static, as Rerun primitives under one entity per body; per
+tick only numbers are copied into preallocated numpy buffers (body poses, commanded and actual
+TCP poses, fingers, contact force, cut depth); at the end of each task step (and whenever a
+buffer is full) the buffers go to Rerun with one ``send_columns`` per entity. Per-call
+``rr.log`` at 1 kHz costs about 140 µs a tick, columns well under 1 µs (shared/guides).
+
+How ``record`` / ``run`` use it (everything is a no-op on a logger without a sink, the default)::
+
+    logger = RerunLogger.open(save="run.rrd")        # or spawn=True, or connect="rerun+http://..."
+    logger.log_model(sim.model)                      # once: static geometry, body entities
+    logger.log_demonstration("left", "grasp", recording.t, recording.tcp_pos)   # optional
+    ... at a step's start:
+    logger.step_started("left", "grasp", sim.time, goal=(position, quaternion),
+                        frame=("eggplant", position, quaternion))
+    logger.log_dmp("left", sim.time, motion.t, *dmp_terms(learned.primitive, motion))
+    ... every tick, after sim.step():
+    logger.tick(sim)
+    ... at the step's end (flushes the buffers):
+    logger.step_finished("left", "grasp", sim.time)
+    logger.event(sim.time, "right waits for left.place_on_board")
+    logger.close("outcome: success")                 # or use the logger as a context manager
+
+Entities: ``world/bodies/BODY/GEOM`` (3-D scene), ``world/paths/ARM/{demonstrated,executed}``
+(line strips), ``world/goals/ARM`` and ``world/frames/OBJECT`` (frames), ``arms/ARM/...`` (time
+series: position, orientation, tracking_error, fingers, contact_force, dmp/phase,
+dmp/forcing), ``task/cut_depth``, ``task/blade_force``, ``events`` (text log). Timeline
+``sim_time`` (simulated seconds). ``.rrd`` files are written under a temporary name and renamed
+when the logger is closed (readers never see half a file).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from dmpctl.errors import DmpctlError
+
+if TYPE_CHECKING:
+    import mujoco
+
+    from dmpctl.dmp import PoseDMP
+    from dmpctl.sim import Simulation
+
+TIMELINE = "sim_time"
+SIDES = ("left", "right")
+FINGER_COLUMNS = [f"{finger}_j{j}" for finger in ("thumb", "index", "middle", "ring", "little") for j in range(3)]
+#: MuJoCo geom groups drawn by default (MuJoCo's viewer shows 0-2; Darias keeps collision geoms in 3).
+VISUAL_GROUPS = (0, 1, 2)
+#: Half extent (m) drawn for an infinite MuJoCo plane (size 0).
+PLANE_EXTENT = 2.0
+
+# Per-arm layout of one row of the series buffer.
+_ARM_FIELDS = {"commanded_position": 3, "actual_position": 3, "commanded_quaternion": 4, "actual_quaternion": 4,
+               "fingers": 15, "finger_targets": 15, "contact_force": 3}
+_ARM_WIDTH = sum(_ARM_FIELDS.values())
+
+
+def _arm_slices() -> dict[str, slice]:
+    out, start = {}, 0
+    for name, width in _ARM_FIELDS.items():
+        out[name] = slice(start, start + width)
+        start += width
+    return out
+
+
+_ARM_SLICES = _arm_slices()
+
+
+def xyzw(wxyz: np.ndarray) -> np.ndarray:
+    """MuJoCo's (w, x, y, z) quaternions as Rerun's (x, y, z, w)."""
+    wxyz = np.asarray(wxyz, dtype=float)
+    return np.concatenate((wxyz[..., 1:], wxyz[..., :1]), axis=-1)
+
+
+def dmp_terms(primitive: PoseDMP, t: np.ndarray, start: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The phase x(t) (n,) and the position part's forcing term f(x) (n, 3) of one execution of a
+    pose primitive lasting ``t[-1]`` s from ``start`` to ``goal`` (the 7 + k sample layout), as
+    the rollout that planned it computed them (the same scale of the forcing term)."""
+    position = primitive.position
+    t = np.asarray(t, dtype=float)
+    phase = np.exp(-position.alpha_x * t / t[-1])
+    y0 = np.concatenate((start[:3], start[7:]))
+    g = np.concatenate((goal[:3], goal[7:]))
+    forcing = position.forcing(phase, position._forcing_scale(y0, g))  # the rollout's own scale
+    return phase, forcing[:, :3]
+
+
+class RerunLogger:
+    """Buffered Rerun logging of a simulation; without a sink (the default) every call returns at once."""
+
+    def __init__(self, recording: Any = None, *, series_rate_hz: float = 200.0, scene_rate_hz: float = 50.0,
+                 buffer_seconds: float = 20.0, sink: str = "none", path: Path | None = None,
+                 temporary: Path | None = None) -> None:
+        self.recording = recording
+        self.enabled = recording is not None
+        self.sink, self.path, self._temporary = sink, path, temporary
+        self.series_stride = max(1, round(1000.0 / series_rate_hz))
+        self.scene_stride = max(1, round(1000.0 / scene_rate_hz))
+        self._ticks = 0
+        self._series_n = 0
+        self._scene_n = 0
+        self._series_t = np.empty(0)
+        self._series_arm = np.empty((0, 2, _ARM_WIDTH))
+        self._series_task = np.empty((0, 2))
+        self._scene_t = np.empty(0)
+        self._scene_position = np.empty((0, 0, 3))
+        self._scene_quaternion = np.empty((0, 0, 4))
+        self._buffer_seconds = buffer_seconds
+        self._bodies: np.ndarray = np.empty(0, dtype=int)
+        self._body_paths: list[str] = []
+        self._executed: dict[str, list[np.ndarray]] = {side: [] for side in SIDES}
+        self._closed = False
+        self._sim: Simulation | None = None
+        self._series_tick = self._scene_tick = -1  # the tick each buffer sampled last
+        self._timestep = 0.001
+        self.last_time = 0.0
+        self.counts = {"flushes": 0, "series_samples": 0, "scene_samples": 0}
+
+    # -- opening -------------------------------------------------------------------------------
+
+    @classmethod
+    def open(cls, *, spawn: bool = False, save: str | Path | None = None, connect: str | None = None,
+             name: str = "dmpctl", **options) -> RerunLogger:
+        """A logger with one sink: ``spawn`` a viewer, ``save`` an .rrd file, or ``connect`` to a
+        viewer's gRPC URL (e.g. ``rerun+http://127.0.0.1:9876/proxy``); none: a logger that does
+        nothing (costs one attribute check a call)."""
+        chosen = [label for label, value in (("--rerun", spawn), ("--rrd", save), ("--connect", connect)) if value]
+        if len(chosen) > 1:
+            raise DmpctlError(f"{' and '.join(chosen)}: choose one Rerun sink")
+        if not chosen:
+            return cls(None, **options)
+        import rerun as rr
+
+        recording = rr.RecordingStream(application_id=name)
+        blueprint = default_blueprint()
+        if save:
+            path = Path(save)
+            if path.suffix != ".rrd":
+                raise DmpctlError(f"{path}: a Rerun recording file ends in .rrd")
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                fd, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+                os.close(fd)
+            except OSError as error:
+                raise DmpctlError(f"{path}: cannot write the Rerun recording: {error.strerror or error}") from None
+            recording.save(temporary, default_blueprint=blueprint)
+            return cls(recording, sink="save", path=path, temporary=Path(temporary), **options)
+        if spawn:
+            try:
+                recording.spawn(default_blueprint=blueprint)
+            except Exception as error:  # the viewer binary is missing or cannot start
+                raise DmpctlError(f"--rerun: cannot start the Rerun viewer: {error}") from None
+            return cls(recording, sink="spawn", **options)
+        recording.connect_grpc(connect, default_blueprint=blueprint)
+        return cls(recording, sink="connect", **options)
+
+    def __enter__(self) -> RerunLogger:
+        return self
+
+    def __exit__(self, kind, value, traceback) -> None:
+        self.close("interrupted" if kind is KeyboardInterrupt else None)
+
+    # -- static content ------------------------------------------------------------------------
+
+    def log_model(self, model: mujoco.MjModel, data: mujoco.MjData | None = None, groups: tuple[int, ...] = VISUAL_GROUPS) -> None:
+        """Log the model's geoms once (static) under ``world/bodies/BODY``; bodies that can move
+        (a joint in their chain, or mocap) get a transform per scene sample, the others one static
+        transform (from ``data``, or the model's default pose)."""
+        if not self.enabled:
+            return
+        import mujoco
+        import rerun as rr
+
+        rec = self.recording
+        if data is None:
+            data = mujoco.MjData(model)
+            mujoco.mj_forward(model, data)
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        names = [model.body(b).name or f"body_{b}" for b in range(model.nbody)]
+        self._body_paths = [f"world/bodies/{name}" for name in names]
+        moving = (model.body_weldid != 0) | (model.body_mocapid >= 0) | (model.body_mocapid[model.body_weldid] >= 0)
+        self._bodies = np.flatnonzero(moving)
+        for b in np.flatnonzero(~moving):
+            rec.log(self._body_paths[b], rr.Transform3D(translation=data.xpos[b], quaternion=xyzw(data.xquat[b])), static=True)
+        for g in range(model.ngeom):
+            if model.geom_group[g] not in groups:
+                continue
+            shape = _geom_shape(model, g)
+            if shape is None:
+                continue
+            rgba = model.mat_rgba[model.geom_matid[g]] if model.geom_matid[g] >= 0 else model.geom_rgba[g]
+            if rgba[3] <= 0:
+                continue
+            path = f"{self._body_paths[model.geom_bodyid[g]]}/{model.geom(g).name or f'geom_{g}'}"
+            rec.log(path, rr.Transform3D(translation=model.geom_pos[g], quaternion=xyzw(model.geom_quat[g])), static=True)
+            shape_kind, fields = shape
+            rec.log(path, getattr(rr, shape_kind)(colors=[np.round(rgba * 255).astype(np.uint8)], **fields), static=True)
+        self._timestep = float(model.opt.timestep)
+        self._allocate(model)
+
+    def _allocate(self, model: mujoco.MjModel) -> None:
+        series_rows = int(self._buffer_seconds * 1000.0 / self.series_stride) + 1
+        scene_rows = int(self._buffer_seconds * 1000.0 / self.scene_stride) + 1
+        self._series_t = np.empty(series_rows)
+        self._series_arm = np.empty((series_rows, 2, _ARM_WIDTH))
+        self._series_task = np.empty((series_rows, 2))
+        self._scene_t = np.empty(scene_rows)
+        self._scene_position = np.empty((scene_rows, len(self._bodies), 3))
+        self._scene_quaternion = np.empty((scene_rows, len(self._bodies), 4))
+        rr = _rerun()
+        for side in SIDES:
+            base = f"arms/{side}"
+            for entity, names in (("position/commanded", ["x", "y", "z"]), ("position/actual", ["x", "y", "z"]),
+                                  ("orientation/commanded", ["w", "x", "y", "z"]), ("orientation/actual", ["w", "x", "y", "z"]),
+                                  ("tracking_error", ["position (mm)", "orientation (deg)"]),
+                                  ("fingers/actual", FINGER_COLUMNS), ("fingers/target", FINGER_COLUMNS),
+                                  ("contact_force", ["x (N)", "y (N)", "z (N)"]), ("dmp/phase", ["phase"]),
+                                  ("dmp/forcing", ["f x", "f y", "f z"])):
+                self.recording.log(f"{base}/{entity}", rr.SeriesLines(names=[f"{side} {entity} {n}" for n in names]), static=True)
+        self.recording.log("task/cut_depth", rr.SeriesLines(names=["cut depth (mm)"]), static=True)
+        self.recording.log("task/blade_force", rr.SeriesLines(names=["blade normal force on the kerf (N)"]), static=True)
+
+    def log_demonstration(self, side: str, step: str, t: np.ndarray, positions: np.ndarray) -> None:
+        """A demonstrated TCP path (static line strip ``world/paths/ARM/demonstrated/STEP``)."""
+        if not self.enabled:
+            return
+        rr = _rerun()
+        self.recording.log(f"world/paths/{side}/demonstrated/{step}",
+                           rr.LineStrips3D([np.asarray(positions, dtype=np.float32)], colors=[(40, 160, 40)], radii=[0.002]),
+                           static=True)
+
+    # -- per tick ------------------------------------------------------------------------------
+
+    def tick(self, sim: Simulation) -> None:
+        """Copy this tick's numbers into the buffers (the first tick, then every ``series_stride``
+        / ``scene_stride`` ticks; the last tick of a step too); flushes by itself when a buffer is
+        full. Call after ``sim.step()``."""
+        if not self.enabled:
+            return
+        ticks = self._ticks
+        self._ticks = ticks + 1
+        if ticks % self.series_stride == 0:
+            self._sample_series(sim)
+        if ticks % self.scene_stride == 0:
+            self._sample_scene(sim)
+        self._sim = sim
+
+    def _sample_last_tick(self) -> None:
+        """Sample the latest tick if the strides skipped it: a step's data ends where the step does."""
+        last = self._ticks - 1
+        if last < 0 or self._sim is None:
+            return
+        if self._series_tick != last:
+            self._sample_series(self._sim)
+        if self._scene_tick != last:
+            self._sample_scene(self._sim)
+
+    def _sample_series(self, sim: Simulation) -> None:
+        k = self._series_n
+        if k == len(self._series_t):
+            if k == 0:
+                raise RuntimeError("RerunLogger.tick before log_model: log the model first")
+            self.flush()
+            k = 0
+        ctrl = sim.controller
+        # the controller measured these at the tick's start, before the integration advanced the time
+        self._series_t[k] = self.last_time = sim.data.time - self._timestep
+        np.concatenate((ctrl.position_target, ctrl.tcp_position, ctrl.quaternion_target, ctrl.tcp_quaternion,
+                        ctrl.fingers, ctrl.finger_target, ctrl.external_wrench[:, :3]), axis=1, out=self._series_arm[k])
+        task = self._series_task[k]
+        task[0] = sim.data.userdata[0]
+        task[1] = sim.cutting.last_normal_force
+        self._series_n = k + 1
+        self._series_tick = self._ticks - 1
+
+    def _sample_scene(self, sim: Simulation) -> None:
+        k = self._scene_n
+        if k == len(self._scene_t):
+            if k == 0:
+                raise RuntimeError("RerunLogger.tick before log_model: log the model first")
+            self.flush()
+            k = 0
+        data = sim.data
+        self._scene_t[k] = data.time - self._timestep  # kinematics of the tick's start (mj_step1)
+        np.take(data.xpos, self._bodies, axis=0, out=self._scene_position[k])
+        np.take(data.xquat, self._bodies, axis=0, out=self._scene_quaternion[k])
+        self._scene_n = k + 1
+        self._scene_tick = self._ticks - 1
+
+    # -- per step ------------------------------------------------------------------------------
+
+    def flush(self) -> None:
+        """Send what the buffers hold as columns (one ``send_columns`` per entity) and empty them."""
+        if not self.enabled:
+            return
+        rr = _rerun()
+        rec = self.recording
+        n = self._series_n
+        if n:
+            times = [rr.TimeColumn(TIMELINE, duration=self._series_t[:n].copy())]
+            arm = self._series_arm[:n]
+            from dmpctl.maths import quat_angle
+
+            for a, side in enumerate(SIDES):
+                values = {name: arm[:, a, sl] for name, sl in _ARM_SLICES.items()}
+                error = np.stack((1e3 * np.linalg.norm(values["commanded_position"] - values["actual_position"], axis=1),
+                                  np.degrees(quat_angle(values["commanded_quaternion"], values["actual_quaternion"]))), axis=1)
+                for entity, block in (("position/commanded", values["commanded_position"]),
+                                      ("position/actual", values["actual_position"]),
+                                      ("orientation/commanded", values["commanded_quaternion"]),
+                                      ("orientation/actual", values["actual_quaternion"]),
+                                      ("tracking_error", error), ("fingers/actual", values["fingers"]),
+                                      ("fingers/target", values["finger_targets"]), ("contact_force", values["contact_force"])):
+                    _send_scalars(rec, f"arms/{side}/{entity}", times, block)
+                self._executed[side].append(values["actual_position"].astype(np.float32))
+            _send_scalars(rec, "task/cut_depth", times, 1e3 * self._series_task[:n, :1])
+            _send_scalars(rec, "task/blade_force", times, self._series_task[:n, 1:2])
+            self.counts["series_samples"] += n
+        m = self._scene_n
+        if m:
+            times = [rr.TimeColumn(TIMELINE, duration=self._scene_t[:m].copy())]
+            positions = self._scene_position[:m].astype(np.float32)
+            quaternions = xyzw(self._scene_quaternion[:m]).astype(np.float32)
+            for j, b in enumerate(self._bodies):
+                rec.send_columns(self._body_paths[b], indexes=times,
+                                 columns=rr.Transform3D.columns(translation=positions[:, j], quaternion=quaternions[:, j]))
+            self.counts["scene_samples"] += m
+        if n or m:
+            self.counts["flushes"] += 1
+        if n:
+            end = float(self._series_t[n - 1])
+            rec.set_time(TIMELINE, duration=end)
+            for side in SIDES:
+                path = np.concatenate(self._executed[side])
+                rec.log(f"world/paths/{side}/executed", rr.LineStrips3D([path], colors=[(40, 100, 220)], radii=[0.002]))
+        self._series_n = self._scene_n = 0
+
+    def step_started(self, side: str, step: str, t: float, goal: tuple[np.ndarray, np.ndarray] | None = None,
+                     frame: tuple[str, np.ndarray, np.ndarray] | None = None, repeat: int | None = None) -> None:
+        """A step starts: an event, its goal frame (``world/goals/ARM``) and the object frame the
+        goal was computed from (``world/frames/OBJECT``)."""
+        if not self.enabled:
+            return
+        label = f"{side}.{step}" + ("" if repeat is None else f" (repeat {repeat})")
+        self.event(t, f"{label} starts")
+        rr = _rerun()
+        rec = self.recording
+        rec.set_time(TIMELINE, duration=t)
+        if goal is not None:
+            rec.log(f"world/goals/{side}", rr.Transform3D(translation=goal[0], quaternion=xyzw(goal[1])),
+                    rr.TransformAxes3D(0.08))
+        if frame is not None:
+            name, position, quaternion = frame
+            rec.log(f"world/frames/{name}", rr.Transform3D(translation=position, quaternion=xyzw(quaternion)),
+                    rr.TransformAxes3D(0.12))
+
+    def log_dmp(self, side: str, t0: float, t: np.ndarray, phase: np.ndarray, forcing: np.ndarray) -> None:
+        """A planned execution's DMP phase (n,) and forcing term (n, 3) at times ``t0 + t``
+        (decimated to the series rate)."""
+        if not self.enabled:
+            return
+        rr = _rerun()
+        keep = slice(None, None, self.series_stride)
+        times = [rr.TimeColumn(TIMELINE, duration=t0 + np.asarray(t, dtype=float)[keep])]
+        _send_scalars(self.recording, f"arms/{side}/dmp/phase", times, np.asarray(phase, dtype=float)[keep, None])
+        _send_scalars(self.recording, f"arms/{side}/dmp/forcing", times, np.asarray(forcing, dtype=float)[keep])
+
+    def step_finished(self, side: str, step: str, t: float, note: str = "") -> None:
+        """A step ends: flush the buffers, then an event."""
+        if not self.enabled:
+            return
+        self._sample_last_tick()
+        self.flush()
+        self.event(t, f"{side}.{step} ends" + (f": {note}" if note else ""))
+
+    def event(self, t: float, text: str, level: str = "INFO") -> None:
+        """A text event in ``events`` at simulated time ``t`` (starts, ends, waits, outcome)."""
+        if not self.enabled:
+            return
+        rr = _rerun()
+        self.recording.set_time(TIMELINE, duration=t)
+        self.recording.log("events", rr.TextLog(text, level=level))
+
+    def close(self, outcome: str | None = None, t: float | None = None) -> Path | None:
+        """Flush, log the outcome, end the recording; an .rrd is renamed into place. Returns its path."""
+        if not self.enabled or self._closed:
+            return None
+        self._closed = True
+        self._sample_last_tick()
+        self.flush()
+        if outcome is not None:
+            self.event(self.last_time if t is None else t, outcome, level="WARN" if "fail" in outcome or "interrupt" in outcome else "INFO")
+        self.recording.flush()
+        self.recording.disconnect()
+        if self.sink == "save" and self._temporary is not None:
+            try:
+                umask = os.umask(0)
+                os.umask(umask)
+                os.chmod(self._temporary, 0o666 & ~umask)  # mkstemp made it private
+                os.replace(self._temporary, self.path)
+            except OSError as error:
+                with contextlib.suppress(OSError):
+                    os.unlink(self._temporary)
+                raise DmpctlError(f"{self.path}: cannot write the Rerun recording: {error.strerror or error}") from None
+            return self.path
+        return None
+
+
+def _rerun():
+    import rerun
+
+    return rerun
+
+
+def _send_scalars(rec: Any, entity: str, times: list, block: np.ndarray) -> None:
+    """``block`` (n, k): k series of one entity at n times (one send_columns)."""
+    rr = _rerun()
+    n, k = block.shape
+    rec.send_columns(entity, indexes=times, columns=rr.Scalars.columns(scalars=np.ascontiguousarray(block).ravel()).partition([k] * n))
+
+
+def _geom_shape(model: mujoco.MjModel, g: int) -> tuple[str, dict[str, Any]] | None:
+    """The Rerun archetype and fields of a MuJoCo geom, in the geom's frame (None: not drawn)."""
+    import mujoco
+
+    kind = model.geom_type[g]
+    size = model.geom_size[g]
+    types = mujoco.mjtGeom
+    if kind == types.mjGEOM_BOX:
+        return "Boxes3D", {"half_sizes": [size]}
+    if kind == types.mjGEOM_SPHERE:
+        return "Ellipsoids3D", {"half_sizes": [[size[0]] * 3], "fill_mode": "solid"}
+    if kind == types.mjGEOM_ELLIPSOID:
+        return "Ellipsoids3D", {"half_sizes": [size], "fill_mode": "solid"}
+    if kind == types.mjGEOM_CAPSULE:  # MuJoCo: centred on the geom's z; Rerun: from the origin along +z
+        return "Capsules3D", {"lengths": [2 * size[1]], "radii": [size[0]], "translations": [[0.0, 0.0, -size[1]]]}
+    if kind == types.mjGEOM_CYLINDER:  # both centred on z
+        return "Cylinders3D", {"lengths": [2 * size[1]], "radii": [size[0]], "fill_mode": "solid"}
+    if kind == types.mjGEOM_PLANE:
+        half = [size[0] or PLANE_EXTENT, size[1] or PLANE_EXTENT, 0.0005]
+        return "Boxes3D", {"half_sizes": [half], "centers": [[0.0, 0.0, -0.0005]], "fill_mode": "solid"}
+    if kind == types.mjGEOM_MESH:
+        mesh = model.geom_dataid[g]
+        start, count = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
+        face_start, face_count = model.mesh_faceadr[mesh], model.mesh_facenum[mesh]
+        return "Mesh3D", {"vertex_positions": model.mesh_vert[start:start + count],
+                          "triangle_indices": model.mesh_face[face_start:face_start + face_count]}
+    return None  # height fields and SDFs are not drawn
+
+
+def default_blueprint() -> Any:
+    """A 3-D view of the scene, per-arm time series (tabs) and the task's numbers with the event log."""
+    import rerun.blueprint as rrb
+
+    def arm_tabs(side: str) -> Any:
+        base = f"arms/{side}"
+        return rrb.Tabs(
+            rrb.TimeSeriesView(origin=f"{base}/tracking_error", name=f"{side}: tracking error"),
+            rrb.TimeSeriesView(origin=f"{base}/position", name=f"{side}: TCP position (m)"),
+            rrb.TimeSeriesView(origin=f"{base}/orientation", name=f"{side}: TCP quaternion"),
+            rrb.TimeSeriesView(origin=f"{base}/fingers", name=f"{side}: fingers (rad)"),
+            rrb.TimeSeriesView(origin=f"{base}/dmp", name=f"{side}: DMP phase, forcing"),
+            rrb.TimeSeriesView(origin=f"{base}/contact_force", name=f"{side}: contact force (N)"),
+        )
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="scene"),
+            rrb.Vertical(
+                arm_tabs("left"),
+                arm_tabs("right"),
+                rrb.Horizontal(rrb.TimeSeriesView(origin="task", name="cut"), rrb.TextLogView(origin="events", name="events")),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
