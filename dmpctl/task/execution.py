@@ -100,7 +100,7 @@ class RunResult:
     recordings: list[Recording]
     stop: RunStop | None
     speed: float | None
-    placements: dict[str, list[float]]
+    placements: dict[str, dict[str, float | None]]
     simulated_seconds: float
     wall_seconds: float
     start_time: float
@@ -467,9 +467,20 @@ def run_task(
         result = execute(task_file, learned, sim, speed=speed, directory=staging, progress=progress)
         result.placements = {name: p.to_json() for name, p in placements.items()}
         result.outcome = evaluate_run(task_file, result, sim)
-        atomic_write_text(staging / "run.json", json.dumps(result.summary(), indent=1, default=_json_default))
+        atomic_write_text(staging / "run.json", json.dumps(_finite(result.summary()), indent=1, default=_json_default, allow_nan=False))
     result.directory = target
     return result
+
+
+def _finite(value: Any) -> Any:
+    """NaN (an unknown goal error of an interrupted execution) as null: strict JSON."""
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
 
 
 def _json_default(value: Any) -> Any:

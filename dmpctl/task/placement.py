@@ -68,8 +68,8 @@ class ObjectPlacement:
         z = "" if self.z is None else f", z {self.z:.3f}"
         return f"{self.name} at x {self.x:.3f}, y {self.y:.3f}{z}, turned {self.yaw_deg:+.1f}°"
 
-    def to_json(self) -> list[float]:
-        return [self.x, self.y, float("nan") if self.z is None else self.z, self.yaw_deg]
+    def to_json(self) -> dict[str, float | None]:
+        return {"x": self.x, "y": self.y, "z": self.z, "yaw_deg": self.yaw_deg}
 
 
 def parse_placement(text: str, known: Iterable[str]) -> ObjectPlacement:

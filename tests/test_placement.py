@@ -1,0 +1,175 @@
+"""Placements for dmpctl run: parsing, workspace, overlap and reach refusals, seeded draws, moving objects."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dmpctl.errors import DmpctlError
+from dmpctl.task import placement as P
+from dmpctl.task.loading import load_task
+
+REPO = Path(__file__).resolve().parents[1]
+TASK = REPO / "tasks" / "cut_eggplant.yaml"
+RECORDINGS = REPO / "tasks" / "cut_eggplant" / "recordings"
+
+
+@pytest.fixture(scope="module")
+def task_file():
+    return load_task(TASK)
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory, task_file):
+    """A simulation in the task's initial state and the learned steps (learned in a copy)."""
+    if not RECORDINGS.is_dir():
+        pytest.skip("no shipped recordings")
+    from dmpctl.task.learning import load_learned
+    from dmpctl.task.teaching import initial_simulation
+
+    root = tmp_path_factory.mktemp("task")
+    shutil.copy(TASK, root / TASK.name)
+    shutil.copytree(RECORDINGS, root / "cut_eggplant" / "recordings")
+    copy = load_task(root / TASK.name)
+    learned, _ = load_learned(copy)
+    sim, _ = initial_simulation(copy)
+    return copy, learned, sim
+
+
+# -- parsing ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("eggplant=0.55,0.10,30deg", ("eggplant", 0.55, 0.10, None, 30.0)),
+        ("board=0.5,-0.1", ("board", 0.5, -0.1, None, 0.0)),
+        ("board=0.5,-0.1,0.77", ("board", 0.5, -0.1, 0.77, 0.0)),
+        ("eggplant = 0.5, 0.2, 0.78, -45deg", ("eggplant", 0.5, 0.2, 0.78, -45.0)),
+    ],
+)
+def test_parse_placement(task_file, text, expected) -> None:
+    p = P.parse_placement(text, task_file.task.scene.objects)
+    assert (p.name, p.x, p.y, p.z, p.yaw_deg) == expected
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("egplant=0.5,0.2", "unknown object 'egplant' (known: eggplant, board, knife)"),
+        ("eggplant", "expected OBJ=x,y[,z],YAWdeg"),
+        ("eggplant=0.5", "expected OBJ=x,y[,z],YAWdeg"),
+        ("eggplant=0.5,a,3deg", "expected OBJ=x,y[,z],YAWdeg"),
+        ("eggplant=0.5,0.2,xdeg", "expected OBJ=x,y[,z],YAWdeg"),
+        ("eggplant=0.5,0.2,0.7,0.1,3deg", "expected OBJ=x,y[,z],YAWdeg"),
+        ("eggplant=nan,0.2", "finite"),
+    ],
+)
+def test_parse_placement_refuses(task_file, text, message) -> None:
+    with pytest.raises(DmpctlError, match=None) as error:
+        P.parse_placement(text, task_file.task.scene.objects)
+    assert message in str(error.value)
+    assert "\n" not in str(error.value)
+
+
+def test_an_object_placed_twice_is_refused(task_file) -> None:
+    with pytest.raises(DmpctlError, match="given twice"):
+        P.parse_placements(["board=0.5,0", "board=0.6,0"], task_file.task)
+
+
+def test_outside_the_workspace_is_refused(task_file) -> None:
+    placements = P.parse_placements(["eggplant=0.9,0.2,0deg"], task_file.task)
+    with pytest.raises(DmpctlError) as error:
+        P.check_workspace(task_file.task, placements)
+    assert "placement refused: eggplant at x 0.900" in str(error.value)
+    assert "outside the task's workspace (x 0.3..0.8, y -0.35..0.35 m)" in str(error.value)
+
+
+def test_random_draws_are_seeded_and_within_bounds(task_file) -> None:
+    task = task_file.task
+    a = P.random_placements(task, 3)
+    assert a == P.random_placements(task, 3)
+    assert a != P.random_placements(task, 4)
+    assert set(a) == {"eggplant", "board"}  # the knife has no randomize bounds
+    for name, p in a.items():
+        bounds = task.scene.objects[name].randomize
+        assert bounds.x[0] <= p.x <= bounds.x[1] and bounds.y[0] <= p.y <= bounds.y[1]
+        assert bounds.yaw_deg[0] <= p.yaw_deg <= bounds.yaw_deg[1]
+    fixed = P.random_placements(task, 3, fixed={"board": P.ObjectPlacement("board", 0.5, 0.0)})
+    assert fixed["board"] == P.ObjectPlacement("board", 0.5, 0.0)
+
+
+def test_placed_pose_turns_about_the_vertical_from_the_scene_pose() -> None:
+    scene = (np.array([0.5, 0.2, 0.772]), np.array([np.sqrt(0.5), 0, 0, -np.sqrt(0.5)]))  # yaw -90°
+    pose = P.placed_pose(P.ObjectPlacement("eggplant", 0.6, 0.1, None, 30.0), scene)
+    np.testing.assert_allclose(pose.position, [0.6, 0.1, 0.772])
+    yaw = 2 * np.arctan2(pose.quaternion[3], pose.quaternion[0])
+    assert np.degrees(yaw) == pytest.approx(-60.0)
+
+
+# -- with the simulator ---------------------------------------------------------------------------
+
+
+def test_footprints_of_the_objects_on_the_table(scene) -> None:
+    task_file, _, sim = scene
+    prints = P.footprints(task_file.task, sim)
+    assert set(prints) == {"eggplant", "board"}  # the knife is in the hand, above the table
+    np.testing.assert_allclose(prints["board"].high - prints["board"].low, [0.35, 0.25], atol=1e-6)
+    assert 0.19 < prints["eggplant"].high[0] - prints["eggplant"].low[0] < 0.21  # along its long axis
+
+
+def test_overlapping_placement_is_refused_before_anything_moves(scene) -> None:
+    task_file, learned, sim = scene
+    before = sim.get_state()
+    with pytest.raises(DmpctlError) as error:
+        P.prepare(task_file, learned, sim, P.parse_placements(["eggplant=0.55,-0.05,0deg"], task_file.task))
+    assert str(error.value) == ("placement refused: eggplant at x 0.550, y -0.050, turned +0.0°: "
+                                "eggplant and board would overlap on the table (less than 1 cm apart)")
+    np.testing.assert_array_equal(sim.get_state(), before)
+
+
+def test_unreachable_placement_is_refused_naming_object_and_step(scene) -> None:
+    task_file, learned, sim = scene
+    before = sim.get_state()
+    with pytest.raises(DmpctlError) as error:
+        P.prepare(task_file, learned, sim, P.parse_placements(["board=0.80,-0.35,0deg"], task_file.task))
+    message = str(error.value)
+    assert message.startswith("placement refused: board at x 0.800, y -0.350, turned +0.0°: the goal of left.place_on_board")
+    assert "out of the left arm's reach" in message
+    np.testing.assert_array_equal(sim.get_state(), before)
+
+
+def test_reach_of_the_arm(scene) -> None:
+    _, _, sim = scene
+    from dmpctl.task.frames import Pose
+
+    reach = P.ArmReach(sim, "left")
+    here = Pose(*sim.tcp_pose("left"))
+    home = sim.data.qpos[reach.qpos].copy()
+    assert reach.solve(here, [home]).reachable
+    far = Pose(np.array([1.4, 0.2, 0.9]), here.quaternion)
+    result = reach.solve(far, [home, *reach.random_seeds(3)])
+    assert not result.reachable and result.position_error > 0.2
+    shifted = Pose(here.position + [0.05, -0.05, -0.05], here.quaternion)
+    assert reach.solve(shifted, [home]).reachable
+
+
+def test_apply_moves_both_halves_and_they_rest_on_the_table(scene) -> None:
+    task_file, learned, sim = scene
+    state = sim.get_state()
+    fingers = sim.controller.finger_target.copy()
+    try:
+        poses = P.prepare(task_file, learned, sim, P.parse_placements(["eggplant=0.55,0.28,20deg"], task_file.task))
+        egg = poses["eggplant"]
+        np.testing.assert_allclose(egg.position[:2], [0.55, 0.28], atol=2e-3)
+        assert abs(egg.position[2] - 0.772) < 2e-3  # still resting on the table
+        yaw = np.degrees(2 * np.arctan2(egg.quaternion[3], egg.quaternion[0]))
+        assert yaw == pytest.approx(-70.0, abs=1.0)
+        end = sim.model.body("eggplant_end").id
+        np.testing.assert_allclose(sim.data.xpos[end], egg.position, atol=1e-3)  # the welded half came along
+        assert sim.events == []
+    finally:
+        sim.set_state(state, finger_targets=fingers)

@@ -1,0 +1,163 @@
+"""dmpctl run: the whole task on the simulator, waits, executed recordings, determinism, Ctrl-C, CLI errors."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from dmpctl.cli import app
+from dmpctl.task.loading import load_task
+from dmpctl.task.recording import load
+
+REPO = Path(__file__).resolve().parents[1]
+TASK = REPO / "tasks" / "cut_eggplant.yaml"
+RECORDINGS = REPO / "tasks" / "cut_eggplant" / "recordings"
+#: A placement the IK accepts (eggplant turned -32°, board moved), drawn by --randomize --seed 1.
+SEED = 1
+
+
+@pytest.fixture(scope="module")
+def task_copy(tmp_path_factory) -> Path:
+    """The shipped task and its recordings in a scratch folder (runs and primitives go there)."""
+    if not RECORDINGS.is_dir():
+        pytest.skip("no shipped recordings")
+    root = tmp_path_factory.mktemp("task")
+    shutil.copy(TASK, root / TASK.name)
+    shutil.copytree(RECORDINGS, root / "cut_eggplant" / "recordings")
+    primitives = REPO / "tasks" / "cut_eggplant" / "primitives"
+    if primitives.is_dir():
+        shutil.copytree(primitives, root / "cut_eggplant" / "primitives")  # stale ones are learned again
+    return root / TASK.name
+
+
+@pytest.fixture(scope="module")
+def full_run(task_copy: Path):
+    """One run of the whole task at the task's speed (2x) through the CLI."""
+    result = CliRunner().invoke(app, ["run", str(task_copy)])
+    return result, task_copy.parent / "cut_eggplant" / "runs" / "latest"
+
+
+def test_full_run_prints_steps_and_outcome_and_exit_code_follows_it(full_run) -> None:
+    result, directory = full_run
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.output
+    summary = json.loads((directory / "run.json").read_text())
+    assert result.exit_code == (0 if summary["succeeded"] else 1), result.output
+    assert "right.cut [3/3]" in result.output and "task " in result.output
+    for name in ("grasped and lifted", "placed on the board", "held still during the cut", "cut through",
+                 "knife still in hand", "arms at the final posture", "no safety stop"):
+        assert name in result.output
+    assert summary["speed"] is None and summary["stop"] is None
+
+
+def test_every_execution_is_recorded_like_a_demonstration(full_run, task_copy) -> None:
+    _, directory = full_run
+    from dmpctl.viz.figures import execution_path, load_execution
+
+    task_file = load_task(task_copy)
+    names = sorted(p.name for p in directory.glob("*.npz"))
+    assert names == sorted(["left-grasp_eggplant.npz", "left-place_on_board.npz", "left-release.npz", "left-final.npz",
+                            "right-position_knife.npz", "right-cut.npz", "right-cut-2.npz", "right-cut-3.npz", "right-final.npz"])
+    assert execution_path(task_file, "right", "cut", 2) == directory / "right-cut-2.npz"
+    cuts = load_execution(task_file, "right", "cut")
+    assert len(cuts) == 3
+    demo = load(task_file.recording_path("right", "cut"))
+    for cut in cuts:
+        assert cut.source == "executed" and cut.object_names == demo.object_names
+        assert cut.state_start.shape == demo.state_start.shape
+        # 2x: an execution lasts half the demonstration (rounded to whole ms)
+        assert cut.duration == pytest.approx(demo.duration / 2.0, abs=1e-3)
+    assert not list(directory.parent.glob(".*staging*"))
+
+
+def test_waits_are_honoured(full_run) -> None:
+    _, directory = full_run
+
+    def span(name: str) -> tuple[float, float]:
+        rec = load(directory / name)
+        start = rec.extra["sim_time_start"]
+        return start, start + rec.duration
+
+    place = span("left-place_on_board.npz")
+    cuts = [span(f"right-cut{s}.npz") for s in ("", "-2", "-3")]
+    release = span("left-release.npz")
+    knife = span("right-position_knife.npz")
+    assert cuts[0][0] > place[1]  # the cut starts only after the eggplant is placed
+    assert cuts[0][0] > knife[1]  # ... and after the arm's previous step
+    assert cuts[1][0] > cuts[0][1] and cuts[2][0] > cuts[1][1]  # repeats in a row
+    assert release[0] > cuts[2][1]  # the left hand lets go after all three strokes
+    summary = json.loads((directory / "run.json").read_text())
+    waits = {e["step"]: e for e in summary["executions"] if e["waited_from"] is not None}
+    assert set(waits) == {"cut", "release"}
+    # meanwhile the left arm held the eggplant on the board (its goal, pressing)
+    held = load(directory / "left-place_on_board.npz")
+    assert held.duration > 1.0
+
+
+def _digest(directory: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(directory.glob("*.npz"))}
+
+
+def _arrays(directory: Path) -> dict[str, np.ndarray]:
+    out = {}
+    for path in sorted(directory.glob("*.npz")):
+        rec = load(path)
+        for field in ("t", "arm_q", "hand_q", "tcp_pos", "tcp_quat", "objects", "state_start", "state_end"):
+            out[f"{path.name}:{field}"] = getattr(rec, field)
+    return out
+
+
+def test_ctrl_c_leaves_no_partial_file_and_same_seed_gives_same_run(task_copy, tmp_path) -> None:
+    from dmpctl.task.execution import run_task
+
+    task_file = load_task(task_copy)
+    first = tmp_path / "first"
+    result = run_task(task_file, speed=4.0, randomize_seed=SEED, out=first)
+    before = _digest(first)
+    assert len(before) >= 3  # (at 4x the grasp may end in a safety stop: the run ends there, recorded)
+    if result.stop is not None:
+        assert result.stop.arm in ("left", "right") and result.stop.reason and not result.succeeded
+        assert json.loads((first / "run.json").read_text())["stop"]["reason"] == result.stop.reason
+
+    def interrupt(log) -> None:
+        if len(list(first.parent.glob(".first.*.staging/*.npz"))) >= 2:
+            raise KeyboardInterrupt  # two recordings are staged already
+
+    with pytest.raises(KeyboardInterrupt):
+        run_task(task_file, speed=4.0, randomize_seed=SEED, out=first, progress=interrupt)
+    assert _digest(first) == before  # the previous run is untouched
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["first"]  # no staging folder, no temp file
+    assert not [p for p in first.iterdir() if p.name.startswith(".")]
+
+    second = tmp_path / "second"
+    again = run_task(task_file, speed=4.0, randomize_seed=SEED, out=second)  # the next command works
+    a, b = _arrays(first), _arrays(second)
+    assert a.keys() == b.keys()
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    assert [(e.arm, e.step, e.start, e.end) for e in again.executions] == [(e.arm, e.step, e.start, e.end) for e in result.executions]
+    assert result.placements == again.placements and set(result.placements) == {"eggplant", "board"}
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--place", "eggplant=0.55,-0.05,0deg"], "eggplant and board would overlap on the table"),
+        (["--place", "board=0.80,-0.35,0deg"], "the goal of left.place_on_board"),
+        (["--place", "eggplant=0.95,0.2"], "outside the task's workspace"),
+        (["--place", "egg=0.5,0.2"], "unknown object 'egg'"),
+        (["--speed", "0"], "--speed 0"),
+        (["--seed", "3"], "--seed goes with --randomize"),
+    ],
+)
+def test_cli_refusals_are_one_line(task_copy, args, message) -> None:
+    result = CliRunner().invoke(app, ["run", str(task_copy), *args])
+    assert result.exit_code == 2, result.output
+    lines = [line for line in result.output.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and message in lines[0], result.output
+    assert "Traceback" not in result.output
