@@ -73,15 +73,36 @@ def execution_path(task_file: TaskFile, arm: str, step: str, repeat: int = 1, ru
 
 
 def step_letters(task_file: TaskFile) -> dict[tuple[str, str], str]:
-    """The paper's annotation letter of every (arm, step): one letter per step name, in the order
-    the steps happen (the teaching order, which follows the waits): the cut task gives
-    grasp (a), place (b), position knife (c), cut (d), release (e), final (f), as in Fig. 5."""
-    from dmpctl.task.teaching import teaching_order
-
+    """The paper's annotation letter of every (arm, step), one letter per step *name* (both arms'
+    ``final`` share one), in the order the steps complete: each arm runs its steps in order, a
+    step starts once the steps it waits for are done, an arm keeps going while it can, and a
+    name gets its letter when its last step is done. The cut task gives grasp (a), place (b),
+    position knife (c), cut (d), release (e), final (f), as in the paper's Fig. 5."""
+    task = task_file.task
+    steps = {side: task.steps(side) for side in SIDES}
+    members: dict[str, set[tuple[str, str]]] = {}
+    for side in SIDES:
+        for spec in steps[side]:
+            members.setdefault(spec.name, set()).add((side, spec.name))
+    other = {SIDES[0]: SIDES[1], SIDES[1]: SIDES[0]}
+    done: set[tuple[str, str]] = set()
     letters: dict[str, str] = {}
-    for _, name in teaching_order(task_file.task):
-        letters.setdefault(name, chr(ord("a") + len(letters)) if len(letters) < 26 else str(len(letters)))
-    return {(arm, name): letters[name] for arm, name in teaching_order(task_file.task)}
+    position = {side: 0 for side in SIDES}
+    side = SIDES[0]
+    while any(position[s] < len(steps[s]) for s in SIDES):
+        for candidate in (side, other[side]):
+            if position[candidate] < len(steps[candidate]):
+                spec = steps[candidate][position[candidate]]
+                if all((other[candidate], w) in done for w in spec.wait_for):
+                    break
+        else:  # pragma: no cover - validation refuses waits that deadlock
+            raise DmpctlError(f"{task_file.path}: the steps' waits cannot be satisfied")
+        side = candidate
+        done.add((side, spec.name))
+        position[side] += 1
+        if members[spec.name] <= done:
+            letters[spec.name] = chr(ord("a") + len(letters)) if len(letters) < 26 else str(len(letters) + 1)
+    return {(arm, spec.name): letters[spec.name] for arm in SIDES for spec in steps[arm]}
 
 
 def load_demonstration(task_file: TaskFile, arm: str, step: str) -> Recording:
@@ -137,10 +158,12 @@ def _robot_view(ax: Axes) -> None:
     ax.grid(True, alpha=0.3)
 
 
-def _annotate(ax: Axes, point: np.ndarray, text: str, color: str) -> None:
+def _annotate(ax: Axes, point: np.ndarray, text: str, color: str, below: bool = False) -> None:
+    """Mark a step's end; execution labels go below the point so that they never hide the
+    demonstration's label when both end at the same goal."""
     ax.plot(point[1], point[0], "o", color=color, markersize=4, gid=f"mark:{text}")
-    ax.annotate(text, (point[1], point[0]), xytext=(4, 4), textcoords="offset points", color=color, fontsize=10,
-                fontweight="bold")
+    ax.annotate(text, (point[1], point[0]), xytext=(5, -13 if below else 4), textcoords="offset points", color=color,
+                fontsize=10, fontweight="bold")
 
 
 def task_figure(task_file: TaskFile, run: str = "latest") -> Figure:
@@ -163,7 +186,7 @@ def task_figure(task_file: TaskFile, run: str = "latest") -> Figure:
             ax.plot(executed.tcp_pos[:, 1], executed.tcp_pos[:, 0], color=EXECUTED, linewidth=1.2,
                     gid=f"executed:{arm}:{step}" + ("" if k == 1 else f":{k}"))
         if executions[(arm, step)]:
-            _annotate(ax, executions[(arm, step)][-1].tcp_pos[-1], f"({letter}')", EXECUTED)
+            _annotate(ax, executions[(arm, step)][-1].tcp_pos[-1], f"({letter}')", EXECUTED, below=True)
     for arm in SIDES:
         first = demos[(arm, task_file.task.steps(arm)[0].name)].tcp_pos[0]
         ax.annotate(f"{arm} arm", (first[1], first[0]), xytext=(0, -14), textcoords="offset points", ha="center",
@@ -233,7 +256,8 @@ def step_figure(task_file: TaskFile, step: str, arm: str | None = None, run: str
         y = _layout(executed)
         if np.dot(y[0, 3:7], demo_y[0, 3:7]) < 0:
             y[:, 3:7] *= -1.0
-        series.append(_Series("executed" + ("" if k == 1 else f":{k}"), executed.t - executed.t[0], y, EXECUTED))
+        series.append(_Series("executed" + ("" if k == 1 else f":{k}"), executed.t - executed.t[0], y, EXECUTED,
+                              ("-", "-.", ":")[(k - 1) % 3]))
 
     fig = _new_figure(15.0, 11.0)
     fig.set_label(f"{arm}-{step}")
