@@ -182,3 +182,38 @@ def test_rrd_covers_the_whole_run_with_the_measured_values(logged_run) -> None:
     assert len(error_t) == ticks and np.all(np.isfinite(error)) and error[:, 0].max() < 50.0  # mm
     phase_t, phase = scalars_of(chunks["/arms/right/dmp/phase"], 1)
     assert phase[0, 0] == pytest.approx(1.0) and phase_t[0] == pytest.approx(start_time)
+
+
+def test_connect_refuses_a_url_nothing_listens_at() -> None:
+    import socket
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]  # free, and closed again below: nothing listens there
+    with pytest.raises(DmpctlError, match="no Rerun viewer listens"):
+        RerunLogger.open(connect=f"rerun+http://127.0.0.1:{port}/proxy")
+    with pytest.raises(DmpctlError, match="expected a Rerun gRPC URL"):
+        RerunLogger.open(connect="localhost:9876")
+
+
+def test_connect_streams_to_a_grpc_server() -> None:
+    import socket
+
+    from dmpctl.sim import Simulation
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    server = rr.RecordingStream("dmpctl_test_server")  # kept alive: its gRPC server lives with it
+    url = server.serve_grpc(grpc_port=port)
+    sim = Simulation.load()
+    logger = RerunLogger.open(connect=url)
+    assert logger.enabled and logger.sink == "connect"
+    logger.log_model(sim.model, sim.data)
+    for _ in range(50):
+        sim.step()
+        logger.tick(sim)
+    logger.step_finished("left", "reach", sim.time)
+    assert logger.close("outcome: success") is None
+    assert logger.counts["series_samples"] == len(range(0, 50, logger.series_stride)) + 1  # + the last tick
+    server.disconnect()

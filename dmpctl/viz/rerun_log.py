@@ -53,6 +53,8 @@ SIDES = ("left", "right")
 FINGER_COLUMNS = [f"{finger}_j{j}" for finger in ("thumb", "index", "middle", "ring", "little") for j in range(3)]
 #: MuJoCo geom groups drawn by default (MuJoCo's viewer shows 0-2; Darias keeps collision geoms in 3).
 VISUAL_GROUPS = (0, 1, 2)
+#: Seconds ``close`` waits for the last data to reach the sink (a viewer that went away must not hang the run).
+FLUSH_TIMEOUT = 10.0
 #: Half extent (m) drawn for an infinite MuJoCo plane (size 0).
 PLANE_EXTENT = 2.0
 
@@ -158,6 +160,7 @@ class RerunLogger:
             except Exception as error:  # the viewer binary is missing or cannot start
                 raise DmpctlError(f"--rerun: cannot start the Rerun viewer: {error}") from None
             return cls(recording, sink="spawn", **options)
+        _check_listening(connect)
         recording.connect_grpc(connect, default_blueprint=blueprint)
         return cls(recording, sink="connect", **options)
 
@@ -397,8 +400,10 @@ class RerunLogger:
         self.flush()
         if outcome is not None:
             self.event(self.last_time if t is None else t, outcome, level="WARN" if "fail" in outcome or "interrupt" in outcome else "INFO")
-        self.recording.flush()
-        self.recording.disconnect()
+        try:
+            self.recording.flush(timeout_sec=FLUSH_TIMEOUT)
+        finally:
+            self.recording.disconnect()
         if self.sink == "save" and self._temporary is not None:
             try:
                 umask = os.umask(0)
@@ -411,6 +416,24 @@ class RerunLogger:
                 raise DmpctlError(f"{self.path}: cannot write the Rerun recording: {error.strerror or error}") from None
             return self.path
         return None
+
+
+def _check_listening(url: str, timeout: float = 2.0) -> None:
+    """Refuse a viewer URL nothing listens at (streaming would otherwise block until the end)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(url.replace("rerun+", "", 1))
+    if not parts.hostname or parts.scheme not in ("http", "https"):
+        raise DmpctlError(f"--connect {url!r}: expected a Rerun gRPC URL like rerun+http://127.0.0.1:9876/proxy")
+    port = parts.port or (443 if parts.scheme == "https" else 9876)
+    try:
+        socket.create_connection((parts.hostname, port), timeout=timeout).close()
+    except OSError as error:
+        raise DmpctlError(
+            f"--connect {url}: no Rerun viewer listens at {parts.hostname}:{port} ({error.strerror or error}): "
+            "start one with `rerun` first, or use --rerun to spawn one"
+        ) from None
 
 
 def _rerun():
