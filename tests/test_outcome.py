@@ -146,3 +146,13 @@ def test_missing_steps_fail() -> None:
     outcome = evaluate([], [], None, THROUGH, None)
     assert not outcome.succeeded
     assert sum(not c.passed for c in outcome.checks) == 5
+
+
+def test_held_still_needs_the_eggplant_on_the_board() -> None:
+    recordings, logs, demo = good_run()
+    for k in (1, 2, 3):  # during the cut the eggplant lies still, but on the table
+        objects = recordings[k].objects.copy()
+        objects[:, 0, :3] = [0.50, 0.20, 0.772]
+        recordings[k] = dataclasses.replace(recordings[k], objects=objects)
+    held = check(evaluate(recordings, logs, None, THROUGH, demo), "held still during the cut")
+    assert not held.passed and held.detail.startswith("the eggplant is not on the board")

@@ -173,3 +173,9 @@ def test_apply_moves_both_halves_and_they_rest_on_the_table(scene) -> None:
         assert sim.events == []
     finally:
         sim.set_state(state, finger_targets=fingers)
+
+
+def test_a_height_inside_the_table_is_refused(scene) -> None:
+    task_file, learned, sim = scene
+    with pytest.raises(DmpctlError, match=r"placement refused: board at x 0\.600, y -0\.100, z 0\.700.*would sink into it"):
+        P.prepare(task_file, learned, sim, P.parse_placements(["board=0.6,-0.1,0.70,0deg"], task_file.task))

@@ -224,13 +224,21 @@ class _ArmSequence:
 
 
 def arm_state(sim: Simulation, side: str) -> ArmState:
-    """The arm's measured state now (the last tick's measurement)."""
+    """Where a step starts: the arm's measured TCP pose and velocity (the last tick's), and the
+    hand's current finger *targets* at rest.
+
+    Why the finger targets and not the measured finger joints: a finger blocked by a grasped
+    object stays short of its target, and that difference is the squeeze (the goal offsets of
+    section 5.4). Starting the next step's finger primitive at the measured joints would drop
+    the squeeze to zero at the step's start and let the object slip; starting at the targets
+    carries the grip over from one step to the next. An open hand's targets and joints agree.
+    """
     ctrl = sim.controller
     arm = sim.index.side_index(side)
     return ArmState(
         position=ctrl.tcp_position[arm].copy(), quaternion=ctrl.tcp_quaternion[arm].copy(),
-        fingers=ctrl.fingers[arm].copy(), velocity=ctrl.tcp_velocity[arm].copy(),
-        finger_velocity=ctrl.finger_velocity[arm].copy(),
+        fingers=ctrl.finger_target[arm].copy(), velocity=ctrl.tcp_velocity[arm].copy(),
+        finger_velocity=np.zeros(ctrl.finger_target.shape[1]),
     )
 
 
@@ -295,15 +303,14 @@ def execute(
     speed: float | None = None,
     directory: Path | None = None,
     progress: Callable[[ExecutionLog], None] | None = None,
-    monitor: Any = None,
     max_seconds: float = 600.0,
 ) -> RunResult:
     """Run both arms' sequences on ``sim`` (already in the task's initial state, objects placed).
 
     ``speed`` replaces the task's speeds (``--speed``); ``directory`` receives each executed
     recording as soon as the execution ends (atomically); ``progress`` is called after each
-    execution; ``monitor`` (an :class:`dmpctl.task.outcome.OutcomeMonitor`) samples the physics
-    every tick. Stops at the first safety event or physics blow-up (see :class:`RunStop`).
+    execution. Stops at the first safety event or physics blow-up (see :class:`RunStop`), or
+    after ``max_seconds`` of simulated time.
     """
     from dmpctl.sim import ExecuteReference, SimulationDiverged
 
@@ -403,8 +410,6 @@ def execute(
             break
         for current in active:
             current.recorder.after_tick()
-        if monitor is not None:
-            monitor.sample(sim)
         if len(sim.events) > events_seen:
             event = sim.events[events_seen]
             stop = RunStop(event.side, event.time, event.reason)

@@ -227,9 +227,15 @@ def evaluate(
         p, q = _in_frame(item, board)
         moved = float(np.linalg.norm(p - p[0], axis=1).max())
         turned = float(quat_angle(q, np.broadcast_to(q[0], q.shape)).max())
-        ok = moved <= tol.hold_position and turned <= tol.hold_angle
+        on_board = True
+        if demo_place is not None:  # resting on the board as demonstrated, not lying somewhere else
+            p_demo, _ = _in_frame(demo_place.object_pose(r.item)[-1:], demo_place.object_pose(r.board)[-1])
+            on_board = bool(abs(p[0, 2] - p_demo[0, 2]) <= 2 * tol.place_height
+                            and np.linalg.norm(p[0, :2] - p_demo[0, :2]) <= 0.1)
+        ok = on_board and moved <= tol.hold_position and turned <= tol.hold_angle
         checks.append(Check("held still during the cut", bool(ok),
-                            f"moved {moved * 1e3:.1f} mm, turned {math.degrees(turned):.1f}° on the board over "
+                            ("" if on_board else "the eggplant is not on the board; ")
+                            + f"moved {moved * 1e3:.1f} mm, turned {math.degrees(turned):.1f}° on the board over "
                             f"{len(cuts)} stroke(s) (tolerance {tol.hold_position * 1e3:.0f} mm, {math.degrees(tol.hold_angle):.0f}°)"))
     else:
         checks.append(Check("held still during the cut", False, f"{r.cutter}.{r.cut_step} was not executed"))

@@ -412,6 +412,10 @@ def prepare(task_file: TaskFile, learned: Mapping[tuple[str, str], LearnedStep],
         names = "; ".join(str(p) for p in moved) or f"{a} and {b} where they lie"
         raise DmpctlError(f"placement refused: {names}: {a} and {b} would overlap on the table "
                           f"(less than {CLEARANCE * 100:.0f} cm apart)")
+    for p in placements.values():
+        if p.z is not None and p.z < now[p.name].position[2] - 0.005:
+            raise DmpctlError(f"placement refused: {p}: z is {now[p.name].position[2] - p.z:.3f} m below where "
+                              f"{p.name} rests on the table ({now[p.name].position[2]:.3f} m): it would sink into it")
     target = {name: placed_pose(placements[name], pose) if name in placements else pose for name, pose in now.items()}
     check_reach(task_file, learned, sim, target, placements, speed)
     apply_placements(task, sim, placements)
