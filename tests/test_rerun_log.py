@@ -69,6 +69,13 @@ def test_geoms_map_to_rerun_primitives_in_the_geom_frame() -> None:
     np.testing.assert_allclose(xyzw(np.array([1.0, 2, 3, 4])), [2, 3, 4, 1])
 
 
+def test_finger_series_follow_the_robot_contract() -> None:
+    from dmpctl.task.schema import FINGER_JOINTS
+    from dmpctl.viz.rerun_log import FINGER_COLUMNS
+
+    assert FINGER_COLUMNS == list(FINGER_JOINTS)
+
+
 def read_rrd(path: Path) -> dict[str, list]:
     chunks: dict[str, list] = {}
     for chunk in rr.chunk.RrdReader(path).stream():

@@ -272,7 +272,7 @@ def step_figure(task_file: TaskFile, step: str, arm: str | None = None, run: str
             ax.set_ylabel("m")
         else:
             ax.set_title(f"{name}: fit RMSE {rmse[i]:.2g} (orientation {learned.errors.orientation_rmse_deg:.2f}°)")
-    joint_names = [joint for joint in FINGER_JOINTS]
+    joint_names = list(FINGER_JOINTS)
     for f, finger in enumerate(FINGERS):
         ax = axes[7 + f]
         columns = [k for k, joint in enumerate(joint_names) if joint.startswith(f"{finger}_")]
