@@ -23,7 +23,7 @@ pytest.importorskip("imageio_ffmpeg")
 
 CHILD = """
 import json, sys
-from dmpctl.viz.render import configure_gl, save_snapshot, VideoWriter, SceneRenderer
+from dmpctl.viz.render import configure_gl, save_snapshot, VideoWriter, SceneRenderer, SnapshotSeries
 backend = configure_gl()
 from dmpctl.sim import Simulation
 out = sys.argv[1]
@@ -39,7 +39,9 @@ with SceneRenderer(sim.model, 160, 120) as renderer:
             if video.add(sim.data):
                 seen.append(sim.data.time)
     moved = renderer.render(sim.data)
-print(json.dumps({"backend": backend, "frames": video.frames, "times": seen,
+with SnapshotSeries(out + "/snapshots", sim.model, 160, 120) as snapshots:
+    names = [snapshots.take(sim.data, label).name for label in ("start", "left grasp/end")]
+print(json.dumps({"backend": backend, "frames": video.frames, "times": seen, "snapshots": names,
                   "changed": float(abs(moved.astype(int) - first.astype(int)).mean())}))
 """
 
@@ -75,7 +77,14 @@ def test_video_has_one_frame_per_period_of_simulated_time(rendered) -> None:
     frames = iio.imread(out / "run.mp4", index=None, plugin="pyav") if _has_pyav() else _ffmpeg_frames(out / "run.mp4")
     assert len(frames) == 10 and frames[0].shape == (112, 160, 3)
     assert info["changed"] > 0.1  # the fingers closed between the first and the last picture
-    assert sorted(p.name for p in out.iterdir()) == ["run.mp4", "start.png"]  # no temporary files
+    assert sorted(p.name for p in out.iterdir()) == ["run.mp4", "snapshots", "start.png"]  # no temporary files
+
+
+def test_snapshot_series_numbers_its_pictures(rendered) -> None:
+    out, info = rendered
+    assert info["snapshots"] == ["00-start.png", "01-left_grasp_end.png"]
+    assert sorted(p.name for p in (out / "snapshots").iterdir()) == info["snapshots"]
+    assert iio.imread(out / "snapshots" / "01-left_grasp_end.png").shape == (120, 160, 3)
 
 
 def _has_pyav() -> bool:

@@ -224,3 +224,32 @@ def test_connect_streams_to_a_grpc_server() -> None:
     assert logger.close("outcome: success") is None
     assert logger.counts["series_samples"] == len(range(0, 50, logger.series_stride)) + 1  # + the last tick
     server.disconnect()
+
+
+def test_dmp_terms_are_the_rollouts_phase_and_forcing() -> None:
+    from types import SimpleNamespace
+
+    from dmpctl.dmp import PoseDMP
+    from dmpctl.viz.rerun_log import dmp_terms
+
+    t = np.linspace(0.0, 2.0, 2001)
+    s = (t / 2.0)[:, None]
+    demo = np.concatenate((0.1 * np.sin(np.pi * s) + s * [0.2, -0.1, 0.05], np.tile([1.0, 0, 0, 0], (len(t), 1)),
+                           s * np.linspace(0.1, 0.5, 15)), axis=1)
+    primitive = PoseDMP.fit(t, demo, n_basis=20, scale_forcing=True)
+    start, goal = demo[0].copy(), demo[-1].copy()
+    start[:3] += [0.05, 0.02, 0.0]
+    goal[:3] += [0.1, -0.05, 0.03]
+    duration = 1.0  # twice as fast
+    rollout = primitive.rollout(dt=1e-3, duration=duration, start=start, goal=goal)
+    motion = SimpleNamespace(t=rollout.t, position=rollout.y[:, :3], fingers=rollout.y[:, 7:],
+                             goal=SimpleNamespace(position=goal[:3]), goal_fingers=goal[7:])
+    times, phase, forcing = dmp_terms(primitive, motion)
+    np.testing.assert_array_equal(times, rollout.t)
+    assert phase[0] == 1.0 and phase[-1] == pytest.approx(0.01)
+    # the transformation system: tau^2 ydd = alpha_z (beta_z (g - y) - tau yd) + f
+    dmp = primitive.position
+    y, yd, ydd = rollout.y[:, :3], rollout.yd[:, :3], rollout.ydd[:, :3]
+    expected = duration**2 * ydd - dmp.alpha_z * (dmp.beta_z * (goal[:3] - y) - duration * yd)
+    np.testing.assert_allclose(forcing, expected, atol=1e-6 * np.abs(expected).max())
+    assert np.abs(forcing).max() > 0.1  # a real forcing term, not zeros

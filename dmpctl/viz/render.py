@@ -8,7 +8,10 @@ first imported, so :func:`configure_gl` must run before anything imports mujoco 
 
     configure_gl()
     sim = Simulation.load()
-    save_snapshot(sim.model, sim.data, "snapshots/00-start.png")
+    save_snapshot(sim.model, sim.data, "start.png")
+    with SnapshotSeries("snapshots", sim.model) as snapshots:   # run --snapshots DIR
+        snapshots.take(sim.data, "start")                          # ... and at every step's end:
+        snapshots.take(sim.data, "left-grasp_eggplant-end")
     with VideoWriter("run.mp4", sim.model, fps=30) as video:
         for _ in range(ticks):
             sim.step()
@@ -154,6 +157,34 @@ def save_snapshot(model: mujoco.MjModel, data: mujoco.MjData, path: str | Path, 
     with SceneRenderer(model, width, height, view) as renderer:
         image = renderer.render(data)
     return write_image(image, path)
+
+
+class SnapshotSeries:
+    """Pictures of a run at its step boundaries (``run --snapshots DIR``), one renderer for all:
+    ``DIR/00-start.png``, ``DIR/01-left-grasp_eggplant-end.png``, ... numbered in the order taken."""
+
+    def __init__(self, directory: str | Path, model: mujoco.MjModel, width: int = 640, height: int = 480,
+                 view: CameraView | str = DEFAULT_VIEW) -> None:
+        self.directory = Path(directory)
+        self.renderer = SceneRenderer(model, width, height, view)
+        self.paths: list[Path] = []
+
+    def take(self, data: mujoco.MjData, label: str) -> Path:
+        """Save a picture of the scene now, named ``NN-label.png``."""
+        safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in label)
+        path = self.directory / f"{len(self.paths):02d}-{safe}.png"
+        write_image(self.renderer.render(data), path)
+        self.paths.append(path)
+        return path
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def __enter__(self) -> SnapshotSeries:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 class VideoWriter:

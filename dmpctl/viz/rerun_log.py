@@ -14,7 +14,7 @@ How ``record`` / ``run`` use it (everything is a no-op on a logger without a sin
     ... at a step's start:
     logger.step_started("left", "grasp", sim.time, goal=(position, quaternion),
                         frame=("eggplant", position, quaternion))
-    logger.log_dmp("left", sim.time, motion.t, *dmp_terms(learned.primitive, motion))
+    logger.log_dmp("left", sim.time, *dmp_terms(learned.primitive, motion))
     ... every tick, after sim.step():
     logger.tick(sim)
     ... at the step's end (flushes the buffers):
@@ -81,17 +81,17 @@ def xyzw(wxyz: np.ndarray) -> np.ndarray:
     return np.concatenate((wxyz[..., 1:], wxyz[..., :1]), axis=-1)
 
 
-def dmp_terms(primitive: PoseDMP, t: np.ndarray, start: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The phase x(t) (n,) and the position part's forcing term f(x) (n, 3) of one execution of a
-    pose primitive lasting ``t[-1]`` s from ``start`` to ``goal`` (the 7 + k sample layout), as
-    the rollout that planned it computed them (the same scale of the forcing term)."""
+def dmp_terms(primitive: PoseDMP, motion: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Times (n,), the phase x(t) (n,) and the position part's forcing term f(x) (n, 3) of a
+    planned execution (:class:`dmpctl.task.planning.PlannedMotion` of ``primitive``), exactly as
+    its rollout computed them: same duration, same start and goal, same scale of the forcing."""
     position = primitive.position
-    t = np.asarray(t, dtype=float)
+    t = np.asarray(motion.t, dtype=float)
     phase = np.exp(-position.alpha_x * t / t[-1])
-    y0 = np.concatenate((start[:3], start[7:]))
-    g = np.concatenate((goal[:3], goal[7:]))
-    forcing = position.forcing(phase, position._forcing_scale(y0, g))  # the rollout's own scale
-    return phase, forcing[:, :3]
+    start = np.concatenate((motion.position[0], motion.fingers[0]))
+    goal = np.concatenate((motion.goal.position, motion.goal_fingers))
+    forcing = position.forcing(phase, position._forcing_scale(start, goal))  # the rollout's own scale
+    return t, phase, forcing[:, :3]
 
 
 class RerunLogger:
