@@ -282,6 +282,7 @@ def plot(
     targets: Annotated[list[Path], typer.Argument(help="a task file (YAML), or recordings (.npz) to compare", show_default=False)],
     step: Annotated[str | None, typer.Option(help="with a task: this step over time (demonstration, DMP, execution)")] = None,
     arm: Annotated[str | None, typer.Option(help="with --step: the arm, when both arms have a step of that name")] = None,
+    run: Annotated[str, typer.Option(help="with a task: the run to draw, a name under the task's runs/ or a directory (run --out)")] = "latest",
     output: Annotated[Path | None, typer.Option("--output", "-o", help="the figure file: .png, .svg or .pdf "
                                                 "(default: the task's figures/ folder, or comparison.png)")] = None,
 ) -> None:
@@ -300,9 +301,9 @@ def plot(
         if step is None:
             if arm is not None:
                 raise DmpctlError("--arm goes with --step")
-            fig, default = figures.task_figure(task_file), "trajectories.png"
+            fig, default = figures.task_figure(task_file, run=run), "trajectories.png"
         else:
-            fig = figures.step_figure(task_file, step, arm)
+            fig = figures.step_figure(task_file, step, arm, run=run)
             default = f"{fig.get_label()}.png"
         path = output or task_file.directory / "figures" / default
     else:

@@ -246,3 +246,16 @@ def test_cli_plot_reports_what_is_missing(tmp_path: Path) -> None:
     assert result.exit_code == 2 and ".png, .svg or .pdf" in result.output
     result = CliRunner().invoke(app, ["plot", str(task_file.path), str(tmp_path / "x.npz")])
     assert result.exit_code == 2 and "not both" in result.output
+
+
+def test_executions_of_another_run_directory(taught: TaskFile, tmp_path: Path) -> None:
+    other = tmp_path / "elsewhere"
+    moved = synthetic(taught, "left", "release", duration=1.0, source="executed", shift=0.05)
+    save(moved, other / "left-release.npz", compress=False)
+    assert figures.execution_path(taught, "left", "release", run=other) == other / "left-release.npz"
+    assert figures.runs_directory(taught, "seed3") == taught.directory / "runs" / "seed3"
+    lines = lines_by_gid(figures.task_figure(taught, run=str(other)))
+    np.testing.assert_array_equal(lines["executed:left:release"].get_ydata(), stored(moved).tcp_pos[:, 0])
+    assert "executed:left:final" not in lines  # that run has no other executions
+    result = CliRunner().invoke(app, ["plot", str(taught.path), "--run", str(other), "-o", str(tmp_path / "f.svg")])
+    assert result.exit_code == 0, result.output

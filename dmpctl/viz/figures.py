@@ -22,6 +22,7 @@ Executed recordings are read from :func:`execution_path` (``dmpctl run`` writes 
 from __future__ import annotations
 
 import io
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -55,12 +56,15 @@ FINGERS = ("thumb", "index", "middle", "ring", "little")
 # Where executions live
 
 
-def runs_directory(task_file: TaskFile, run: str = "latest") -> Path:
-    """The folder of one run's executed recordings: ``<task dir>/<task name>/runs/<run>/``."""
+def runs_directory(task_file: TaskFile, run: str | Path = "latest") -> Path:
+    """The folder of one run's executed recordings: ``<task dir>/<task name>/runs/<run>/``, or
+    ``run`` itself when it is a path (a ``Path``, or a string with a ``/``: ``run --out DIR``)."""
+    if isinstance(run, Path) or "/" in run or os.sep in run:
+        return Path(run)
     return task_file.directory / "runs" / run
 
 
-def execution_path(task_file: TaskFile, arm: str, step: str, repeat: int = 1, run: str = "latest") -> Path:
+def execution_path(task_file: TaskFile, arm: str, step: str, repeat: int = 1, run: str | Path = "latest") -> Path:
     """Where ``dmpctl run`` saves the executed recording of a step (``repeat`` counts from 1)."""
     if repeat < 1:
         raise ValueError(f"repeat counts from 1, got {repeat}")
@@ -116,7 +120,7 @@ def load_demonstration(task_file: TaskFile, arm: str, step: str) -> Recording:
     return load_recording(path, expect_task=task_file.task.name, expect_step=step, expect_arm=arm)
 
 
-def load_execution(task_file: TaskFile, arm: str, step: str, run: str = "latest") -> list[Recording]:
+def load_execution(task_file: TaskFile, arm: str, step: str, run: str | Path = "latest") -> list[Recording]:
     """The executed recordings of a step, one per repeat file present (empty before ``run``)."""
     repeats = task_file.task.step(arm, step).repeat
     found = []
@@ -166,7 +170,7 @@ def _annotate(ax: Axes, point: np.ndarray, text: str, color: str, below: bool = 
                 fontsize=10, fontweight="bold")
 
 
-def task_figure(task_file: TaskFile, run: str = "latest") -> Figure:
+def task_figure(task_file: TaskFile, run: str | Path = "latest") -> Figure:
     """The paper's Fig. 6 for a task: every step's demonstrated TCP path of both arms (green) and,
     where the run's executed recordings exist, the executed ones (blue), on the XY plane.
 
@@ -196,7 +200,7 @@ def task_figure(task_file: TaskFile, run: str = "latest") -> Figure:
     handles = [Line2D([], [], color=DEMONSTRATED, label="demonstrated")]
     executed_any = any(executions.values())
     if executed_any:
-        handles.append(Line2D([], [], color=EXECUTED, label=f"executed (run '{run}')"))
+        handles.append(Line2D([], [], color=EXECUTED, label=f"executed (run '{Path(run).name}')"))
     ax.legend(handles=handles, loc="best")
     _robot_view(ax)
     note = "" if executed_any else f"\n(no execution yet: `dmpctl run {task_file.path}` adds it)"
@@ -226,7 +230,7 @@ def _interpolate_columns(t: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.nda
     return np.stack([np.interp(at, t, column) for column in y.T], axis=1)
 
 
-def step_figure(task_file: TaskFile, step: str, arm: str | None = None, run: str = "latest") -> Figure:
+def step_figure(task_file: TaskFile, step: str, arm: str | None = None, run: str | Path = "latest") -> Figure:
     """One step over time: per dimension (x, y, z, quaternion w, x, y, z, the five fingers' joints)
     the demonstration (green), the learned DMP's reproduction (orange, dashed: rolled out from the
     demonstration's start to its goal over its duration) and the execution (blue), with the
