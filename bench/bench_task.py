@@ -67,8 +67,9 @@ def _run(args: tuple) -> dict:
     return one_run(*args)
 
 
-def print_table(rows: list[dict], verbose: bool) -> None:
-    print(f"{'run':<44} {'result':<8} {'sim s':>6} {'wall s':>7} {'x real':>7}  failed checks / why refused")
+def print_table(rows: list[dict], verbose: bool, header: bool = True) -> None:
+    if header:
+        print(f"{'run':<44} {'result':<8} {'sim s':>6} {'wall s':>7} {'x real':>7}  failed checks / why refused")
     for r in rows:
         sim, wall = r.get("simulated"), r.get("wall")
         speedup = f"{sim / wall:7.1f}" if sim else "      -"
@@ -132,8 +133,8 @@ def main() -> None:
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         rows = []
         for row in pool.map(_run, jobs):
+            print_table([row], args.verbose, header=not rows)
             rows.append(row)
-            print_table([row], args.verbose)
             sys.stdout.flush()
     print()
     print_table(rows, args.verbose)

@@ -281,19 +281,21 @@ def staged_directory(target: Path):
         raise DmpctlError(f"{target}: exists and is not a directory (--out needs a directory)")
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".staging", dir=target.parent))
+    old: Path | None = None
     try:
         yield staging
-        old = None
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
             old.rmdir()
             target.rename(old)
         staging.rename(target)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
+        if old is not None and old.exists() and not target.exists():
+            old.rename(target)  # interrupted between the two renames: put the previous run back
         raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def execute(
@@ -326,7 +328,7 @@ def execute(
     events_seen = len(sim.events)
     begun = wallclock.perf_counter()
     start_time = sim.time
-    timing = {"planning": 0.0, "saving": 0.0, "physics": 0.0}
+    timing = {"planning": 0.0, "saving": 0.0, "stepping": 0.0}
     deadline = sim.tick + int(round(max_seconds * RATE_HZ))
 
     def start_next(seq: _ArmSequence) -> None:
@@ -422,7 +424,7 @@ def execute(
             if seq.current is not None and seq.current.recorder.complete:
                 finish(seq, complete=True)
     wall = wallclock.perf_counter() - begun
-    timing["physics"] = wallclock.perf_counter() - t_loop - timing["saving"] - timing["planning"]
+    timing["stepping"] = wallclock.perf_counter() - t_loop - timing["saving"] - timing["planning"]
     return RunResult(
         executions=executions, recordings=recordings, stop=stop, speed=speed, placements={},
         simulated_seconds=sim.time - start_time, wall_seconds=wall, start_time=start_time,
