@@ -115,7 +115,7 @@ def test_unknown_object_in_goal_frame(tmp_path: Path) -> None:
 
 
 def test_unknown_object_in_waypoint_frame(tmp_path: Path) -> None:
-    path, line = mutated(tmp_path, "{frame: eggplant, position: [-0.04, 0.0, 0.15]", "{frame: plate, position: [-0.04, 0.0, 0.15]")
+    path, line = mutated(tmp_path, "{frame: eggplant, position: [-0.10, 0.0, 0.09]", "{frame: plate, position: [-0.10, 0.0, 0.09]")
     assert_reports(error_of(path), path, line, "arms.left[1].teach.waypoints[0].frame", "unknown object 'plate'")
 
 
