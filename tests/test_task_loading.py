@@ -14,8 +14,10 @@ from dmpctl.task.schema import FINGER_JOINTS, FINGERS, rpy_to_quat
 
 from conftest import REPO_ROOT
 
-EXAMPLE = REPO_ROOT / "tasks" / "cut_eggplant.yaml"
+# A frozen task file whose exact text the tests mutate (the shipped example is re-tuned).
+EXAMPLE = REPO_ROOT / "tests" / "data" / "validation_task.yaml"
 EXAMPLE_TEXT = EXAMPLE.read_text()
+SHIPPED = REPO_ROOT / "tasks" / "cut_eggplant.yaml"
 
 
 def mutated(tmp_path: Path, old: str, new: str, count: int = 1) -> tuple[Path, int]:
@@ -44,8 +46,9 @@ def assert_reports(message: str, path: Path, line: int, key: str, *fragments: st
 # -- the shipped example --------------------------------------------------------------------
 
 
-def test_example_task_is_valid_and_resolves_defaults() -> None:
-    task = load_task(EXAMPLE).task
+@pytest.mark.parametrize("path", [SHIPPED, EXAMPLE], ids=["shipped", "frozen"])
+def test_example_task_is_valid_and_resolves_defaults(path: Path) -> None:
+    task = load_task(path).task
     assert [s.name for s in task.steps("left")] == ["grasp_eggplant", "place_on_board", "release", "final"]
     assert [s.name for s in task.steps("right")] == ["position_knife", "cut", "final"]
     cut = task.step("right", "cut")
@@ -115,7 +118,7 @@ def test_unknown_object_in_goal_frame(tmp_path: Path) -> None:
 
 
 def test_unknown_object_in_waypoint_frame(tmp_path: Path) -> None:
-    path, line = mutated(tmp_path, "{frame: eggplant, position: [-0.10, 0.0, 0.09]", "{frame: plate, position: [-0.10, 0.0, 0.09]")
+    path, line = mutated(tmp_path, "{frame: eggplant, position: [-0.04, 0.0, 0.15]", "{frame: plate, position: [-0.04, 0.0, 0.15]")
     assert_reports(error_of(path), path, line, "arms.left[1].teach.waypoints[0].frame", "unknown object 'plate'")
 
 
