@@ -117,7 +117,11 @@ def test_ctrl_c_leaves_no_partial_file_and_same_seed_gives_same_run(task_copy, t
 
     task_file = load_task(task_copy)
     first = tmp_path / "first"
-    result = run_task(task_file, speed=4.0, randomize_seed=SEED, out=first)
+    seen = {"start": 0, "ticks": 0}
+    result = run_task(task_file, speed=4.0, randomize_seed=SEED, out=first,
+                      on_start=lambda sim: seen.update(start=seen["start"] + 1),
+                      on_tick=lambda sim: seen.update(ticks=seen["ticks"] + 1))
+    assert seen["start"] == 1 and seen["ticks"] == round(result.simulated_seconds * 1000)
     before = _digest(first)
     assert len(before) >= 3  # (at 4x the grasp may end in a safety stop: the run ends there, recorded)
     if result.stop is not None:

@@ -306,13 +306,14 @@ def execute(
     directory: Path | None = None,
     progress: Callable[[ExecutionLog], None] | None = None,
     max_seconds: float = 600.0,
+    on_tick: Callable[[Simulation], None] | None = None,
 ) -> RunResult:
     """Run both arms' sequences on ``sim`` (already in the task's initial state, objects placed).
 
     ``speed`` replaces the task's speeds (``--speed``); ``directory`` receives each executed
     recording as soon as the execution ends (atomically); ``progress`` is called after each
-    execution. Stops at the first safety event or physics blow-up (see :class:`RunStop`), or
-    after ``max_seconds`` of simulated time.
+    execution; ``on_tick(sim)`` after every tick (a Rerun logger, a video). Stops at the first
+    safety event or physics blow-up (see :class:`RunStop`), or after ``max_seconds`` of simulated time.
     """
     from dmpctl.sim import ExecuteReference, SimulationDiverged
 
@@ -412,6 +413,8 @@ def execute(
             break
         for current in active:
             current.recorder.after_tick()
+        if on_tick is not None:
+            on_tick(sim)
         if len(sim.events) > events_seen:
             event = sim.events[events_seen]
             stop = RunStop(event.side, event.time, event.reason)
@@ -445,10 +448,15 @@ def run_task(
     progress: Callable[[ExecutionLog], None] | None = None,
     notify: Callable[[str], None] | None = None,
     learned: dict[tuple[str, str], LearnedStep] | None = None,
+    on_start: Callable[[Simulation], None] | None = None,
+    on_tick: Callable[[Simulation], None] | None = None,
 ) -> RunResult:
     """``dmpctl run``: learn what is stale, build the initial state, place the objects (refused
     before anything moves when unreachable or overlapping), execute, judge the outcome, and
-    publish the executed recordings and ``run.json`` in the run directory."""
+    publish the executed recordings and ``run.json`` in the run directory.
+
+    ``on_start(sim)`` is called once the objects are placed, just before the arms move, and
+    ``on_tick(sim)`` after every tick (hooks for pictures, videos and Rerun logging)."""
     from dmpctl.task import learning, placement
     from dmpctl.task.outcome import evaluate_run
     from dmpctl.task.teaching import initial_simulation
@@ -470,8 +478,10 @@ def run_task(
         say(f"placing {p}")
     placement.prepare(task_file, learned, sim, placements, speed)
     target = run_directory(task_file, out)
+    if on_start is not None:
+        on_start(sim)
     with staged_directory(target) as staging:
-        result = execute(task_file, learned, sim, speed=speed, directory=staging, progress=progress)
+        result = execute(task_file, learned, sim, speed=speed, directory=staging, progress=progress, on_tick=on_tick)
         result.placements = {name: p.to_json() for name, p in placements.items()}
         result.outcome = evaluate_run(task_file, result, sim)
         atomic_write_text(staging / "run.json", json.dumps(_finite(result.summary()), indent=1, default=_json_default, allow_nan=False))
