@@ -307,12 +307,14 @@ def execute(
     progress: Callable[[ExecutionLog], None] | None = None,
     max_seconds: float = 600.0,
     on_tick: Callable[[Simulation], None] | None = None,
+    on_step_start: Callable[[ExecutionLog, PlannedMotion, LearnedStep], None] | None = None,
 ) -> RunResult:
     """Run both arms' sequences on ``sim`` (already in the task's initial state, objects placed).
 
     ``speed`` replaces the task's speeds (``--speed``); ``directory`` receives each executed
     recording as soon as the execution ends (atomically); ``progress`` is called after each
-    execution; ``on_tick(sim)`` after every tick (a Rerun logger, a video). Stops at the first
+    execution; ``on_tick(sim)`` after every tick (a Rerun logger, a video); ``on_step_start(log,
+    motion, learned_step)`` when an execution has been planned, before its first tick. Stops at the first
     safety event or physics blow-up (see :class:`RunStop`), or after ``max_seconds`` of simulated time.
     """
     from dmpctl.sim import ExecuteReference, SimulationDiverged
@@ -354,6 +356,8 @@ def execute(
             )
             seq.waiting_since = None
             seq.current = _Execution(name, k, repeats, motion, recorder, log, sim.tick + len(motion) - 1)
+            if on_step_start is not None:
+                on_step_start(log, motion, learned[(seq.side, name)])
 
     def finish(seq: _ArmSequence, complete: bool) -> None:
         current = seq.current
@@ -450,13 +454,15 @@ def run_task(
     learned: dict[tuple[str, str], LearnedStep] | None = None,
     on_start: Callable[[Simulation], None] | None = None,
     on_tick: Callable[[Simulation], None] | None = None,
+    on_step_start: Callable[[ExecutionLog, PlannedMotion, LearnedStep], None] | None = None,
 ) -> RunResult:
     """``dmpctl run``: learn what is stale, build the initial state, place the objects (refused
     before anything moves when unreachable or overlapping), execute, judge the outcome, and
     publish the executed recordings and ``run.json`` in the run directory.
 
     ``on_start(sim)`` is called once the objects are placed, just before the arms move, and
-    ``on_tick(sim)`` after every tick (hooks for pictures, videos and Rerun logging)."""
+    ``on_tick(sim)`` after every tick, ``on_step_start`` as in :func:`execute` (hooks for
+    pictures, videos and Rerun logging)."""
     from dmpctl.task import learning, placement
     from dmpctl.task.outcome import evaluate_run
     from dmpctl.task.teaching import initial_simulation
@@ -481,7 +487,8 @@ def run_task(
     if on_start is not None:
         on_start(sim)
     with staged_directory(target) as staging:
-        result = execute(task_file, learned, sim, speed=speed, directory=staging, progress=progress, on_tick=on_tick)
+        result = execute(task_file, learned, sim, speed=speed, directory=staging, progress=progress, on_tick=on_tick,
+                         on_step_start=on_step_start)
         result.placements = {name: p.to_json() for name, p in placements.items()}
         result.outcome = evaluate_run(task_file, result, sim)
         atomic_write_text(staging / "run.json", json.dumps(_finite(result.summary()), indent=1, default=_json_default, allow_nan=False))
