@@ -124,8 +124,10 @@ def record_all(task_file: TaskFile, **options) -> None:
 
 @pytest.fixture(scope="module")
 def taught(tmp_path_factory: pytest.TempPathFactory) -> TaskFile:
-    """The example task with a synthetic recording of every step (learned once per module)."""
-    task_file = copy_task(tmp_path_factory.mktemp("taught"))
+    """The example task with a synthetic recording of every step (learned once per module);
+    its default forcing scaling set to goal_distance (the shipped task uses none everywhere), so
+    that both forcing modes are exercised (the cut keeps its own 'none')."""
+    task_file = copy_task(tmp_path_factory.mktemp("taught"), set_default_dmp(forcing_scaling="goal_distance"))
     record_all(task_file)
     return task_file
 
@@ -193,6 +195,28 @@ def test_settings_used_are_the_steps(taught: TaskFile, learned) -> None:
         assert item.primitive.orientation.mode == dmp.orientation
     # the example exercises both forcing modes (the repeated cut keeps its stroke unscaled)
     assert {item.settings["forcing_scaling"] for item in learned} == {"goal_distance", "none"}
+
+
+def test_fingers_are_learned_from_the_commands_when_recorded(tmp_path: Path) -> None:
+    """A finger blocked by the object stays short of its command: with hand_target recorded, the
+    primitive's fingers follow the commands (and the header says so), else the measured joints."""
+    task_file = copy_task(tmp_path)
+    recording = synthetic_recording(task_file, "left", "grasp_eggplant")
+    path = task_file.recording_path("left", "grasp_eggplant")
+    save(recording, path, compress=False)
+    by_measure = learning.learn_step(task_file, "left", "grasp_eggplant")
+    assert by_measure.demo_fingers == "hand_q"
+    np.testing.assert_allclose(by_measure.goal_fingers, recording.hand_q[-1], atol=1e-3)
+    commanded = recording.hand_q.copy()
+    commanded[:, 7] = np.linspace(0.0, 1.0, recording.n_samples) ** 2  # middle_j1: commanded to 1.0 ...
+    recording.hand_q[:, 7] = np.minimum(commanded[:, 7], 0.11)  # ... measured blocked at 0.11
+    recording.hand_target = commanded
+    save(recording, path, compress=False)
+    by_command = learning.learn_step(task_file, "left", "grasp_eggplant")
+    assert by_command.demo_fingers == "hand_target" and by_command.header()["demo"]["fingers"] == "hand_target"
+    assert by_command.goal_fingers[7] == pytest.approx(1.0, abs=1e-3)
+    learning.save(by_command, tmp_path / "p.npz")
+    assert learning.load(tmp_path / "p.npz").demo_fingers == "hand_target"
 
 
 def test_component_orientation_mode_is_used_when_asked(tmp_path: Path) -> None:

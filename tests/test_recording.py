@@ -83,11 +83,30 @@ def test_readable_with_numpy_alone(tmp_path: Path) -> None:
     assert header["arrays"]["arm_q"]["unit"] == "rad" and header["arrays"]["tcp_quat"]["columns"] == ["w", "x", "y", "z"]
     assert header["rate_hz"] == 1000.0 and header["n_samples"] == 2000
     with np.load(path, allow_pickle=False) as archive:
+        assert "hand_target" not in archive.files  # optional: written only when recorded
         for name, dtype in STORED_DTYPE.items():
+            if name == "hand_target":
+                continue
             assert archive[name].dtype == np.dtype(dtype), name
             if name in header["arrays"]:
                 assert header["arrays"][name]["dtype"] == dtype
         assert archive["hand_q"].flags.f_contiguous and archive["objects"].flags.f_contiguous  # column-major: smaller
+
+
+def test_commanded_fingers_round_trip_and_are_optional(tmp_path: Path) -> None:
+    """hand_target (the fingers' commands) is stored like the samples, named in the header, and
+    absent (None) in recordings that did not record it; a wrong shape is refused by name."""
+    rec = make_recording(arm="left", step="grasp")
+    rec.hand_target = np.clip(rec.hand_q + 0.3, 0.0, None)
+    path = save(rec, tmp_path / "with.npz")
+    loaded = load(path)
+    assert loaded.hand_target.tobytes() == rec.hand_target.astype(np.float32).astype(np.float64).tobytes()
+    header = json.loads(str(np.load(path)["header"]))
+    assert header["arrays"]["hand_target"] == {"unit": "rad", "columns": header["arrays"]["hand_q"]["columns"], "dtype": "float32"}
+    assert load(save(make_recording(), tmp_path / "without.npz")).hand_target is None
+    rec.hand_target = rec.hand_target[:-3]
+    with pytest.raises(DmpctlError, match=r"hand_target has shape \(1997, 15\), expected \(2000, 15\)"):
+        save(rec, tmp_path / "bad.npz")
 
 
 def test_version_2_is_about_half_the_size_of_version_1(tmp_path: Path) -> None:

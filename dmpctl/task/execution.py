@@ -148,6 +148,7 @@ class ExecutionRecorder:
         self.object_names = tuple(bodies)
         self._bodies = np.array(list(bodies.values()), dtype=int)
         self._rows = np.empty((n_samples, 29 + 7 * len(self._bodies)))
+        self._targets = np.empty((n_samples, 15))  # the fingers' commanded joints (hand_target)
         self.n_samples = n_samples
         self.n = 0
         self.state_start: np.ndarray | None = None
@@ -170,6 +171,7 @@ class ExecutionRecorder:
         row = self._rows[self.n]
         row[0:7] = ctrl.q[arm]
         row[7:22] = ctrl.fingers[arm]
+        self._targets[self.n] = ctrl.finger_target[arm]
         row[22:25] = ctrl.tcp_position[arm]
         row[25:29] = ctrl.tcp_quaternion[arm]
         poses = row[29:].reshape(-1, 7)
@@ -184,7 +186,7 @@ class ExecutionRecorder:
         return Recording(
             task=task, step=step, arm=self.side,
             t=np.arange(self.n) / RATE_HZ,
-            arm_q=rows[:, 0:7], hand_q=rows[:, 7:22], tcp_pos=rows[:, 22:25], tcp_quat=rows[:, 25:29],
+            arm_q=rows[:, 0:7], hand_q=rows[:, 7:22], hand_target=self._targets[: self.n], tcp_pos=rows[:, 22:25], tcp_quat=rows[:, 25:29],
             objects=rows[:, 29:].reshape(self.n, -1, 7), object_names=self.object_names,
             rate_hz=RATE_HZ, source="executed", created_by=f"dmpctl {__version__} run",
             state_start=self.state_start, state_end=self.state_end,

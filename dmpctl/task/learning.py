@@ -17,7 +17,8 @@ Primitives file (format ``dmpctl-learned-step``, version 1), a ``.npz`` that num
     header = {"format": "dmpctl-learned-step", "version": 1, "task", "arm", "step", "created_by",
               "goal": {"frame", "convention", "rotate_with_frame", "position", "quaternion",
                        "fingers", "frame_pose_at_demo"},  # pose relative to the frame (frames.py)
-              "demo": {"duration", "n_samples", "rate_hz", "source", "filled"},
+              "demo": {"duration", "n_samples", "rate_hz", "source", "filled",
+                       "fingers"},   # hand_target (commanded) or hand_q (measured); absent: hand_q
               "dmp": {"n_basis", "orientation", "forcing_scaling"},
               "recording": {"path", "sha256", "size", "mtime_ns"},   # path relative to this file
               "errors": {...},                     # the fit errors (FitErrors fields)
@@ -144,6 +145,7 @@ class LearnedStep:
     recording: RecordingStamp
     errors: FitErrors
     filled: dict[str, str] = field(default_factory=dict)
+    demo_fingers: str = "hand_q"  # the recording's array the fingers were learned from (finger_source)
     created_by: str = f"dmpctl {__version__} learn"
     fit_seconds: float = float("nan")  # not stored: measured when fitted
 
@@ -175,6 +177,7 @@ class LearnedStep:
                 "rate_hz": self.demo_rate_hz,
                 "source": self.demo_source,
                 "filled": dict(self.filled),
+                "fingers": self.demo_fingers,
             },
             "dmp": dict(self.settings),
             "recording": asdict(self.recording),
@@ -205,9 +208,25 @@ def file_sha256(path: Path) -> str:
 # Fitting
 
 
+def finger_source(recording: Recording) -> str:
+    """Which finger array a primitive learns from: the commanded ``hand_target`` when recorded,
+    else the measured ``hand_q``.
+
+    Why the commands: the hand is commanded during teaching (a key, or the scripted teacher),
+    as the paper's hand is. A finger blocked by the grasped object stays far short of its
+    command (the middle finger measured 0.11 rad of a commanded 1.0), and its measured joint
+    wiggles with the contact; a primitive of the measured joints would aim the fingers at where
+    the object stopped them, loosening the grasp, and replay the wiggles. The task's finger
+    offsets (section 5.4) are added to the commanded goal at run time, as before.
+    """
+    return "hand_target" if recording.hand_target is not None else "hand_q"
+
+
 def demo_samples(recording: Recording) -> np.ndarray:
-    """The demonstration in the primitive's layout (n, 22): x, y, z, qw, qx, qy, qz, 15 fingers."""
-    return np.concatenate((recording.tcp_pos, recording.tcp_quat, recording.hand_q), axis=1)
+    """The demonstration in the primitive's layout (n, 22): x, y, z, qw, qx, qy, qz, 15 fingers
+    (the fingers of :func:`finger_source`)."""
+    fingers = getattr(recording, finger_source(recording))
+    return np.concatenate((recording.tcp_pos, recording.tcp_quat, fingers), axis=1)
 
 
 #: Per part of a recording, the change of velocity within one sample (m/s or rad/s) above which
@@ -227,7 +246,7 @@ def check_jumps(recording: Recording, where: str) -> None:
     parts = {
         "position": (recording.tcp_pos, ("x", "y", "z"), "m"),
         "orientation": (quat_log(relative), ("rotation x", "rotation y", "rotation z"), "rad"),
-        "fingers": (recording.hand_q, recording.columns()["hand_q"], "rad"),
+        "fingers": (getattr(recording, finger_source(recording)), recording.columns()["hand_q"], "rad"),
     }
     for part, (values, names, unit) in parts.items():
         jumps = find_jumps(recording.t, values, MAX_JUMP_SPEED[part])
@@ -245,7 +264,7 @@ def check_jumps(recording: Recording, where: str) -> None:
 def fit_recording(recording: Recording, settings: dict[str, Any], where: str) -> PoseDMP:
     """Fit the 22-value primitive of a recording (``where`` names it in errors); the recording's
     jumps are checked here, per part (:func:`check_jumps`), not by the engine's single limit."""
-    if "hand_q" in recording.unknown:
+    if finger_source(recording) == "hand_q" and "hand_q" in recording.unknown:
         raise DmpctlError(f"{where}: the finger joints are unknown (all NaN): cannot learn the hand's primitive")
     check_jumps(recording, where)
     try:
@@ -325,6 +344,7 @@ def learn_step(task_file: TaskFile, arm: str, step_name: str) -> LearnedStep:
         recording=stamp,
         errors=errors,
         filled=dict(recording.filled),
+        demo_fingers=finger_source(recording),
         fit_seconds=fit_seconds,
     )
 
@@ -436,6 +456,7 @@ def load(path: str | Path, expect_task: str | None = None, expect_arm: str | Non
             recording=RecordingStamp(**header["recording"]),
             errors=FitErrors(**header["errors"]),
             filled=dict(demo.get("filled", {})),
+            demo_fingers=str(demo.get("fingers", "hand_q")),
             created_by=str(header["created_by"]),
         )
         if learned.goal_fingers.shape != (primitive.n_extra,) or primitive.n_extra != N_FINGERS:

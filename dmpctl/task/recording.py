@@ -7,7 +7,10 @@ Version 2 stores the sampled quantities of simulated and executed recordings as 
 half the size of version 1's float64; ample for joints and poses: 0.1 µm at 1 m) and keeps time
 and the MuJoCo states in float64, which the next step restores exactly. Imported recordings keep
 float64 (the CSV's numbers unchanged; they are small). The header names each array's dtype.
-Version 1 files (all float64) still load.
+Version 1 files (all float64) still load. An optional ``hand_target`` array holds the finger
+joints the hand was *commanded* to (a taught hand is commanded, by a key or the teacher; a
+finger blocked by a grasped object stays short of its command, so the measured ``hand_q`` alone
+does not say what the teacher asked for): ``dmpctl learn`` learns the fingers from it.
 Files are written atomically; :func:`load` refuses, by name, a file that is truncated or corrupt,
 of another format or version, of another task, step or arm, or whose arrays are inconsistent.
 """
@@ -36,7 +39,8 @@ READABLE_VERSIONS = (1, 2)
 #: Storage type of each array in version 2 for simulated and executed recordings (version 1
 #: stored everything as float64; imported recordings still do: ``stored_dtypes``).
 STORED_DTYPE = {"t": "float64", "arm_q": "float32", "hand_q": "float32", "tcp_pos": "float32",
-                "tcp_quat": "float32", "objects": "float32", "state_start": "float64", "state_end": "float64"}
+                "tcp_quat": "float32", "objects": "float32", "hand_target": "float32",
+                "state_start": "float64", "state_end": "float64"}
 
 
 def stored_dtypes(source: str) -> dict[str, str]:
@@ -53,6 +57,8 @@ UNITS = {
     "objects": "m (x, y, z) and unit quaternion (qw, qx, qy, qz)",
 }
 ARRAYS = tuple(UNITS)
+#: Optional sample arrays (absent in files that did not record them; older files never do).
+OPTIONAL_UNITS = {"hand_target": "rad"}
 QUAT_TOLERANCE = 1e-3
 
 
@@ -83,6 +89,7 @@ class Recording:
     state_start: np.ndarray | None = None
     state_end: np.ndarray | None = None
     state_spec: int | None = None
+    hand_target: np.ndarray | None = None  # (n, 15) commanded finger joints, rad (optional)
     filled: dict[str, str] = field(default_factory=dict)
     unknown: tuple[str, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
@@ -90,7 +97,7 @@ class Recording:
     def __post_init__(self) -> None:
         for name in ARRAYS:
             setattr(self, name, np.asarray(getattr(self, name), dtype=np.float64))
-        for name in ("state_start", "state_end"):
+        for name in ("state_start", "state_end", *OPTIONAL_UNITS):
             value = getattr(self, name)
             if value is not None:
                 setattr(self, name, np.asarray(value, dtype=np.float64))
@@ -99,6 +106,11 @@ class Recording:
         self.rate_hz = float(self.rate_hz)
 
     # -- derived ---------------------------------------------------------------------------
+
+    def sample_arrays(self) -> tuple[str, ...]:
+        """Names of the (n, ...) sample arrays this recording holds: the required ones, then the
+        optional ones it has."""
+        return ARRAYS + tuple(name for name in OPTIONAL_UNITS if getattr(self, name) is not None)
 
     @property
     def n_samples(self) -> int:
@@ -117,6 +129,7 @@ class Recording:
             "tcp_pos": ["x", "y", "z"],
             "tcp_quat": ["w", "x", "y", "z"],
             "objects": list(POSE_COLUMNS),
+            "hand_target": [f"{self.arm}_{joint}" for joint in FINGER_JOINTS],
         }
 
     def object_pose(self, name: str) -> np.ndarray:
@@ -145,8 +158,11 @@ class Recording:
         n_obj = len(self.object_names)
         if len(set(self.object_names)) != n_obj:
             fail(f"object names repeat: {', '.join(self.object_names)}")
-        expected = {"arm_q": (n, 7), "hand_q": (n, 15), "tcp_pos": (n, 3), "tcp_quat": (n, 4), "objects": (n, n_obj, 7)}
+        expected = {"arm_q": (n, 7), "hand_q": (n, 15), "tcp_pos": (n, 3), "tcp_quat": (n, 4), "objects": (n, n_obj, 7),
+                    "hand_target": (n, 15)}
         for name, shape in expected.items():
+            if getattr(self, name) is None:
+                continue
             actual = getattr(self, name).shape
             if actual != shape:
                 fail(f"{name} has shape {actual}, expected {shape} ({n} samples of t, {n_obj} objects): lengths are inconsistent")
@@ -155,7 +171,7 @@ class Recording:
                 fail(f"only arm_q and hand_q may be unknown, not {name!r}")
             if not np.isnan(getattr(self, name)).all():
                 fail(f"{name} is declared unknown but holds values (unknown arrays are all NaN)")
-        for name in ARRAYS:
+        for name in self.sample_arrays():
             if name in self.unknown:
                 continue
             values = getattr(self, name)
@@ -196,6 +212,7 @@ class Recording:
     def header(self) -> dict[str, Any]:
         columns = self.columns()
         dtypes = stored_dtypes(self.source)
+        units = {**UNITS, **OPTIONAL_UNITS}
         return {
             "format": FORMAT,
             "version": VERSION,
@@ -206,7 +223,7 @@ class Recording:
             "n_samples": self.n_samples,
             "source": self.source,
             "created_by": self.created_by,
-            "arrays": {name: {"unit": UNITS[name], "columns": columns[name], "dtype": dtypes[name]} for name in ARRAYS},
+            "arrays": {name: {"unit": units[name], "columns": columns[name], "dtype": dtypes[name]} for name in self.sample_arrays()},
             "object_names": list(self.object_names),
             "state_spec": self.state_spec,
             "filled": dict(self.filled),
@@ -219,7 +236,7 @@ def stored(recording: Recording) -> Recording:
     """The recording as :func:`save` stores it and :func:`load` returns it: samples of a simulated
     or executed recording rounded to float32 (and back to float64 in memory), the rest unchanged."""
     dtypes = stored_dtypes(recording.source)
-    rounded = {name: getattr(recording, name).astype(dtypes[name]).astype(np.float64) for name in ARRAYS}
+    rounded = {name: getattr(recording, name).astype(dtypes[name]).astype(np.float64) for name in recording.sample_arrays()}
     return dataclasses.replace(recording, **rounded)
 
 
@@ -234,7 +251,7 @@ def save(recording: Recording, path: str | Path, compress: bool = True) -> Path:
     arrays: dict[str, np.ndarray] = {"header": np.array(json.dumps(recording.header(), indent=1, allow_nan=False))}
     # Column-major (Fortran order, which np.load reads transparently): each column is a smooth
     # signal, and deflate compresses it about 15 % better than rows of mixed quantities.
-    arrays.update({name: np.asfortranarray(getattr(recording, name).astype(dtypes[name])) for name in ARRAYS})
+    arrays.update({name: np.asfortranarray(getattr(recording, name).astype(dtypes[name])) for name in recording.sample_arrays()})
     arrays["object_names"] = np.array(recording.object_names, dtype=str).reshape(len(recording.object_names))
     for name in ("state_start", "state_end"):
         if getattr(recording, name) is not None:
@@ -278,6 +295,7 @@ def load(
             state_start=members.get("state_start"),
             state_end=members.get("state_end"),
             state_spec=header.get("state_spec"),
+            **{name: members.get(name) for name in OPTIONAL_UNITS},
             filled=header.get("filled", {}),
             unknown=tuple(header.get("unknown", ())),
             extra=header.get("extra", {}),
@@ -287,8 +305,8 @@ def load(
     if header.get("n_samples") != recording.n_samples:
         raise DmpctlError(f"{path}: header says {header.get('n_samples')} samples, t has {recording.n_samples}: lengths are inconsistent")
     recording.validate(str(path))
-    stored_columns = {name: (header.get("arrays") or {}).get(name, {}).get("columns") for name in ARRAYS}
-    if stored_columns != recording.columns():
+    stored_columns = {name: (header.get("arrays") or {}).get(name, {}).get("columns") for name in recording.sample_arrays()}
+    if stored_columns != {name: recording.columns()[name] for name in recording.sample_arrays()}:
         raise DmpctlError(f"{path}: the header's column names do not match a {recording.arm}-arm recording of this version")
     for what, expected, actual in (("task", expect_task, recording.task), ("step", expect_step, recording.step), ("arm", expect_arm, recording.arm)):
         if expected is not None and expected != actual:
