@@ -192,6 +192,11 @@ def import_command(
     )
 
 
+RerunSpawn = Annotated[bool, typer.Option("--rerun", help="log to Rerun: spawn a viewer")]
+RerunSave = Annotated[Path | None, typer.Option("--rrd", help="log to Rerun: save a recording (.rrd) to open later with `rerun FILE`")]
+RerunConnect = Annotated[str | None, typer.Option("--connect", help="log to Rerun: stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy")]
+
+
 class TeacherKind(str, Enum):
     scripted = "scripted"
     viewer = "viewer"
@@ -207,6 +212,9 @@ def record(
     teacher: Annotated[TeacherKind, typer.Option(help="scripted: a virtual teacher drags the arm; viewer: you do, in the MuJoCo viewer")] = TeacherKind.scripted,
     seed: Annotated[int | None, typer.Option(help="the scripted teacher's seed (default: the task file's teacher.seed)")] = None,
     force: Annotated[bool, typer.Option(help="replace existing recordings")] = False,
+    rerun: RerunSpawn = False,
+    rrd: RerunSave = None,
+    connect: RerunConnect = None,
 ) -> None:
     """Teach steps by kinesthetic teaching in the simulator, each from where the step before it ended."""
     from dmpctl.task.loading import load_task
@@ -236,7 +244,16 @@ def record(
             f"({result.path.stat().st_size / 1e6:.1f} MB, {result.wall_seconds:.1f} s)" + (f"; safety: {events[0]}" if events else "")
         )
 
-    results = record_steps(task_file, chosen, seed=seed, teacher=teacher.value, force=force, progress=progress)
+    from dmpctl.viz.hooks import RecordVisualizer
+
+    with RecordVisualizer(task_file, len(chosen), spawn=rerun, rrd=rrd, connect=connect) as viz:
+        def on_step(result) -> None:
+            viz.on_step(result)
+            progress(result)
+
+        results = record_steps(task_file, chosen, seed=seed, teacher=teacher.value, force=force, progress=on_step)
+    if rrd is not None:
+        typer.echo(f"wrote {rrd}")
     if not all_steps and results:
         stale = [f"{a}.{n}" for a, n in successors(task_file.task, arm, step) if task_file.recording_path(a, n).exists()]
         if stale:
@@ -254,8 +271,21 @@ def learn(
     from dmpctl.task import learning
     from dmpctl.task.loading import load_task
 
+    from dmpctl.viz.hooks import progress_bar
+
     task_file = load_task(task)
-    learned = learning.learn(task_file, arm=arm, step=step)
+    selected = learning.select_steps(task_file, arm, step)
+    learned, problems = [], []
+    with progress_bar() as bar:  # learning.learn, step by step, with a bar on a terminal
+        for side, name in bar.track(selected, description=f"learning {task_file.task.name}"):
+            try:
+                learned.append(learning.learn_step(task_file, side, name))
+            except DmpctlError as error:
+                problems.append(str(error))
+    if problems:
+        raise DmpctlError("\n".join(problems))
+    for item in learned:
+        learning.save(item, learning.primitives_path(task_file, item.arm, item.step))
     if sys.stdout.isatty():
         from rich import box
         from rich.console import Console
@@ -323,8 +353,17 @@ def run(
     randomize: Annotated[bool, typer.Option(help="place the objects at random within the task's randomize bounds")] = False,
     seed: Annotated[int | None, typer.Option(help="with --randomize: the seed of the draw")] = None,
     out: Annotated[Path | None, typer.Option(help="where the executed recordings go (default: the task's runs/latest)")] = None,
+    rerun: RerunSpawn = False,
+    rrd: RerunSave = None,
+    connect: RerunConnect = None,
+    snapshots: Annotated[Path | None, typer.Option(help="save a picture of the scene (PNG) at the start and at every step's end in this directory")] = None,
+    video: Annotated[Path | None, typer.Option(help="save an MP4 of the run (simulated time)")] = None,
 ) -> None:
     """Execute the task on the simulated robot; print each step and the outcome (exit 1 when it failed)."""
+    if snapshots is not None or video is not None:
+        from dmpctl.viz.render import configure_gl
+
+        configure_gl()  # MuJoCo reads MUJOCO_GL when first imported
     from dmpctl.task.execution import run_task
     from dmpctl.task.loading import load_task
     from dmpctl.task.outcome import format_executions
@@ -332,13 +371,20 @@ def run(
     if seed is not None and not randomize:
         raise DmpctlError("--seed goes with --randomize")
     task_file = load_task(task)
+    from dmpctl.viz.hooks import RunVisualizer
+
+    viz = RunVisualizer(task_file, spawn=rerun, rrd=rrd, connect=connect, snapshots=snapshots, video=video)
 
     def progress(log) -> None:
+        viz.on_step_end(log)
         waited = "" if log.waited_from is None else f" after waiting {log.start - log.waited_from:.2f} s"
         typer.echo(f"  {log.label}: {log.start:.3f}-{log.end:.3f} s{waited}, ends {log.goal_error_mm:.1f} mm / {log.goal_error_deg:.1f}° from its goal")
 
-    result = run_task(task_file, speed=speed, place=place or [], randomize_seed=(seed or 0) if randomize else None,
-                      out=out, progress=progress, notify=typer.echo)
+    with viz:
+        result = run_task(task_file, speed=speed, place=place or [], randomize_seed=(seed or 0) if randomize else None,
+                          out=out, progress=progress, notify=typer.echo, on_start=viz.on_start,
+                          on_tick=viz.on_tick_hook(), on_step_start=viz.on_step_start)
+        written = viz.close(result)
     typer.echo("")
     typer.echo(format_executions(result.executions))
     if result.stop is not None:
@@ -347,6 +393,8 @@ def run(
     typer.echo(result.outcome.table())
     typer.echo(f"simulated {result.simulated_seconds:.1f} s in {result.wall_seconds:.1f} s of wall time "
                f"({result.simulated_seconds / max(result.wall_seconds, 1e-9):.1f}x real time); recordings in {result.directory}")
+    for kind, path in written.items():
+        typer.echo(f"{kind}: {path}")
     if not result.succeeded:
         raise typer.Exit(1)
 

@@ -1,0 +1,287 @@
+"""Glue between the commands and the viewers: Rerun logging, snapshots, videos, progress bars.
+
+``dmpctl run`` feeds a :class:`RunVisualizer` through the hooks of
+:func:`dmpctl.task.execution.run_task` (``on_start``, ``on_tick``, ``on_step_start``,
+``progress``); ``dmpctl record`` feeds a :class:`RecordVisualizer` with each saved recording
+(the only hook :func:`dmpctl.task.teaching.record_steps` offers). Nothing here runs unless an
+option asked for it, and the options are checked when the object is made, before any
+simulation starts (a wrong suffix or an unreachable viewer costs no 25 s run).
+
+    viz = RunVisualizer(task_file, rrd="run.rrd", snapshots="pictures", video="run.mp4")
+    with viz:
+        result = run_task(task_file, on_start=viz.on_start, on_tick=viz.on_tick_hook(),
+                          on_step_start=viz.on_step_start, progress=viz.on_step_end)
+        viz.close(result)
+
+Snapshots and videos need an OpenGL context: :func:`dmpctl.viz.render.configure_gl` runs in
+the constructor, so make the visualizer before anything imports mujoco.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from dmpctl.errors import DmpctlError
+
+if TYPE_CHECKING:
+    from dmpctl.sim import Simulation
+    from dmpctl.task.execution import ExecutionLog, RunResult
+    from dmpctl.task.learning import LearnedStep
+    from dmpctl.task.loading import TaskFile
+    from dmpctl.task.planning import PlannedMotion
+    from dmpctl.task.teaching import StepResult
+
+#: Ticks between two updates of the run's progress bar (0.1 s of simulated time).
+PROGRESS_EVERY = 100
+
+
+def _pose(value: Any) -> tuple[np.ndarray, np.ndarray]:
+    """A tracked pose (motion capture) or a ``(position, quaternion)`` pair as the pair."""
+    if hasattr(value, "position"):
+        return np.asarray(value.position), np.asarray(value.quaternion)
+    return np.asarray(value[0]), np.asarray(value[1])
+
+
+def _execution_label(log: ExecutionLog) -> str:
+    return f"{log.arm}-{log.step}" + (f"-{log.repeat}" if log.repeats > 1 else "")
+
+
+def progress_bar(enabled: bool | None = None, *fields: str) -> Any:
+    """A rich progress bar on stdout (description, bar, M/N, elapsed, extra text columns);
+    disabled (draws nothing) when stdout is not a terminal, unless ``enabled`` says otherwise."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    if enabled is None:
+        enabled = sys.stdout.isatty()
+    columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+               *(TextColumn(f"{{task.fields[{name}]}}") for name in fields)]
+    return Progress(*columns, disable=not enabled, transient=False)
+
+
+class RunVisualizer:
+    """What ``dmpctl run`` shows: a Rerun logger (``--rerun`` / ``--rrd`` / ``--connect``),
+    pictures at the step boundaries (``--snapshots DIR``: ``00-start.png``, then one per
+    execution's end), an MP4 (``--video FILE``) and a progress bar (on a terminal)."""
+
+    def __init__(self, task_file: TaskFile, *, spawn: bool = False, rrd: str | Path | None = None,
+                 connect: str | None = None, snapshots: str | Path | None = None,
+                 video: str | Path | None = None, show_progress: bool | None = None) -> None:
+        self.task_file = task_file
+        self.snapshot_directory = Path(snapshots) if snapshots is not None else None
+        self.video_path = Path(video) if video is not None else None
+        if self.video_path is not None and self.video_path.suffix.lower() != ".mp4":
+            raise DmpctlError(f"--video {self.video_path}: a video is saved as .mp4")
+        if self.snapshot_directory is not None:
+            folder = self.snapshot_directory
+            if folder.exists() and not folder.is_dir():
+                raise DmpctlError(f"--snapshots {folder}: exists and is not a directory")
+            if folder.is_dir() and any(folder.glob("*.png")):
+                raise DmpctlError(f"--snapshots {folder}: already holds pictures (choose an empty or new directory)")
+        if self.snapshot_directory is not None or self.video_path is not None:
+            from dmpctl.viz.render import configure_gl
+
+            configure_gl()  # before anything imports mujoco
+        from dmpctl.viz.rerun_log import RerunLogger
+
+        self.logger = RerunLogger.open(spawn=spawn, save=rrd, connect=connect, name=f"dmpctl run {task_file.task.name}")
+        self.snapshots: Any = None
+        self.video: Any = None
+        self.sim: Simulation | None = None
+        total = sum(step.repeat for side in ("left", "right") for step in task_file.task.steps(side))
+        self.bar = progress_bar(show_progress, "time")
+        self._bar_task = self.bar.add_task(f"running {task_file.task.name}", total=total, time="t = 0.0 s")
+        self._ticks: list[Callable[[Simulation], Any]] = []
+        self._closed = False
+
+    # -- hooks ---------------------------------------------------------------------------------
+
+    def on_start(self, sim: Simulation) -> None:
+        """The objects are placed and nothing moved yet: static scene, demonstrations, first picture."""
+        from dmpctl.task import recording as recordings
+
+        self.sim = sim
+        self.bar.start()
+        if self.logger.enabled:
+            self.logger.log_model(sim.model, sim.data)
+            for side in ("left", "right"):
+                for step in self.task_file.task.steps(side):
+                    path = self.task_file.recording_path(side, step.name)
+                    if path.exists():
+                        demo = recordings.load(path)
+                        self.logger.log_demonstration(side, step.name, demo.t, demo.tcp_pos)
+            self.logger.event(sim.time, f"run of {self.task_file.task.name} starts")
+            self._ticks.append(self.logger.tick)
+        if self.snapshot_directory is not None:
+            from dmpctl.viz.render import SnapshotSeries
+
+            self.snapshots = SnapshotSeries(self.snapshot_directory, sim.model)
+            self.snapshots.take(sim.data, "start")
+        if self.video_path is not None:
+            from dmpctl.viz.render import VideoWriter
+
+            self.video = VideoWriter(self.video_path, sim.model)
+            self.video.add(sim.data)
+            self._ticks.append(lambda s: self.video.add(s.data))
+        if not self.bar.disable:
+            self._ticks.append(self._update_bar)
+
+    def on_tick_hook(self) -> Callable[[Simulation], None] | None:
+        """The per-tick hook to pass to ``run_task`` (None when nothing needs the ticks, so the
+        1 kHz loop pays nothing). Decided by the options, before ``on_start``."""
+        wanted = self.logger.enabled or self.video_path is not None or not self.bar.disable
+        return self.on_tick if wanted else None
+
+    def on_tick(self, sim: Simulation) -> None:
+        for hook in self._ticks:
+            hook(sim)
+
+    def _update_bar(self, sim: Simulation) -> None:
+        if sim.tick % PROGRESS_EVERY == 0:
+            self.bar.update(self._bar_task, time=f"t = {sim.time:.1f} s")
+
+    def on_step_start(self, log: ExecutionLog, motion: PlannedMotion, learned: LearnedStep) -> None:
+        """An execution was planned: its goal, the object frame the goal follows, its DMP terms, a wait."""
+        logger = self.logger
+        if not logger.enabled:
+            return
+        from dmpctl.task.execution import tracked_poses
+        from dmpctl.viz.rerun_log import dmp_terms
+
+        if log.waited_from is not None:
+            logger.event(log.waited_from, f"{log.arm} waits before {log.step}")
+        frame = None
+        if learned.goal_frame != "world":
+            position, quaternion = _pose(tracked_poses(self.task_file, self.sim)[learned.goal_frame])
+            frame = (learned.goal_frame, position, quaternion)
+        logger.step_started(log.arm, log.step, log.start, goal=(motion.goal.position, motion.goal.quaternion),
+                            frame=frame, repeat=log.repeat if log.repeats > 1 else None)
+        logger.log_dmp(log.arm, log.start, *dmp_terms(learned.primitive, motion))
+
+    def on_step_end(self, log: ExecutionLog) -> None:
+        """An execution ended: flush its data, an event, a picture, one more step on the bar."""
+        self.logger.step_finished(log.arm, log.step, log.end,
+                                  note=f"{log.goal_error_mm:.1f} mm / {log.goal_error_deg:.1f} deg from its goal")
+        if self.snapshots is not None and self.sim is not None:
+            self.snapshots.take(self.sim.data, f"{_execution_label(log)}-end")
+        self.bar.advance(self._bar_task)
+
+    # -- the end -------------------------------------------------------------------------------
+
+    def close(self, result: RunResult | None = None) -> dict[str, Path]:
+        """Log the outcome, finish the files; returns what was written (``rrd``, ``video``, ``snapshots``)."""
+        if self._closed:
+            return {}
+        self._closed = True
+        written: dict[str, Path] = {}
+        self.bar.stop()
+        if result is not None and self.sim is not None:
+            self.bar.update(self._bar_task, time=f"t = {self.sim.time:.1f} s")
+        try:
+            if result is None:
+                outcome = "run interrupted"
+            else:
+                if result.stop is not None:
+                    self.logger.event(result.stop.time, f"run stopped: {result.stop}", level="WARN")
+                verdict = "success" if result.succeeded else "failed"
+                outcome = f"outcome: {verdict}"
+            path = self.logger.close(outcome, t=None if self.sim is None else self.sim.time)
+            if path is not None:
+                written["rrd"] = path
+        finally:
+            if self.snapshots is not None:
+                self.snapshots.close()
+                written["snapshots"] = self.snapshot_directory
+            if self.video is not None:
+                if result is None:
+                    self.video.abort()
+                else:
+                    video = self.video.close()
+                    if video is not None:
+                        written["video"] = video
+        return written
+
+    def __enter__(self) -> RunVisualizer:
+        return self
+
+    def __exit__(self, kind, value, traceback) -> None:
+        if not self._closed:
+            self.close(None)  # an error or Ctrl-C before close(result): keep the .rrd so far, drop the video
+
+
+class RecordVisualizer:
+    """What ``dmpctl record`` shows: each saved recording logged to Rerun (the TCP path as a line
+    strip, position and finger series on the ``sim_time`` timeline, the objects' frames at the
+    step's end, start and end events) and a progress bar over the steps (on a terminal)."""
+
+    #: Keep every n-th sample of a 1 kHz recording for the time series (200 Hz).
+    STRIDE = 5
+
+    def __init__(self, task_file: TaskFile, steps: int, *, spawn: bool = False, rrd: str | Path | None = None,
+                 connect: str | None = None, show_progress: bool | None = None) -> None:
+        from dmpctl.viz.rerun_log import RerunLogger
+
+        self.logger = RerunLogger.open(spawn=spawn, save=rrd, connect=connect, name=f"dmpctl record {task_file.task.name}")
+        self.bar = progress_bar(show_progress)
+        self._bar_task = self.bar.add_task(f"teaching {task_file.task.name}", total=steps)
+        self._end = 0.0  # simulated time where the latest recording ended
+        self._closed = False
+
+    def __enter__(self) -> RecordVisualizer:
+        self.bar.start()
+        if self.logger.enabled:
+            import rerun as rr
+
+            from dmpctl.viz.rerun_log import FINGER_COLUMNS
+
+            self.logger.recording.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+            for side in ("left", "right"):
+                self.logger.recording.log(f"arms/{side}/position/actual",
+                                          rr.SeriesLines(names=[f"{side} TCP {n}" for n in "xyz"]), static=True)
+                self.logger.recording.log(f"arms/{side}/fingers/actual",
+                                          rr.SeriesLines(names=[f"{side} {n}" for n in FINGER_COLUMNS]), static=True)
+        return self
+
+    def on_step(self, result: StepResult) -> None:
+        """A step was recorded and saved: log it, advance the bar."""
+        self.bar.advance(self._bar_task)
+        if not self.logger.enabled:
+            return
+        import rerun as rr
+
+        from dmpctl.viz.rerun_log import TIMELINE, _send_scalars, xyzw
+
+        rec, recording = self.logger.recording, result.recording
+        start = float(recording.extra.get("sim_time_start", 0.0))
+        end = start + float(recording.t[-1])
+        self._end = max(self._end, end)
+        side = recording.arm
+        self.logger.event(start, f"{side}.{recording.step} demonstration starts")
+        self.logger.log_demonstration(side, recording.step, recording.t, recording.tcp_pos)
+        keep = slice(None, None, self.STRIDE)
+        times = [rr.TimeColumn(TIMELINE, duration=start + recording.t[keep])]
+        _send_scalars(rec, f"arms/{side}/position/actual", times, recording.tcp_pos[keep])
+        _send_scalars(rec, f"arms/{side}/fingers/actual", times, recording.hand_q[keep])
+        rec.set_time(TIMELINE, duration=end)
+        for k, name in enumerate(recording.object_names):
+            pose = recording.objects[-1, k]
+            rec.log(f"world/frames/{name}", rr.Transform3D(translation=pose[:3], quaternion=xyzw(pose[3:])),
+                    rr.TransformAxes3D(0.12))
+        events = recording.extra.get("safety_events") or []
+        note = f": safety: {events[0]}" if events else ""
+        self.logger.event(end, f"{side}.{recording.step} demonstration ends ({recording.duration:.2f} s) -> {result.path.name}{note}",
+                          level="WARN" if events else "INFO")
+
+    def close(self, outcome: str | None = "recording done") -> Path | None:
+        if self._closed:
+            return None
+        self._closed = True
+        self.bar.stop()
+        return self.logger.close(outcome, t=self._end)
+
+    def __exit__(self, kind, value, traceback) -> None:
+        self.close("recording done" if kind is None else "recording interrupted")

@@ -1,0 +1,161 @@
+"""dmpctl run/record wiring of the viewers (dmpctl.viz.hooks): one real run of the task with
+--rrd and --snapshots (in a child process: MuJoCo must be imported after MUJOCO_GL is chosen)
+writes an .rrd holding every execution's start and end event and the whole run on the
+sim_time timeline, and one picture per step boundary; wrong or conflicting options are refused
+in one line before anything runs."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from dmpctl.cli import app
+
+REPO = Path(__file__).resolve().parents[1]
+TASK = REPO / "tasks" / "cut_eggplant.yaml"
+RECORDINGS = REPO / "tasks" / "cut_eggplant" / "recordings"
+
+
+@pytest.fixture(scope="module")
+def task_copy(tmp_path_factory) -> Path:
+    """The shipped task and its recordings in a scratch folder (runs and primitives go there)."""
+    if not RECORDINGS.is_dir():
+        pytest.skip("no shipped recordings")
+    root = tmp_path_factory.mktemp("task")
+    shutil.copy(TASK, root / TASK.name)
+    shutil.copytree(RECORDINGS, root / "cut_eggplant" / "recordings")
+    primitives = REPO / "tasks" / "cut_eggplant" / "primitives"
+    if primitives.is_dir():
+        shutil.copytree(primitives, root / "cut_eggplant" / "primitives")  # stale ones are learned again
+    return root / TASK.name
+
+
+@pytest.fixture(scope="module")
+def viewed_run(task_copy: Path):
+    """One run of the whole task with --rrd and --snapshots, through the CLI in a child process."""
+    pytest.importorskip("rerun")
+    pytest.importorskip("imageio")
+    root = task_copy.parent
+    rrd, snapshots = root / "run.rrd", root / "pictures"
+    completed = subprocess.run(
+        [sys.executable, "-m", "dmpctl.cli", "run", str(task_copy), "--rrd", str(rrd), "--snapshots", str(snapshots)],
+        capture_output=True, text=True, cwd=REPO, timeout=900,
+    )
+    summary_path = root / "cut_eggplant" / "runs" / "latest" / "run.json"
+    assert summary_path.exists(), completed.stdout + completed.stderr
+    summary = json.loads(summary_path.read_text())
+    assert completed.returncode == (0 if summary["succeeded"] else 1), completed.stdout + completed.stderr
+    return completed, summary, rrd, snapshots
+
+
+def _events_and_end(path: Path, series: str = "/arms/left/position/actual") -> tuple[list[str], float, set[str]]:
+    """The text events in order of time, the latest sim_time of ``series``, the entities."""
+    import pyarrow as pa
+    import rerun as rr
+
+    events: list[tuple[float, str]] = []
+    series_end = -np.inf
+    entities = set()
+    for chunk in rr.chunk.RrdReader(path).stream():
+        entities.add(chunk.entity_path)
+        if chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        times = batch.column(batch.schema.names.index("sim_time")).cast(pa.int64()).to_numpy() / 1e9
+        if chunk.entity_path == "/events":
+            texts = batch.column(batch.schema.names.index("TextLog:text")).to_pylist()
+            events += [(t, text[0]) for t, text in zip(times, texts)]
+        elif chunk.entity_path == series:
+            series_end = max(series_end, float(times.max()))
+    return [text for _, text in sorted(events, key=lambda e: e[0])], series_end, entities
+
+
+def test_rrd_of_a_run_holds_every_step_event_and_the_whole_run(viewed_run) -> None:
+    completed, summary, rrd, _ = viewed_run
+    assert f"rrd: {rrd}" in completed.stdout
+    events, series_end, entities = _events_and_end(rrd)
+    for execution in summary["executions"]:
+        label = f"{execution['arm']}.{execution['step']}"
+        starts = [e for e in events if e.startswith(label) and " starts" in e]
+        ends = [e for e in events if e.startswith(f"{label} ends")]
+        assert len(starts) == len(ends) == execution["repeats"], (label, events)
+    waits = sum(e["waited_from"] is not None for e in summary["executions"])
+    assert sum(" waits before " in e for e in events) == waits
+    assert events[-1] == ("outcome: success" if summary["succeeded"] else "outcome: failed")
+    # the series reach the end of the run (the settling after the last step included)
+    run_end = summary["start_time"] + summary["simulated_seconds"]
+    assert abs(series_end - run_end) <= 2e-3, (series_end, run_end)
+    for entity in ("/world/goals/left", "/world/goals/right", "/world/frames/eggplant", "/arms/right/dmp/phase",
+                   "/world/paths/left/executed", "/world/paths/right/demonstrated/cut", "/task/cut_depth"):
+        assert entity in entities
+
+
+def test_snapshots_one_picture_per_step_boundary(viewed_run) -> None:
+    completed, summary, _, snapshots = viewed_run
+    pictures = sorted(p.name for p in snapshots.glob("*.png"))
+    executions = summary["executions"]
+    assert len(pictures) == 1 + len(executions)  # the start, then every execution's end
+    assert pictures[0] == "00-start.png"
+    last = executions[-1]
+    suffix = f"-{last['repeat']}" if last["repeats"] > 1 else ""
+    assert pictures[-1] == f"{len(executions):02d}-{last['arm']}-{last['step']}{suffix}-end.png"
+    import imageio.v3 as iio
+
+    first, final = iio.imread(snapshots / pictures[0]), iio.imread(snapshots / pictures[-1])
+    assert first.shape == (480, 640, 3) and first.std() > 5  # a picture, not a blank
+    assert np.abs(first.astype(int) - final.astype(int)).mean() > 0.5  # the scene changed
+
+
+@pytest.mark.parametrize(("arguments", "message"), [
+    (["--rerun", "--rrd", "x.rrd"], "--rerun and --rrd: choose one Rerun sink"),
+    (["--rrd", "x.rrd", "--connect", "rerun+http://127.0.0.1:9876/proxy"], "--rrd and --connect: choose one Rerun sink"),
+    (["--rrd", "x.txt"], "a Rerun recording file ends in .rrd"),
+    (["--connect", "ftp://somewhere"], "expected a Rerun gRPC URL"),
+    (["--connect", "rerun+http://127.0.0.1:1/proxy"], "no Rerun viewer listens at 127.0.0.1:1"),
+    (["--video", "run.avi"], "a video is saved as .mp4"),
+])
+def test_conflicting_or_bad_viewer_options_are_refused_in_one_line(arguments, message, tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MUJOCO_GL", "egl")  # --video: configure_gl keeps the user's choice
+    for command in (["run", str(TASK)], ["record", str(TASK), "--all", "--force"]):
+        if command[0] == "record" and arguments[0] == "--video":
+            continue
+        result = CliRunner().invoke(app, [*command, *arguments])
+        assert result.exit_code == 2, result.output
+        lines = [line for line in result.output.splitlines() if line.strip()]
+        assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], result.output
+    assert not list(tmp_path.iterdir())  # refused before anything was written
+
+
+def test_snapshots_refuse_a_folder_that_holds_pictures(tmp_path) -> None:
+    (tmp_path / "old.png").write_bytes(b"")
+    result = CliRunner().invoke(app, ["run", str(TASK), "--snapshots", str(tmp_path)])
+    assert result.exit_code == 2 and "already holds pictures" in result.output, result.output
+
+
+def test_record_logs_each_saved_recording(task_copy: Path, tmp_path) -> None:
+    """record --rrd: the recorded step's path, series and events, without touching teaching."""
+    pytest.importorskip("rerun")
+    rrd = tmp_path / "record.rrd"
+    result = CliRunner().invoke(app, ["record", str(task_copy), "--arm", "right", "--step", "position_knife",
+                                      "--force", "--rrd", str(rrd)])
+    assert result.exit_code == 0, result.output
+    events, series_end, entities = _events_and_end(rrd, "/arms/right/position/actual")
+    assert events[0] == "right.position_knife demonstration starts"
+    assert events[1].startswith("right.position_knife demonstration ends")
+    assert events[-1] == "recording done"
+    assert "/world/paths/right/demonstrated/position_knife" in entities
+    from dmpctl.task.loading import load_task
+    from dmpctl.task.recording import load
+
+    recording = load(load_task(task_copy).recording_path("right", "position_knife"))
+    assert "/arms/right/position/actual" in entities
+    assert series_end <= recording.extra["sim_time_start"] + recording.t[-1] + 1e-9
+    assert series_end >= recording.extra["sim_time_start"] + recording.t[-1] - 5e-3  # the whole demonstration
