@@ -172,18 +172,22 @@ class RunVisualizer:
 
     # -- the end -------------------------------------------------------------------------------
 
-    def close(self, result: RunResult | None = None) -> dict[str, Path]:
-        """Log the outcome, finish the files; returns what was written (``rrd``, ``video``, ``snapshots``)."""
+    def close(self, result: RunResult | None = None, reason: str = "run interrupted") -> dict[str, Path]:
+        """Log the outcome (``reason`` when there is no result), finish the files; returns what
+        was written (``rrd``, ``video``, ``snapshots``)."""
         if self._closed:
             return {}
         self._closed = True
         written: dict[str, Path] = {}
-        self.bar.stop()
         if result is not None and self.sim is not None:
             self.bar.update(self._bar_task, time=f"t = {self.sim.time:.1f} s")
+        self.bar.stop()
+        if self.sim is None and result is None:
+            self._discard_rrd()  # refused before the run began: nothing to see, keep a previous file
+            return written
         try:
             if result is None:
-                outcome = "run interrupted"
+                outcome = reason
             else:
                 if result.stop is not None:
                     self.logger.event(result.stop.time, f"run stopped: {result.stop}", level="WARN")
@@ -205,12 +209,21 @@ class RunVisualizer:
                         written["video"] = video
         return written
 
+    def _discard_rrd(self) -> None:
+        logger = self.logger
+        if not logger.enabled:
+            return
+        logger._closed = True
+        logger.recording.disconnect()
+        if logger.sink == "save" and logger._temporary is not None:
+            logger._temporary.unlink(missing_ok=True)
+
     def __enter__(self) -> RunVisualizer:
         return self
 
     def __exit__(self, kind, value, traceback) -> None:
-        if not self._closed:
-            self.close(None)  # an error or Ctrl-C before close(result): keep the .rrd so far, drop the video
+        if not self._closed:  # an error or Ctrl-C before close(result): keep the .rrd so far, drop the video
+            self.close(None, "run interrupted" if kind is KeyboardInterrupt or kind is None else f"run failed: {value}")
 
 
 class RecordVisualizer:
