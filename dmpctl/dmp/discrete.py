@@ -26,6 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dmpctl.dmp import _lti
 from dmpctl.dmp._checks import as_demo, as_vector, check_jumps, end_estimates, positive
+from dmpctl.dmp.io import Storable
 
 #: Default stiffness term; ``beta_z = alpha_z / 4`` makes the spring-damper critically damped.
 DEFAULT_ALPHA_Z = 25.0
@@ -110,7 +111,7 @@ def _grid_response(alpha_z: float, beta_z: float, alpha_x: float, n_basis: int, 
     return response, free
 
 
-class DMP:
+class DMP(Storable):
     """A discrete DMP over D dimensions, learned from one or several demonstrations.
 
     Create one with :meth:`DMP.fit` or :meth:`DMP.fit_many`; generate motions with
@@ -524,20 +525,6 @@ class DMP:
             amplitude_floor=arrays["amplitude_floor"],
         )
 
-    def save(self, path) -> None:
-        """Write this primitive to a versioned ``.npz`` file (see :mod:`dmpctl.dmp.io`)."""
-        from dmpctl.dmp.io import save
-
-        save(self, path)
-
-    @classmethod
-    def load(cls, path) -> "DMP":
-        from dmpctl.dmp.io import load
-
-        primitive = load(path)
-        if not isinstance(primitive, cls):
-            raise ValueError(f"{path}: holds a {type(primitive).__name__}, not a {cls.__name__}")
-        return primitive
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(n_basis={self.n_basis}, n_dims={self.n_dims}, duration={self.duration:g})"

@@ -37,6 +37,22 @@ def _kinds() -> dict[str, type]:
     return {cls.kind: cls for cls in (DMP, QuaternionDMP, RhythmicDMP, PoseDMP)}
 
 
+class Storable:
+    """``save``/``load`` methods shared by every primitive (one file format, this module's)."""
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write this primitive to a versioned ``.npz`` file, atomically."""
+        save(self, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike):
+        """Read a primitive of this class; a file holding another kind is a ``ValueError``."""
+        primitive = load(path)
+        if not isinstance(primitive, cls):
+            raise ValueError(f"{path}: holds a {type(primitive).__name__}, not a {cls.__name__}")
+        return primitive
+
+
 def save(primitive, path: str | os.PathLike) -> None:
     """Write ``primitive`` to ``path`` (``.npz``) atomically: temp file, then rename."""
     if getattr(primitive, "kind", None) not in _kinds():

@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from dmpctl.dmp._checks import as_demo
 from dmpctl.dmp.discrete import DMP
 from dmpctl.dmp.quaternion import QuaternionDMP
+from dmpctl.dmp.io import Storable
 from dmpctl.maths.rotations import quat_angle
 
 
@@ -46,7 +47,7 @@ def _split_velocity(value: ArrayLike | None, n_extra: int) -> tuple[NDArray | No
     return np.concatenate((v[:3], v[6:])), v[3:6]
 
 
-class PoseDMP:
+class PoseDMP(Storable):
     """Position (+ joints) DMP and orientation DMP learned and run together."""
 
     kind = "PoseDMP"
@@ -167,19 +168,6 @@ class PoseDMP:
             QuaternionDMP.from_arrays(params["orientation"], part("orientation.")),
         )
 
-    def save(self, path) -> None:
-        from dmpctl.dmp.io import save
-
-        save(self, path)
-
-    @classmethod
-    def load(cls, path) -> "PoseDMP":
-        from dmpctl.dmp.io import load
-
-        primitive = load(path)
-        if not isinstance(primitive, cls):
-            raise ValueError(f"{path}: holds a {type(primitive).__name__}, not a {cls.__name__}")
-        return primitive
 
     def __repr__(self) -> str:
         return f"PoseDMP(n_extra={self.n_extra}, n_basis={self.position.n_basis}, duration={self.duration:g})"

@@ -20,6 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dmpctl.dmp._checks import as_demo, positive
 from dmpctl.dmp.discrete import DEFAULT_MAX_JUMP_SPEED, DMP
+from dmpctl.dmp.io import Storable
 from dmpctl.maths.rotations import (
     canonical,
     left_jacobian,
@@ -66,7 +67,7 @@ def _as_quaternions(Q: NDArray, what: str) -> NDArray:
     return Q / norms[:, None]
 
 
-class QuaternionDMP:
+class QuaternionDMP(Storable):
     """An orientation primitive; see the module docstring for the two modes."""
 
     kind = "QuaternionDMP"
@@ -262,19 +263,6 @@ class QuaternionDMP:
         inner = DMP.from_arrays(params["inner"], {k[6:]: v for k, v in arrays.items() if k.startswith("inner.")})
         return cls(inner, params["mode"], arrays["q_start"], arrays["q_goal"])
 
-    def save(self, path) -> None:
-        from dmpctl.dmp.io import save
-
-        save(self, path)
-
-    @classmethod
-    def load(cls, path) -> "QuaternionDMP":
-        from dmpctl.dmp.io import load
-
-        primitive = load(path)
-        if not isinstance(primitive, cls):
-            raise ValueError(f"{path}: holds a {type(primitive).__name__}, not a {cls.__name__}")
-        return primitive
 
     def __repr__(self) -> str:
         return f"QuaternionDMP(mode={self.mode!r}, n_basis={self.n_basis}, duration={self.duration:g})"

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 from dmpctl.dmp import _lti
 from dmpctl.dmp._checks import DemonstrationWarning, as_demo, as_vector, check_jumps, positive
 from dmpctl.dmp.discrete import DEFAULT_ALPHA_Z, DEFAULT_MAX_JUMP_SPEED, Trajectory
+from dmpctl.dmp.io import Storable
 
 TWO_PI = 2.0 * math.pi
 
@@ -33,7 +34,7 @@ def von_mises_features(phi: NDArray, centres: NDArray, width: float) -> NDArray:
     return psi / psi.sum(axis=1, keepdims=True)
 
 
-class RhythmicDMP:
+class RhythmicDMP(Storable):
     """A periodic primitive over D dimensions: learn with :meth:`fit`, run with :meth:`rollout`."""
 
     kind = "RhythmicDMP"
@@ -250,19 +251,6 @@ class RhythmicDMP:
             width=params["width"],
         )
 
-    def save(self, path) -> None:
-        from dmpctl.dmp.io import save
-
-        save(self, path)
-
-    @classmethod
-    def load(cls, path) -> "RhythmicDMP":
-        from dmpctl.dmp.io import load
-
-        primitive = load(path)
-        if not isinstance(primitive, cls):
-            raise ValueError(f"{path}: holds a {type(primitive).__name__}, not a {cls.__name__}")
-        return primitive
 
     def __repr__(self) -> str:
         return f"RhythmicDMP(n_basis={self.n_basis}, n_dims={self.n_dims}, period={self.period:g})"
