@@ -9,6 +9,11 @@ import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
+# MuJoCo reads MUJOCO_GL once, when it is first imported; the CLI chooses it before importing
+# MuJoCo, but in-process CLI tests run after other tests imported it: choose headless EGL up front.
+if not os.environ.get("DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
 
 def shared_dir() -> Path | None:
     """The project's read-only ``shared/`` folder (``$DMPCTL_SHARED`` or ``../shared``), if present."""
