@@ -70,7 +70,11 @@ defaults:
   dmp:
     n_basis: 30       # more kernels follow the demonstration closer, fewer smooth it more
     orientation: so3  # 'components': the paper's 4 quaternion DMPs, renormalized
-    forcing_scaling: goal_distance
+    # The paper's forcing term (eq. 2) has no (g - y0) factor: the demonstrated shape is kept in
+    # metres. Scaling it by (g - y0) / (g_demo - y0_demo) breaks steps whose start and goal are
+    # close in some dimension: place_on_board's start and goal heights differ by 23 mm taught but
+    # 9 mm executed, which shrank its lift to 40 % (the eggplant was never lifted).
+    forcing_scaling: none
 
 # The scripted teacher (dmpctl record --teacher scripted) drags the arm through forces along the
 # waypoints, with human-like jitter in timing, a slow drift and a small tremor.
@@ -84,9 +88,13 @@ arms:
       goal:
         frame: eggplant       # wherever the eggplant lies (and however it is turned), grasp it there
         offset:
-          # Squeeze (section 5.4): the fingers aim 0.2 rad further closed than taught, so that
-          # the low-gain finger controllers press on the eggplant instead of just touching it.
-          fingers: {thumb: 0.2, index: 0.2, middle: 0.2, ring: 0.2, little: 0.2}
+          # Squeeze (section 5.4): the finger primitives are learned from the *commanded* finger
+          # joints (hand_target), and the command 'wrap' is already far beyond where the eggplant
+          # stops the fingers (middle finger 1.0 rad commanded, 0.11 measured): the low-gain
+          # finger controllers press hard without an offset. Measured: +0.2 rad more made the
+          # preshape touch the eggplant early and hold the hand 35 mm above its goal (no
+          # grasp); +0.1 let the eggplant turn 10.1 deg during the cut; 0 lifted and held it.
+          fingers: {thumb: 0.0, index: 0.0, middle: 0.0, ring: 0.0, little: 0.0}
       teach:                  # the waypoints' frame is the goal frame unless a waypoint says otherwise
         waypoints:
           - {position: [-0.10, 0.0, 0.08], rpy_deg: [0, 115, 0], hand: preshape, duration: 5.0, dwell: 1.0}    # above the grasp
@@ -102,7 +110,9 @@ arms:
         frame: board
         offset:
           position: [0.0, 0.0, -0.01]   # aim 1 cm into the board: the hand presses the eggplant down
-          fingers: {thumb: 0.2, index: 0.2, middle: 0.2, ring: 0.2, little: 0.2}   # keep squeezing
+          # keep the grasp's squeeze (the commands carry it over): +0.2 more squeezed the small
+          # eggplant out of the hand while carrying it (measured)
+          fingers: {thumb: 0.0, index: 0.0, middle: 0.0, ring: 0.0, little: 0.0}
       teach:
         waypoints:
           - {frame: eggplant, position: [-0.10, 0.0, 0.09], duration: 3.5, dwell: 0.5}     # lift straight up
@@ -151,14 +161,14 @@ arms:
     # then push, pull, push, pull along the blade (12 cm) while pressing down (the hand aims
     # about a centimetre below where the blade can go), until the edge presses on the board.
     # The learned goal is relative to the board. A taught stroke alone does not cut through
-    # (section 5.4): it is repeated three times, and the goal offset makes the blade aim 2 cm
+    # (section 5.4): it is repeated three times, and the goal offset makes the blade aim 3 cm
     # lower than taught, so that it presses.
     - name: cut
       wait_for: [place_on_board]      # the eggplant must lie on the board first
       repeat: 3
       goal:
         frame: board
-        offset: {position: [0.0, 0.0, -0.02]}
+        offset: {position: [0.0, 0.0, -0.03]}   # -0.02 cut 31 mm of 40 in three strokes (measured)
       dmp:
         # Each repetition starts where the previous one ended, close to the goal: scaling the
         # forcing term by (goal - start) would flatten the stroke to nothing.

@@ -105,8 +105,11 @@ def test_offsets_are_those_of_the_task_file(taught) -> None:
         np.testing.assert_allclose(pressed.position - plain.position, axes @ settings.position_offset, atol=1e-12)
         assert pressed.position[2] - plain.position[2] == pytest.approx(settings.position_offset[2], abs=1e-12)
         np.testing.assert_allclose(pressed_fingers - plain_fingers, settings.finger_offset, atol=1e-12)
+    # The shipped grasp squeezes through its commanded finger targets (learned from hand_target),
+    # not through an extra offset (measured: +0.2 rad lost the eggplant); abductions never get one.
     squeeze = ExecutionSettings.of_step(task_file.task, "left", "grasp_eggplant").finger_offset
-    assert squeeze.max() > 0 and np.all(squeeze[[0, 3, 6, 9, 12]] == 0.0)  # flexions squeeze, abductions stay
+    np.testing.assert_array_equal(squeeze, task_file.task.finger_offset("left", "grasp_eggplant"))
+    assert np.all(squeeze[[0, 3, 6, 9, 12]] == 0.0)
 
 
 def test_only_position_and_heading_of_an_object_matter(taught) -> None:
