@@ -59,11 +59,12 @@ def test_example_task_is_valid_and_resolves_defaults(path: Path) -> None:
     for side in ("left", "right"):
         for step in task.steps(side):
             assert 10.0 <= step.teach.duration <= 18.0
-    offset = task.finger_offset("left", "grasp_eggplant")
-    assert offset.shape == (15,)
-    assert np.allclose(offset.reshape(5, 3), [[0.0, 0.2, 0.2]] * 5)  # a finger name sets j1 and j2
-    grip = task.hand_shape("knife_grip").reshape(5, 3)
-    assert np.allclose(grip[0], [0.15, 0.95, 0.75]) and np.allclose(grip[1], [0.0, 1.2, 0.95])
+    assert task.finger_offset("left", "grasp_eggplant").shape == (15,)
+    if path == EXAMPLE:  # the frozen file's numbers; the shipped ones are tuned in the simulator
+        offset = task.finger_offset("left", "grasp_eggplant")
+        assert np.allclose(offset.reshape(5, 3), [[0.0, 0.2, 0.2]] * 5)  # a finger name sets j1 and j2
+        grip = task.hand_shape("knife_grip").reshape(5, 3)
+        assert np.allclose(grip[0], [0.15, 0.95, 0.75]) and np.allclose(grip[1], [0.0, 1.2, 0.95])
     assert np.array_equal(task.hand_shape("open"), np.zeros(15))
     assert task.initial_posture.right.holding == "knife"
 
