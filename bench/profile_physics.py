@@ -37,7 +37,7 @@ import numpy as np
 from dmpctl.sim import SCENE_PATH, ExecuteReference, SetFingers, Simulation
 from dmpctl.sim.cutting import CuttingModel
 from dmpctl.sim.scripted import (
-    EGGPLANT_PRESHAPE, EGGPLANT_SQUEEZE, concatenate, eggplant_grasp_pose, minimum_jerk_reference, move_tcp,
+    EGGPLANT_PRESHAPE, EGGPLANT_SQUEEZE, concatenate, eggplant_grasp_pose, minimum_jerk_reference,
 )
 from dmpctl.sim.commands import Reference
 

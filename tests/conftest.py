@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import shutil
+
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -28,3 +30,19 @@ def shared() -> Path:
     if path is None:
         pytest.skip("../shared is not present on this machine")
     return path
+
+
+@pytest.fixture(scope="module")
+def task_copy(tmp_path_factory) -> Path:
+    """The shipped task, its recordings and primitives in a scratch folder (runs go there)."""
+    task = REPO_ROOT / "tasks" / "cut_eggplant.yaml"
+    recordings = REPO_ROOT / "tasks" / "cut_eggplant" / "recordings"
+    if not recordings.is_dir():
+        pytest.skip("no shipped recordings")
+    root = tmp_path_factory.mktemp("task")
+    shutil.copy(task, root / task.name)
+    shutil.copytree(recordings, root / "cut_eggplant" / "recordings")
+    primitives = REPO_ROOT / "tasks" / "cut_eggplant" / "primitives"
+    if primitives.is_dir():
+        shutil.copytree(primitives, root / "cut_eggplant" / "primitives")  # stale ones are learned again
+    return root / task.name

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -17,23 +16,9 @@ from dmpctl.task.recording import load
 
 REPO = Path(__file__).resolve().parents[1]
 TASK = REPO / "tasks" / "cut_eggplant.yaml"
-RECORDINGS = REPO / "tasks" / "cut_eggplant" / "recordings"
 #: A placement the IK accepts (eggplant turned -32°, board moved), drawn by --randomize --seed 1.
 SEED = 1
 
-
-@pytest.fixture(scope="module")
-def task_copy(tmp_path_factory) -> Path:
-    """The shipped task and its recordings in a scratch folder (runs and primitives go there)."""
-    if not RECORDINGS.is_dir():
-        pytest.skip("no shipped recordings")
-    root = tmp_path_factory.mktemp("task")
-    shutil.copy(TASK, root / TASK.name)
-    shutil.copytree(RECORDINGS, root / "cut_eggplant" / "recordings")
-    primitives = REPO / "tasks" / "cut_eggplant" / "primitives"
-    if primitives.is_dir():
-        shutil.copytree(primitives, root / "cut_eggplant" / "primitives")  # stale ones are learned again
-    return root / TASK.name
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,6 @@ in one line before anything runs."""
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -20,21 +19,7 @@ from dmpctl.cli import app
 
 REPO = Path(__file__).resolve().parents[1]
 TASK = REPO / "tasks" / "cut_eggplant.yaml"
-RECORDINGS = REPO / "tasks" / "cut_eggplant" / "recordings"
 
-
-@pytest.fixture(scope="module")
-def task_copy(tmp_path_factory) -> Path:
-    """The shipped task and its recordings in a scratch folder (runs and primitives go there)."""
-    if not RECORDINGS.is_dir():
-        pytest.skip("no shipped recordings")
-    root = tmp_path_factory.mktemp("task")
-    shutil.copy(TASK, root / TASK.name)
-    shutil.copytree(RECORDINGS, root / "cut_eggplant" / "recordings")
-    primitives = REPO / "tasks" / "cut_eggplant" / "primitives"
-    if primitives.is_dir():
-        shutil.copytree(primitives, root / "cut_eggplant" / "primitives")  # stale ones are learned again
-    return root / TASK.name
 
 
 @pytest.fixture(scope="module")
