@@ -142,7 +142,8 @@ def test_repeated_strokes_deepen_the_cut_until_through(ready_to_cut):
     sim, cutter = _restore(ready_to_cut)
     depths = []
     for _ in range(3):
-        _stroke(sim, cutter, goal_z=TABLE_TOP, travel=0.12, duration=1.0)
+        # each aims 5 mm below the table top, as a person pressing the blade down would
+        _stroke(sim, cutter, goal_z=TABLE_TOP - 0.005, travel=0.12, duration=1.0)
         depths.append(sim.cutting.depth)
         if sim.cutting.cut_through:
             break
@@ -155,15 +156,15 @@ def test_cut_depth_and_weld_survive_a_state_restore():
     state0 = sim.get_state()
     sim.data.userdata[DEPTH_SLOT] = 0.02
     sim.run(0.01)  # the kerf floor follows the depth
-    kerf = sim.model.geom("eggplant_kerf").id
-    z_cut = sim.model.geom_pos[kerf, 2]
+    kerf, kerf_body = sim.model.geom("eggplant_kerf").id, sim.model.body("eggplant_kerf").id
+    z_cut = sim.model.body_pos[kerf_body, 2]
     saved = sim.get_state()
     sim.data.eq_active[sim.model.equality("eggplant_cut").id] = 0
     sim.set_state(state0)
-    assert sim.cutting.depth == 0.0 and sim.model.geom_pos[kerf, 2] > z_cut
+    assert sim.cutting.depth == 0.0 and sim.model.body_pos[kerf_body, 2] > z_cut
     sim.set_state(saved)
     assert sim.cutting.depth == pytest.approx(0.02) and not sim.cutting.cut_through
-    assert sim.model.geom_pos[kerf, 2] == pytest.approx(z_cut)
+    assert sim.model.body_pos[kerf_body, 2] == pytest.approx(z_cut)
     # A full-depth state restores the released weld and a floor the blade no longer meets.
     sim.data.userdata[DEPTH_SLOT] = sim.cutting.full_depth
     sim.data.eq_active[sim.model.equality("eggplant_cut").id] = 0

@@ -53,6 +53,7 @@ class CuttingModel:
         self.model, self.data = model, data
         self.parameters = parameters or CuttingParameters()
         self.kerf_geom = model.geom("eggplant_kerf").id
+        self.kerf_body = model.body("eggplant_kerf").id
         self.weld = model.equality("eggplant_cut").id
         self.kept_body = model.body("eggplant").id
         sensor = model.sensor("blade_on_kerf")
@@ -65,9 +66,7 @@ class CuttingModel:
         # The floor starts at the top of the eggplant's cross-section and ends at its bottom.
         self.radius = float(model.geom("eggplant_neck").size[0])
         self.full_depth = 2.0 * self.radius - self.parameters.skin
-        self._cut_x = float(model.geom_pos[self.kerf_geom, 0])
-        # The kerf turns in its body at run time: tell MuJoCo not to take the body's rotation.
-        model.geom_sameframe[self.kerf_geom] = mujoco.mjtSameFrame.mjSAMEFRAME_NONE
+        self._cut_x = float(model.body_pos[self.kerf_body, 0])
         self._synced = (-1.0, 0.0)
         self._velocity = np.zeros(6)
         self._kerf_velocity = np.zeros(6)
@@ -93,9 +92,10 @@ class CuttingModel:
         # The uncut block reaches from the cut's floor (radius - depth) to the bottom (-radius).
         centre = -0.5 * depth
         m = self.model
+        # The block shrinks inside its body's compiled bounding volume; the body moves and turns.
         m.geom_size[self.kerf_geom, 2] = self.radius - 0.5 * depth
-        m.geom_pos[self.kerf_geom] = [self._cut_x, -np.sin(roll) * centre, np.cos(roll) * centre]
-        m.geom_quat[self.kerf_geom] = [np.cos(roll / 2), np.sin(roll / 2), 0.0, 0.0]
+        m.body_pos[self.kerf_body] = [self._cut_x, -np.sin(roll) * centre, np.cos(roll) * centre]
+        m.body_quat[self.kerf_body] = [np.cos(roll / 2), np.sin(roll / 2), 0.0, 0.0]
         m.geom_contype[self.kerf_geom] = 0 if self.cut_through else self._kerf_contype
         self._synced = (self.data.userdata[DEPTH_SLOT], self.data.userdata[DIRECTION_SLOT])
 

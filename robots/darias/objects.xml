@@ -4,6 +4,7 @@
 
   Collision bits (contype / conaffinity):
     1  everything solid (robot, table, board, eggplant halves, knife handle)
+    8  the floor: it meets only the loose objects (a dropped one still lands), not the robot
     2  the blade: it meets only the table and the board ...
     4  ... and the eggplant's kerf (contype 4, conaffinity 0): a block of the still uncut flesh
        under the cut's floor, 40 mm wide along the eggplant, which dmpctl.sim.cutting shrinks as
@@ -20,7 +21,7 @@
   <default>
     <default class="object">
       <geom condim="3" friction="1 0.005 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"
-            contype="1" conaffinity="1"/>
+            contype="1" conaffinity="9"/>
     </default>
     <default class="blade">
       <geom contype="2" conaffinity="6" condim="3" friction="0.03 0.005 0.0001" solref="0.004 1"
@@ -42,7 +43,7 @@
 
   <worldbody>
     <light name="top" pos="0.5 0 2.5" dir="0 0 -1" directional="true"/>
-    <geom name="floor" type="plane" size="3 3 0.1" material="floor" contype="1" conaffinity="1"/>
+    <geom name="floor" type="plane" size="3 3 0.1" material="floor" contype="8" conaffinity="8"/>
     <camera name="overview" pos="1.9 0 1.8" xyaxes="0 1 0 -0.55 0 0.84"/>
 
     <body name="table" pos="0.6 0 0">
@@ -67,9 +68,14 @@
             size="0.022" mass="0.19" material="eggplant"/>
       <geom name="eggplant_neck" class="object" type="cylinder" fromto="0 0 0 0.05 0 0"
             size="0.022" mass="0.045" material="eggplant"/>
-      <geom name="eggplant_kerf" type="box" pos="0.05 0 0" size="0.02 0.026 0.022" mass="0"
-            contype="4" conaffinity="0" condim="3" friction="0.03 0.005 0.0001"
-            solref="0.004 1" solimp="0.95 0.99 0.001" group="3" rgba="1 0.5 0 0.5"/>
+      <!-- The kerf is a body of its own (rigidly attached, no joint): dmpctl.sim.cutting moves and
+           turns the body, never the geom inside it, so that the body's bounding volume, which the
+           collision midphase uses, stays true; the block only ever shrinks inside it. -->
+      <body name="eggplant_kerf" pos="0.05 0 0">
+        <geom name="eggplant_kerf" type="box" size="0.02 0.026 0.022" mass="0"
+              contype="4" conaffinity="0" condim="3" friction="0.03 0.005 0.0001"
+              solref="0.004 1" solimp="0.95 0.99 0.001" group="3" rgba="1 0.5 0 0.5"/>
+      </body>
       <site name="eggplant_cut_plane" pos="0.05 0 0" size="0.004" rgba="1 0.5 0 1"/>
     </body>
     <body name="eggplant_end" pos="0.50 0.20 0.772" quat="0.70710678 0 0 -0.70710678">

@@ -1,15 +1,17 @@
 <!--
   The cutting scene: Darias (darias.xml, the robot alone) plus the task's objects (objects.xml).
   Physics settings follow what held friction grasps in MuJoCo 4 (shared guide): elliptic cones,
-  impratio 10, noslip iterations against creep, 1 ms step with implicitfast, and no autoreset:
-  a blow-up must be reported, never silently reset.
+  1 ms step with implicitfast, and no autoreset: a blow-up must be reported, never silently reset.
+  impratio 100 without noslip holds grasps and the knife as well as impratio 10 with 2 noslip
+  iterations did, at 60 % of the cost (bench/profile_physics.py); objects at rest sleep (MuJoCo's
+  island sleeping: a resting board or eggplant costs nothing until something touches it); the
+  collision midphase is on (the cut's kerf is a body of its own for it, see objects.xml).
 -->
 <mujoco model="darias_cutting_scene">
   <include file="darias.xml"/>
 
-  <option timestep="0.001" integrator="implicitfast" cone="elliptic" impratio="10"
-          noslip_iterations="2">
-    <flag autoreset="disable" midphase="disable"/>
+  <option timestep="0.001" integrator="implicitfast" cone="elliptic" impratio="100">
+    <flag autoreset="disable" sleep="enable"/>
   </option>
   <size nuserdata="4"/>
   <statistic center="0.5 0 1.0" extent="1.2"/>
