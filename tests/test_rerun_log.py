@@ -120,7 +120,7 @@ def logged_run(tmp_path_factory: pytest.TempPathFactory):
     sim = Simulation.load()
     logger = RerunLogger.open(save=path, series_rate_hz=1000.0, scene_rate_hz=50.0, buffer_seconds=0.5)
     logger.log_model(sim.model, sim.data)
-    logger.log_demonstration("left", "reach", np.arange(3.0), np.array([[0.4, 0.3, 1.0], [0.45, 0.3, 0.95], [0.5, 0.25, 0.9]]))
+    logger.log_demonstration("left", "reach", np.array([[0.4, 0.3, 1.0], [0.45, 0.3, 0.95], [0.5, 0.25, 0.9]]))
     results: list[Future] = []
     start_time = sim.time
     n = 600
@@ -169,7 +169,8 @@ def test_rrd_holds_the_scene_series_paths_events_and_blueprint(logged_run) -> No
     events = sum(c.num_rows for c in chunks["/events"] if not c.is_static)
     assert events == 2 * 2 * 2 + 1  # starts and ends of 2 steps of 2 arms, the outcome
     assert rr.chunk.RrdReader(path).blueprints()
-    assert logger.counts["flushes"] >= 4  # buffers of 0.5 s flushed by themselves
+    # a file is not sent step by step: two full buffers of 0.5 s flushed by themselves, then close
+    assert logger.counts["flushes"] == 3
 
 
 def test_rrd_covers_the_whole_run_with_the_measured_values(logged_run) -> None:
@@ -221,6 +222,7 @@ def test_connect_streams_to_a_grpc_server() -> None:
         sim.step()
         logger.tick(sim)
     logger.step_finished("left", "reach", sim.time)
+    assert logger.counts["flushes"] == 1  # a live viewer gets every step at its end
     assert logger.close("outcome: success") is None
     assert logger.counts["series_samples"] == len(range(0, 50, logger.series_stride)) + 1  # + the last tick
     server.disconnect()

@@ -281,7 +281,7 @@ class DMP(Storable):
         ranges = np.max([np.ptp(Y[:: max(1, len(Y) // 2000)], axis=0) for _, Y in checked], axis=0)
         dmp.amplitude_floor = DEFAULT_AMPLITUDE_FLOOR * ranges
         # Per demonstration and dimension: how much the forcing is scaled in that demonstration.
-        scales = np.array([dmp._forcing_scale(s, g) for s, g in zip(starts, goals)])
+        scales = np.array([dmp.forcing_scale(s, g) for s, g in zip(starts, goals)])
         if method == "rollout":
             if hold is None:
                 holds = [_ends_at_rest(t, Y, g) for (t, Y), g in zip(checked, goals)]
@@ -365,8 +365,9 @@ class DMP(Storable):
         return numerator / np.maximum(denominator, 1e-300)
 
     # ------------------------------------------------------------------ execution
-    def _forcing_scale(self, start: NDArray, goal: NDArray) -> NDArray:
-        """Per-dimension factor on the forcing term: 1, or ``(g - y0) / amplitude`` when scaled."""
+    def forcing_scale(self, start: NDArray, goal: NDArray) -> NDArray:
+        """Per-dimension factor on the forcing term: 1, or ``(g - y0) / amplitude`` when scaled
+        (what :meth:`rollout` applies for ``start`` and ``goal``; pass it to :meth:`forcing`)."""
         if not self.scale_forcing:
             return np.ones(self.n_dims)
         ok = np.abs(self.amplitude) >= np.maximum(self.amplitude_floor, 1e-12)
@@ -412,7 +413,7 @@ class DMP(Storable):
         if n > 50_000_000:
             raise ValueError(f"rollout of {n} samples refused: dt = {dt} is too small for {end} s")
         t = np.arange(n) * dt
-        scale = self._forcing_scale(y0, g)
+        scale = self.forcing_scale(y0, g)
         x = np.exp(-self.alpha_x * t / tau)
         f = self.forcing(x, scale)
         e, z = _lti.simulate(self.alpha_z, self.beta_z, dt / tau, y0 - g, tau * v0, f)
@@ -448,7 +449,7 @@ class DMP(Storable):
         self.phase_stop_gain = float(phase_stop_gain)
         if not np.isfinite(self.phase_stop_gain) or self.phase_stop_gain < 0:
             raise ValueError(f"phase_stop_gain must be >= 0, got {phase_stop_gain}")
-        self._scale = self._forcing_scale(self.run_start, self.run_goal)
+        self._scale = self.forcing_scale(self.run_start, self.run_goal)
         self.y = self.run_start.copy()
         self.yd = as_vector(start_velocity, self.start_velocity * (self.duration / self.run_duration), "start_velocity")
         self.ydd = np.zeros(self.n_dims)

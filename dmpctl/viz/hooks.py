@@ -63,6 +63,20 @@ def progress_bar(enabled: bool | None = None, *fields: str) -> Any:
     return Progress(*columns, disable=not enabled, transient=False)
 
 
+def demonstrated_path(path: Path) -> np.ndarray | None:
+    """The TCP positions (n, 3) of a saved recording, read alone (None: no such file or array).
+
+    :func:`dmpctl.task.recording.load` checks and decodes every array (~40 ms a file); a run
+    has already checked its recordings when it loaded the primitives learned from them."""
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            return np.ascontiguousarray(archive["tcp_pos"], dtype=np.float32)
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        return None
+
+
 class RunVisualizer:
     """What ``dmpctl run`` shows: a Rerun logger (``--rerun`` / ``--rrd`` / ``--connect``),
     pictures at the step boundaries (``--snapshots DIR``: ``00-start.png``, then one per
@@ -102,8 +116,6 @@ class RunVisualizer:
 
     def on_start(self, sim: Simulation) -> None:
         """The objects are placed and nothing moved yet: static scene, demonstrations, first picture."""
-        from dmpctl.task import recording as recordings
-
         self.sim = sim
         self.bar.start()
         if self.logger.enabled:
@@ -111,9 +123,9 @@ class RunVisualizer:
             for side in ("left", "right"):
                 for step in self.task_file.task.steps(side):
                     path = self.task_file.recording_path(side, step.name)
-                    if path.exists():
-                        demo = recordings.load(path)
-                        self.logger.log_demonstration(side, step.name, demo.t, demo.tcp_pos)
+                    positions = demonstrated_path(path)
+                    if positions is not None:
+                        self.logger.log_demonstration(side, step.name, positions)
             self.logger.event(sim.time, f"run of {self.task_file.task.name} starts")
             self._ticks.append(self.logger.tick)
         if self.snapshot_directory is not None:
@@ -133,8 +145,10 @@ class RunVisualizer:
     def on_tick_hook(self) -> Callable[[Simulation], None] | None:
         """The per-tick hook to pass to ``run_task`` (None when nothing needs the ticks, so the
         1 kHz loop pays nothing). Decided by the options, before ``on_start``."""
-        wanted = self.logger.enabled or self.video_path is not None or not self.bar.disable
-        return self.on_tick if wanted else None
+        others = self.video_path is not None or not self.bar.disable
+        if self.logger.enabled and not others:
+            return self.logger.tick  # the only per-tick work: no dispatch in between
+        return self.on_tick if self.logger.enabled or others else None
 
     def on_tick(self, sim: Simulation) -> None:
         for hook in self._ticks:
@@ -160,7 +174,7 @@ class RunVisualizer:
             frame = (learned.goal_frame, position, quaternion)
         logger.step_started(log.arm, log.step, log.start, goal=(motion.goal.position, motion.goal.quaternion),
                             frame=frame, repeat=log.repeat if log.repeats > 1 else None)
-        logger.log_dmp(log.arm, log.start, *dmp_terms(learned.primitive, motion))
+        logger.log_dmp(log.arm, log.start, *dmp_terms(learned.primitive, motion, stride=logger.series_stride))
 
     def on_step_end(self, log: ExecutionLog) -> None:
         """An execution ended: flush its data, an event, a picture, one more step on the bar."""
@@ -183,7 +197,7 @@ class RunVisualizer:
             self.bar.update(self._bar_task, time=f"t = {self.sim.time:.1f} s")
         self.bar.stop()
         if self.sim is None and result is None:
-            self._discard_rrd()  # refused before the run began: nothing to see, keep a previous file
+            self.logger.discard()  # refused before the run began: nothing to see, keep a previous file
             return written
         try:
             if result is None:
@@ -208,15 +222,6 @@ class RunVisualizer:
                     if video is not None:
                         written["video"] = video
         return written
-
-    def _discard_rrd(self) -> None:
-        logger = self.logger
-        if not logger.enabled:
-            return
-        logger._closed = True
-        logger.recording.disconnect()
-        if logger.sink == "save" and logger._temporary is not None:
-            logger._temporary.unlink(missing_ok=True)
 
     def __enter__(self) -> RunVisualizer:
         return self
@@ -266,7 +271,7 @@ class RecordVisualizer:
             return
         import rerun as rr
 
-        from dmpctl.viz.rerun_log import TIMELINE, _send_scalars, xyzw
+        from dmpctl.viz.rerun_log import TIMELINE, send_scalars, xyzw
 
         rec, recording = self.logger.recording, result.recording
         start = float(recording.extra.get("sim_time_start", 0.0))
@@ -274,11 +279,11 @@ class RecordVisualizer:
         self._end = max(self._end, end)
         side = recording.arm
         self.logger.event(start, f"{side}.{recording.step} demonstration starts")
-        self.logger.log_demonstration(side, recording.step, recording.t, recording.tcp_pos)
+        self.logger.log_demonstration(side, recording.step, recording.tcp_pos)
         keep = slice(None, None, self.STRIDE)
         times = [rr.TimeColumn(TIMELINE, duration=start + recording.t[keep])]
-        _send_scalars(rec, f"arms/{side}/position/actual", times, recording.tcp_pos[keep])
-        _send_scalars(rec, f"arms/{side}/fingers/actual", times, recording.hand_q[keep])
+        send_scalars(rec, f"arms/{side}/position/actual", times, recording.tcp_pos[keep])
+        send_scalars(rec, f"arms/{side}/fingers/actual", times, recording.hand_q[keep])
         rec.set_time(TIMELINE, duration=end)
         for k, name in enumerate(recording.object_names):
             pose = recording.objects[-1, k]

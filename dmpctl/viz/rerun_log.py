@@ -1,23 +1,33 @@
 """Logging a simulated run to Rerun without slowing the 1 kHz loop.
 
-The scene's geoms are logged once, static, as Rerun primitives under one entity per body; per
-tick only numbers are copied into preallocated numpy buffers (body poses, commanded and actual
-TCP poses, fingers, contact force, cut depth); at the end of each task step (and whenever a
-buffer is full) the buffers go to Rerun with one ``send_columns`` per entity. Per-call
-``rr.log`` at 1 kHz costs about 140 µs a tick, columns well under 1 µs (shared/guides).
+The scene's geoms are logged once, static, as Rerun primitives under one entity per body; on
+the sampled ticks only numbers are copied into preallocated numpy buffers (body poses, commanded
+and actual TCP poses, fingers, contact force, cut depth: one row copy per buffer), and the
+buffers go to Rerun with one ``send_columns`` per entity: at every step's end for a viewer
+watching live (``spawn`` / ``connect``), and for an ``.rrd`` file only when a buffer is full
+and at ``close`` (a file is read after the run; each flush costs ~15 ms of fixed work, so
+sending one step at a time would cost more than the data). The executed paths are updated at
+every step's end either way. Per-call ``rr.log`` at 1 kHz costs about 140 µs a tick, columns
+well under 1 µs (shared/guides).
+
+Rates: the time series are sampled at 100 Hz and the scene at 30 Hz of simulated time (plus
+each step's last tick), not at the 1 kHz of the loop: the arms' motions are far slower than
+50 Hz, a plot of a whole run has fewer pixels than 100 Hz samples, and 30 Hz is a video's frame
+rate; every sample the viewer would not show costs buffer, encoding and file space. Contact
+forces sampled at 100 Hz can miss a 1 ms spike (the executed recordings keep every tick).
 
 How ``record`` / ``run`` use it (everything is a no-op on a logger without a sink, the default)::
 
     logger = RerunLogger.open(save="run.rrd")        # or spawn=True, or connect="rerun+http://..."
     logger.log_model(sim.model)                      # once: static geometry, body entities
-    logger.log_demonstration("left", "grasp", recording.t, recording.tcp_pos)   # optional
+    logger.log_demonstration("left", "grasp", recording.tcp_pos)   # optional
     ... at a step's start:
     logger.step_started("left", "grasp", sim.time, goal=(position, quaternion),
                         frame=("eggplant", position, quaternion))
-    logger.log_dmp("left", sim.time, *dmp_terms(learned.primitive, motion))
+    logger.log_dmp("left", sim.time, *dmp_terms(learned.primitive, motion, stride=logger.series_stride))
     ... every tick, after sim.step():
     logger.tick(sim)
-    ... at the step's end (flushes the buffers):
+    ... at the step's end (the path so far; a live viewer also gets the buffers):
     logger.step_finished("left", "grasp", sim.time)
     logger.event(sim.time, "right waits for left.place_on_board")
     logger.close("outcome: success")                 # or use the logger as a context manager
@@ -81,28 +91,32 @@ def xyzw(wxyz: np.ndarray) -> np.ndarray:
     return np.concatenate((wxyz[..., 1:], wxyz[..., :1]), axis=-1)
 
 
-def dmp_terms(primitive: PoseDMP, motion: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def dmp_terms(primitive: PoseDMP, motion: Any, stride: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Times (n,), the phase x(t) (n,) and the position part's forcing term f(x) (n, 3) of a
     planned execution (:class:`dmpctl.task.planning.PlannedMotion` of ``primitive``), exactly as
-    its rollout computed them: same duration, same start and goal, same scale of the forcing."""
+    its rollout computed them: same duration, same start and goal, same scale of the forcing.
+    ``stride``: every stride-th sample only (computed for those alone)."""
     position = primitive.position
-    t = np.asarray(motion.t, dtype=float)
-    phase = np.exp(-position.alpha_x * t / t[-1])
+    t_all = np.asarray(motion.t, dtype=float)
+    t = t_all[::stride]
+    phase = np.exp(-position.alpha_x * t / t_all[-1])
     start = np.concatenate((motion.position[0], motion.fingers[0]))
     goal = np.concatenate((motion.goal.position, motion.goal_fingers))
-    forcing = position.forcing(phase, position._forcing_scale(start, goal))  # the rollout's own scale
+    forcing = position.forcing(phase, position.forcing_scale(start, goal))  # the rollout's own scale
     return t, phase, forcing[:, :3]
 
 
 class RerunLogger:
     """Buffered Rerun logging of a simulation; without a sink (the default) every call returns at once."""
 
-    def __init__(self, recording: Any = None, *, series_rate_hz: float = 200.0, scene_rate_hz: float = 50.0,
-                 buffer_seconds: float = 20.0, sink: str = "none", path: Path | None = None,
-                 temporary: Path | None = None) -> None:
+    def __init__(self, recording: Any = None, *, series_rate_hz: float = 100.0, scene_rate_hz: float = 30.0,
+                 buffer_seconds: float = 30.0, sink: str = "none", path: Path | None = None,
+                 temporary: Path | None = None, flush_at_step_ends: bool | None = None) -> None:
         self.recording = recording
         self.enabled = recording is not None
         self.sink, self.path, self._temporary = sink, path, temporary
+        #: Send the buffers at every step's end (default: for a live viewer, not for a file).
+        self.flush_at_step_ends = sink in ("spawn", "connect") if flush_at_step_ends is None else flush_at_step_ends
         self.series_stride = max(1, round(1000.0 / series_rate_hz))
         self.scene_stride = max(1, round(1000.0 / scene_rate_hz))
         self._ticks = 0
@@ -118,6 +132,7 @@ class RerunLogger:
         self._bodies: np.ndarray = np.empty(0, dtype=int)
         self._body_paths: list[str] = []
         self._executed: dict[str, list[np.ndarray]] = {side: [] for side in SIDES}
+        self._path_rows = 0  # rows of the series buffer already added to the executed paths
         self._closed = False
         self._sim: Simulation | None = None
         self._series_tick = self._scene_tick = -1  # the tick each buffer sampled last
@@ -230,7 +245,7 @@ class RerunLogger:
         self.recording.log("task/cut_depth", rr.SeriesLines(names=["cut depth (mm)"]), static=True)
         self.recording.log("task/blade_force", rr.SeriesLines(names=["blade normal force on the kerf (N)"]), static=True)
 
-    def log_demonstration(self, side: str, step: str, t: np.ndarray, positions: np.ndarray) -> None:
+    def log_demonstration(self, side: str, step: str, positions: np.ndarray) -> None:
         """A demonstrated TCP path (static line strip ``world/paths/ARM/demonstrated/STEP``)."""
         if not self.enabled:
             return
@@ -311,6 +326,7 @@ class RerunLogger:
             arm = self._series_arm[:n]
             from dmpctl.maths import quat_angle
 
+            self._collect_paths()
             for a, side in enumerate(SIDES):
                 values = {name: arm[:, a, sl] for name, sl in _ARM_SLICES.items()}
                 error = np.stack((1e3 * np.linalg.norm(values["commanded_position"] - values["actual_position"], axis=1),
@@ -321,10 +337,9 @@ class RerunLogger:
                                       ("orientation/actual", values["actual_quaternion"]),
                                       ("tracking_error", error), ("fingers/actual", values["fingers"]),
                                       ("fingers/target", values["finger_targets"]), ("contact_force", values["contact_force"])):
-                    _send_scalars(rec, f"arms/{side}/{entity}", times, block)
-                self._executed[side].append(values["actual_position"].astype(np.float32))
-            _send_scalars(rec, "task/cut_depth", times, 1e3 * self._series_task[:n, :1])
-            _send_scalars(rec, "task/blade_force", times, self._series_task[:n, 1:2])
+                    send_scalars(rec, f"arms/{side}/{entity}", times, block)
+            send_scalars(rec, "task/cut_depth", times, 1e3 * self._series_task[:n, :1])
+            send_scalars(rec, "task/blade_force", times, self._series_task[:n, 1:2])
             self.counts["series_samples"] += n
         m = self._scene_n
         if m:
@@ -337,13 +352,28 @@ class RerunLogger:
             self.counts["scene_samples"] += m
         if n or m:
             self.counts["flushes"] += 1
-        if n:
-            end = float(self._series_t[n - 1])
-            rec.set_time(TIMELINE, duration=end)
-            for side in SIDES:
-                path = np.concatenate(self._executed[side])
-                rec.log(f"world/paths/{side}/executed", rr.LineStrips3D([path], colors=[(40, 100, 220)], radii=[0.002]))
-        self._series_n = self._scene_n = 0
+        self._series_n = self._scene_n = self._path_rows = 0
+
+    def _collect_paths(self) -> None:
+        """Add the buffered actual TCP positions not yet in the executed paths."""
+        n, start = self._series_n, self._path_rows
+        if n > start:
+            actual = self._series_arm[start:n, :, _ARM_SLICES["actual_position"]].astype(np.float32)
+            for a, side in enumerate(SIDES):
+                self._executed[side].append(actual[:, a])
+        self._path_rows = n
+
+    def _log_paths(self, t: float, sides: tuple[str, ...] = SIDES) -> None:
+        """The executed paths so far (``world/paths/ARM/executed``) as line strips at time ``t``."""
+        self._collect_paths()
+        rr = _rerun()
+        self.recording.set_time(TIMELINE, duration=t)
+        for side in sides:
+            if self._executed[side]:
+                if len(self._executed[side]) > 1:
+                    self._executed[side] = [np.concatenate(self._executed[side])]
+                self.recording.log(f"world/paths/{side}/executed",
+                                   rr.LineStrips3D(self._executed[side], colors=[(40, 100, 220)], radii=[0.002]))
 
     def step_started(self, side: str, step: str, t: float, goal: tuple[np.ndarray, np.ndarray] | None = None,
                      frame: tuple[str, np.ndarray, np.ndarray] | None = None, repeat: int | None = None) -> None:
@@ -365,22 +395,24 @@ class RerunLogger:
                     rr.TransformAxes3D(0.12))
 
     def log_dmp(self, side: str, t0: float, t: np.ndarray, phase: np.ndarray, forcing: np.ndarray) -> None:
-        """A planned execution's DMP phase (n,) and forcing term (n, 3) at times ``t0 + t``
-        (decimated to the series rate)."""
+        """A planned execution's DMP phase (n,) and forcing term (n, 3) at times ``t0 + t``, as
+        given (``dmp_terms(..., stride=logger.series_stride)`` computes them at the series rate)."""
         if not self.enabled:
             return
         rr = _rerun()
-        keep = slice(None, None, self.series_stride)
-        times = [rr.TimeColumn(TIMELINE, duration=t0 + np.asarray(t, dtype=float)[keep])]
-        _send_scalars(self.recording, f"arms/{side}/dmp/phase", times, np.asarray(phase, dtype=float)[keep, None])
-        _send_scalars(self.recording, f"arms/{side}/dmp/forcing", times, np.asarray(forcing, dtype=float)[keep])
+        times = [rr.TimeColumn(TIMELINE, duration=t0 + np.asarray(t, dtype=float))]
+        send_scalars(self.recording, f"arms/{side}/dmp/phase", times, np.asarray(phase, dtype=float)[:, None])
+        send_scalars(self.recording, f"arms/{side}/dmp/forcing", times, np.asarray(forcing, dtype=float))
 
     def step_finished(self, side: str, step: str, t: float, note: str = "") -> None:
-        """A step ends: flush the buffers, then an event."""
+        """A step ends: its arm's executed path so far, an event; the buffers are sent when
+        ``flush_at_step_ends`` (a live viewer)."""
         if not self.enabled:
             return
         self._sample_last_tick()
-        self.flush()
+        self._log_paths(t, (side,))
+        if self.flush_at_step_ends:
+            self.flush()
         self.event(t, f"{side}.{step} ends" + (f": {note}" if note else ""))
 
     def event(self, t: float, text: str, level: str = "INFO") -> None:
@@ -397,6 +429,9 @@ class RerunLogger:
             return None
         self._closed = True
         self._sample_last_tick()
+        self._collect_paths()
+        if any(self._executed.values()):
+            self._log_paths(self.last_time)
         self.flush()
         if outcome is not None:
             self.event(self.last_time if t is None else t, outcome, level="WARN" if "fail" in outcome or "interrupt" in outcome else "INFO")
@@ -416,6 +451,16 @@ class RerunLogger:
                 raise DmpctlError(f"{self.path}: cannot write the Rerun recording: {error.strerror or error}") from None
             return self.path
         return None
+
+    def discard(self) -> None:
+        """End the recording without keeping it: nothing more is sent, an .rrd being written is
+        removed (a file already at ``path`` stays as it was). For a run refused before it began."""
+        if not self.enabled or self._closed:
+            return
+        self._closed = True
+        self.recording.disconnect()
+        if self.sink == "save" and self._temporary is not None:
+            self._temporary.unlink(missing_ok=True)
 
 
 def _check_listening(url: str, timeout: float = 2.0) -> None:
@@ -442,7 +487,7 @@ def _rerun():
     return rerun
 
 
-def _send_scalars(rec: Any, entity: str, times: list, block: np.ndarray) -> None:
+def send_scalars(rec: Any, entity: str, times: list, block: np.ndarray) -> None:
     """``block`` (n, k): k series of one entity at n times (one send_columns)."""
     rr = _rerun()
     n, k = block.shape
