@@ -1,36 +1,40 @@
-"""Cost of Rerun logging per simulated tick on the real scene (the issue's budget: <= 10 % of run).
+"""Cost of Rerun logging on the real scene (the issue's budget: ``run --rrd`` <= 10 % longer).
 
-Default: runs the Darias scene at 1 kHz for a few simulated seconds with both arms tracking
+``--task [FILE]``: the issue's figure. The whole ``dmpctl run FILE`` (default: the shipped task)
+without and with ``--rrd``, each in its own process (the command's own code, ``dmpctl.cli.app``),
+in pairs whose order alternates; CPU time, not wall time (the machine is shared): the whole
+command's from the OS (interpreter start and imports included), the loop's
+(``execution.execute``) from ``time.process_time`` in the child; the ratio --rrd / none per
+pair, and the CPU seconds of the threads Rerun starts (encoding, writing the file).
+
+Default: the Darias scene at 1 kHz for a few simulated seconds with both arms tracking
 minimum-jerk references, three ways, alternating: no logger, a logger without a sink (the
-default), and a logger saving an .rrd (buffers, send_columns per step, close). ``--task``: the
-whole cutting task as ``dmpctl run`` executes it (``execution.execute``, shipped primitives), the
-logger fed after every tick and flushed at every execution's end. Prints a table.
+default), and a logger saving an .rrd; wall time of the loop and of the logger's calls.
 
+    python bench/bench_rerun.py --task [FILE] [--pairs 2]
     python bench/bench_rerun.py [--seconds 4] [--rounds 3]
-    python bench/bench_rerun.py --task [--rounds 1]
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
-
-import sys
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from dmpctl.sim import ExecuteReference, Reference, Simulation, minimum_jerk
-from dmpctl.viz.rerun_log import RerunLogger
-
 
 def run_once(mode: str, seconds: float, directory: Path) -> tuple[float, float, int]:
     """Wall seconds of the loop (incl. flushes and close), of logger calls alone, and the .rrd size."""
+    from dmpctl.sim import ExecuteReference, Reference, Simulation, minimum_jerk
+    from dmpctl.viz.rerun_log import RerunLogger
+
     sim = Simulation.load()
     logger = RerunLogger.open(save=directory / f"{mode}.rrd") if mode == "rrd" else RerunLogger.open()
     if mode != "none":
@@ -64,73 +68,108 @@ def run_once(mode: str, seconds: float, directory: Path) -> tuple[float, float, 
     return wall, in_logger, size
 
 
-def run_task_once(mode: str, directory: Path) -> tuple[float, float, int, float, int]:
-    """The cutting task (demonstrated placement, task speeds) with the logger fed every tick:
-    wall seconds of ``execute``, of logger calls, .rrd size, simulated seconds, ticks."""
-    from dmpctl.task import execution, learning, placement
-    from dmpctl.task.loading import load_task
-    from dmpctl.task.teaching import initial_simulation
-
-    task_file = load_task(REPO / "tasks" / "cut_eggplant.yaml")
-    learned, _ = learning.load_learned(task_file, relearn=False)
-    sim, _ = initial_simulation(task_file)
-    placement.prepare(task_file, learned, sim, {})
-    logger = RerunLogger.open(save=directory / f"task-{mode}.rrd") if mode == "rrd" else RerunLogger.open()
-    spent = [0.0]
-    if mode != "none":
-        logger.log_model(sim.model, sim.data)
-        physics_step = sim.step
-
-        def step() -> None:
-            physics_step()
-            t0 = time.perf_counter()
-            logger.tick(sim)
-            spent[0] += time.perf_counter() - t0
-
-        sim.step = step  # execute() binds sim.step once: every tick goes through the logger
-
-    def progress(log) -> None:
-        t0 = time.perf_counter()
-        logger.step_finished(log.arm, log.step, sim.time)
-        spent[0] += time.perf_counter() - t0
-
-    start_tick = sim.tick
-    started = time.perf_counter()
-    result = execution.execute(task_file, learned, sim, progress=progress)
-    t0 = time.perf_counter()
-    logger.close("outcome: benchmark")
-    spent[0] += time.perf_counter() - t0
-    wall = time.perf_counter() - started
-    size = (directory / f"task-{mode}.rrd").stat().st_size if mode == "rrd" else 0
-    return wall, spent[0], size, result.simulated_seconds, sim.tick - start_tick
+CHILD_ENV = {"OPENBLAS_NUM_THREADS": "1"}  # BLAS threads spinning on a shared 2-core box only add noise
 
 
-def main_task(rounds: int) -> None:
-    results: dict[str, list] = {"none": [], "disabled": [], "rrd": []}
+def child(mode: str, task: str, out: str) -> None:
+    """One ``dmpctl run TASK --out OUT/run [--rrd OUT/run.rrd]`` in this process (the command's
+    own code: ``dmpctl.cli.app``), its loop (``execution.execute``) timed with process time;
+    writes ``OUT/times.json``. The parent takes the whole command's CPU time from the OS."""
+    import json
+
+    from dmpctl.task import execution
+
+    loop: dict[str, float] = {}
+    execute = execution.execute
+
+    def timed_execute(*args, **kwargs):
+        cpu, main = time.process_time(), time.thread_time()
+        result = execute(*args, **kwargs)
+        loop.update(cpu=time.process_time() - cpu, main_thread=time.thread_time() - main,
+                    simulated=result.simulated_seconds, ticks=round(result.simulated_seconds * 1000))
+        return result
+
+    execution.execute = timed_execute  # run_task calls it through the module
+    from dmpctl.cli import app
+
+    arguments = ["run", task, "--out", str(Path(out) / "run")] + (["--rrd", str(Path(out) / "run.rrd")] if mode == "rrd" else [])
+    try:
+        app(arguments)
+    except SystemExit as stop:
+        code = stop.code or 0
+    else:
+        code = 0
+    rrd = Path(out) / "run.rrd"
+    summary = {"mode": mode, "exit": code, "loop": loop, "cpu": time.process_time(), "main_thread": time.thread_time(),
+               "rrd_bytes": rrd.stat().st_size if rrd.exists() else 0}
+    (Path(out) / "times.json").write_text(json.dumps(summary))
+
+
+def run_command(mode: str, task: Path, directory: Path) -> dict:
+    """A child process running the command: its CPU seconds (user + system, from the OS: the
+    interpreter's start and every import included) and what it measured of its loop."""
+    import json
+    import os
+    import resource
+    import subprocess
+
+    out = Path(tempfile.mkdtemp(dir=directory, prefix=f"{mode}-"))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    completed = subprocess.run([sys.executable, __file__, "--child", mode, str(task), str(out)], cwd=REPO,
+                               env={**os.environ, **CHILD_ENV}, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    times = out / "times.json"
+    if not times.exists():
+        raise SystemExit(f"the {mode} run failed:\n{completed.stderr}")
+    summary = json.loads(times.read_text())
+    summary["whole"] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return summary
+
+
+def main_task(pairs: int, task: Path) -> None:
+    """Pairs of runs without and with ``--rrd``, the order alternating; CPU-time ratios per pair."""
+    rows = []
     with tempfile.TemporaryDirectory() as directory:
-        for _ in range(rounds):
-            for mode in results:
-                results[mode].append(run_task_once(mode, Path(directory)))
-    ticks = results["none"][0][4]
-    base_wall = statistics.median(r[0] for r in results["none"])
-    print(f"cutting task: {results['none'][0][3]:.1f} s simulated ({ticks} ticks), median of {rounds} round(s)")
-    print(f"{'logger':<10} {'run wall s':>11} {'vs none':>8} {'logger µs/tick':>15} {'logger share':>13} {'rrd MB':>7}")
-    for mode, rows in results.items():
-        wall = statistics.median(r[0] for r in rows)
-        inside = statistics.median(r[1] for r in rows)
-        print(f"{mode:<10} {wall:>11.2f} {100 * (wall / base_wall - 1):>+7.1f}% {inside / ticks * 1e6:>15.2f} "
-              f"{100 * inside / (wall - inside):>12.2f}% {rows[-1][2] / 1e6:>7.2f}")
+        for k in range(pairs):
+            order = ("none", "rrd") if k % 2 == 0 else ("rrd", "none")
+            runs = {mode: run_command(mode, task, Path(directory)) for mode in order}
+            rows.append((order, runs["none"], runs["rrd"]))
+    first = rows[0][1]
+    codes = sorted({r[m]["exit"] for r in rows for m in (1, 2)})
+    print(f"dmpctl run {task.relative_to(REPO) if task.is_relative_to(REPO) else task}: {first['loop']['simulated']:.1f} s simulated "
+          f"({first['loop']['ticks']} ticks), exit codes {codes}; CPU seconds (whole command: the child's user+system "
+          f"time from the OS; loop: time.process_time around execute), {pairs} pair(s) alternated, OPENBLAS_NUM_THREADS=1")
+    print(f"{'pair':<5} {'order':<9} {'whole':>7} {'whole':>7} {'ratio':>6}   {'loop':>7} {'loop':>7} {'ratio':>6}   "
+          f"{'Rerun':>7} {'rrd':>6}")
+    print(f"{'':<5} {'':<9} {'no rrd':>7} {'--rrd':>7} {'':>6}   {'no rrd':>7} {'--rrd':>7} {'':>6}   {'threads':>7} {'MB':>6}")
+    whole_ratios, loop_ratios = [], []
+    for k, (order, none, rrd) in enumerate(rows, 1):
+        whole_ratios.append(rrd["whole"] / none["whole"])
+        loop_ratios.append(rrd["loop"]["cpu"] / none["loop"]["cpu"])
+        rerun_threads = rrd["cpu"] - rrd["main_thread"]  # CPU of the threads Rerun started (encoding, writing)
+        print(f"{k:<5} {','.join(order):<9} {none['whole']:>7.2f} {rrd['whole']:>7.2f} {whole_ratios[-1]:>6.3f}   "
+              f"{none['loop']['cpu']:>7.2f} {rrd['loop']['cpu']:>7.2f} {loop_ratios[-1]:>6.3f}   "
+              f"{rerun_threads:>7.2f} {rrd['rrd_bytes'] / 1e6:>6.2f}")
+    print(f"{'median':<15} {'':>7} {'':>7} {statistics.median(whole_ratios):>6.3f}   {'':>7} {'':>7} "
+          f"{statistics.median(loop_ratios):>6.3f}")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=4.0)
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--task", action="store_true", help="the whole cutting task, as dmpctl run executes it")
+    parser.add_argument("--task", nargs="?", const=str(REPO / "tasks" / "cut_eggplant.yaml"), default=None, metavar="FILE",
+                        help="whole `dmpctl run FILE` (default: the shipped task) without and with --rrd")
+    parser.add_argument("--pairs", type=int, default=2, help="with --task: pairs of runs (order alternates)")
+    parser.add_argument("--child", nargs=3, metavar=("MODE", "TASK", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.task:
-        main_task(args.rounds)
+    if args.child:
+        child(*args.child)
         return
+    if args.task:
+        main_task(args.pairs, Path(args.task).resolve())
+        return
+
     ticks = int(round(args.seconds * 1000))
     results: dict[str, list[tuple[float, float, int]]] = {"none": [], "disabled": [], "rrd": []}
     with tempfile.TemporaryDirectory() as directory:
