@@ -7,6 +7,7 @@ in one line before anything runs."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -19,7 +20,6 @@ from dmpctl.cli import app
 
 REPO = Path(__file__).resolve().parents[1]
 TASK = REPO / "tasks" / "cut_eggplant.yaml"
-
 
 
 @pytest.fixture(scope="module")
@@ -96,6 +96,56 @@ def test_snapshots_one_picture_per_step_boundary(viewed_run) -> None:
     first, final = iio.imread(snapshots / pictures[0]), iio.imread(snapshots / pictures[-1])
     assert first.shape == (480, 640, 3) and first.std() > 5  # a picture, not a blank
     assert np.abs(first.astype(int) - final.astype(int)).mean() > 0.5  # the scene changed
+
+
+VIDEO_CHILD = """
+import json, sys
+from pathlib import Path
+from dmpctl.viz.hooks import RunVisualizer
+from dmpctl.task import execution, learning, placement
+from dmpctl.task.loading import load_task
+from dmpctl.task.teaching import initial_simulation
+task_file, out = load_task(sys.argv[1]), Path(sys.argv[2])
+viz = RunVisualizer(task_file, video=out / "run.mp4", video_fps=20, video_size=(160, 112), show_progress=False)
+learned, _ = learning.load_learned(task_file)
+sim, _ = initial_simulation(task_file)
+placement.prepare(task_file, learned, sim, {})
+with viz:  # what run_task does with the hooks dmpctl run passes, for the first 0.6 s of the run
+    viz.on_start(sim)
+    result = execution.execute(task_file, learned, sim, max_seconds=0.6, on_tick=viz.on_tick_hook(),
+                               on_step_start=viz.on_step_start, progress=viz.on_step_end)
+    written = viz.close(result)
+print(json.dumps({"written": {k: str(v) for k, v in written.items()}, "frames": viz.video.frames,
+                  "simulated": result.simulated_seconds, "stop": str(result.stop)}))
+"""
+
+
+def test_video_of_a_short_run_is_a_readable_mp4_with_a_frame_per_period(task_copy: Path, tmp_path: Path) -> None:
+    """--video through RunVisualizer's hooks (the CLI's), on the first 0.6 s of the task at
+    20 frames per simulated second and 160x112 pixels: an MP4 imageio reads back, one frame at
+    the start and one per 1/20 s, of that size, showing the arms move."""
+    iio2 = pytest.importorskip("imageio.v2")
+    pytest.importorskip("imageio_ffmpeg")
+    env = {key: value for key, value in os.environ.items() if key != "DISPLAY"}
+    env.setdefault("MUJOCO_GL", "egl")
+    completed = subprocess.run([sys.executable, "-c", VIDEO_CHILD, str(task_copy), str(tmp_path)], capture_output=True,
+                               text=True, cwd=REPO, env=env, timeout=300)
+    if completed.returncode != 0 and any(word in completed.stderr for word in ("EGL", "OpenGL", "gladLoadGL", "offscreen renderer")):
+        pytest.skip(f"no headless OpenGL on this machine: {completed.stderr.strip().splitlines()[-1]}")
+    assert completed.returncode == 0, completed.stderr
+    info = json.loads(completed.stdout.strip().splitlines()[-1])
+    assert "did not finish within 0.6 s" in info["stop"]  # the run was cut short, as asked
+    video = tmp_path / "run.mp4"
+    assert info["written"] == {"video": str(video)}
+    expected = int(np.floor(info["simulated"] * 20 + 1e-6)) + 1  # the start, then every 0.05 s
+    assert info["frames"] == expected == 13
+    with iio2.get_reader(video, format="FFMPEG") as reader:
+        frames = [frame for frame in reader]
+        assert reader.get_meta_data()["fps"] == pytest.approx(20)
+    assert len(frames) == expected and frames[0].shape == (112, 160, 3) and frames[0].dtype == np.uint8
+    assert frames[0].std() > 5  # a picture, not a blank
+    assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.1  # the arms moved
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mp4"]  # no temporary file left
 
 
 @pytest.mark.parametrize(("arguments", "message"), [

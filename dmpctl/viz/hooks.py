@@ -80,16 +80,21 @@ def demonstrated_path(path: Path) -> np.ndarray | None:
 class RunVisualizer:
     """What ``dmpctl run`` shows: a Rerun logger (``--rerun`` / ``--rrd`` / ``--connect``),
     pictures at the step boundaries (``--snapshots DIR``: ``00-start.png``, then one per
-    execution's end), an MP4 (``--video FILE``) and a progress bar (on a terminal)."""
+    execution's end), an MP4 (``--video FILE``, ``video_fps`` frames per simulated second of
+    ``video_size`` = (width, height) pixels) and a progress bar (on a terminal)."""
 
     def __init__(self, task_file: TaskFile, *, spawn: bool = False, rrd: str | Path | None = None,
                  connect: str | None = None, snapshots: str | Path | None = None,
-                 video: str | Path | None = None, show_progress: bool | None = None) -> None:
+                 video: str | Path | None = None, show_progress: bool | None = None,
+                 video_fps: float = 30.0, video_size: tuple[int, int] = (640, 480)) -> None:
         self.task_file = task_file
+        self.video_fps, self.video_size = video_fps, video_size
         self.snapshot_directory = Path(snapshots) if snapshots is not None else None
         self.video_path = Path(video) if video is not None else None
         if self.video_path is not None and self.video_path.suffix.lower() != ".mp4":
             raise DmpctlError(f"--video {self.video_path}: a video is saved as .mp4")
+        if self.video_path is not None and (video_size[0] % 16 or video_size[1] % 16):
+            raise DmpctlError(f"video size {video_size[0]}x{video_size[1]}: width and height must be multiples of 16 (H.264 blocks)")
         if self.snapshot_directory is not None:
             folder = self.snapshot_directory
             if folder.exists() and not folder.is_dir():
@@ -136,7 +141,8 @@ class RunVisualizer:
         if self.video_path is not None:
             from dmpctl.viz.render import VideoWriter
 
-            self.video = VideoWriter(self.video_path, sim.model)
+            self.video = VideoWriter(self.video_path, sim.model, fps=self.video_fps, width=self.video_size[0],
+                                     height=self.video_size[1])
             self.video.add(sim.data)
             self._ticks.append(lambda s: self.video.add(s.data))
         if not self.bar.disable:
