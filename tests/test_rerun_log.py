@@ -174,6 +174,8 @@ def test_rrd_holds_the_scene_series_paths_events_and_blueprint(logged_run) -> No
 
 
 def test_rrd_covers_the_whole_run_with_the_measured_values(logged_run) -> None:
+    import pyarrow as pa
+
     path, sim, recordings, start_time, end_time, _ = logged_run
     chunks = read_rrd(path)
     t, actual = scalars_of(chunks["/arms/left/position/actual"], 3)
@@ -184,6 +186,15 @@ def test_rrd_covers_the_whole_run_with_the_measured_values(logged_run) -> None:
     at = np.searchsorted(t, first.time - 1e-9)
     np.testing.assert_allclose(t[at], first.time, atol=1e-9)
     np.testing.assert_allclose(actual[at], first.tcp_position, atol=1e-12)
+    # the executed path, updated at every step's end, holds every sample of the run at its end
+    path_t, strips = [], []
+    for chunk in chunks["/world/paths/left/executed"]:
+        batch = chunk.to_record_batch()
+        path_t += (batch.column(batch.schema.names.index("sim_time")).cast(pa.int64()).to_numpy() / 1e9).tolist()
+        strips += batch.column(batch.schema.names.index("LineStrips3D:strips")).to_pylist()
+    assert len(path_t) == 3  # the left arm's two step ends, then close
+    final = np.array(strips[int(np.argmax(path_t))][0])
+    np.testing.assert_allclose(final, actual.astype(np.float32), atol=1e-7)
     scene_t = times_of(chunks["/world/bodies/left_link7"])
     assert scene_t[0] == pytest.approx(start_time, abs=1e-9) and scene_t[-1] == pytest.approx(end_time - 1e-3, abs=1e-9)
     error_t, error = scalars_of(chunks["/arms/right/tracking_error"], 2)
