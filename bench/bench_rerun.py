@@ -152,6 +152,10 @@ def main_task(pairs: int, task: Path) -> None:
               f"{rerun_threads:>7.2f} {rrd['rrd_bytes'] / 1e6:>6.2f}")
     print(f"{'median':<15} {'':>7} {'':>7} {statistics.median(whole_ratios):>6.3f}   {'':>7} {'':>7} "
           f"{statistics.median(loop_ratios):>6.3f}")
+    # other processes only ever add CPU time (shared caches, cores): the least of each mode is the least disturbed
+    best = {key: [min(r[m][key] if key == "whole" else r[m]["loop"]["cpu"] for r in rows) for m in (1, 2)] for key in ("whole", "loop")}
+    print(f"{'least of each':<15} {best['whole'][0]:>7.2f} {best['whole'][1]:>7.2f} {best['whole'][1] / best['whole'][0]:>6.3f}   "
+          f"{best['loop'][0]:>7.2f} {best['loop'][1]:>7.2f} {best['loop'][1] / best['loop'][0]:>6.3f}")
 
 
 def main() -> None:
