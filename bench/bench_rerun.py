@@ -90,9 +90,10 @@ def child(mode: str, task: str, out: str) -> None:
         return result
 
     execution.execute = timed_execute  # run_task calls it through the module
+    parts = _measure_logger_calls() if mode == "parts" else None
     from dmpctl.cli import app
 
-    arguments = ["run", task, "--out", str(Path(out) / "run")] + (["--rrd", str(Path(out) / "run.rrd")] if mode == "rrd" else [])
+    arguments = ["run", task, "--out", str(Path(out) / "run")] + (["--rrd", str(Path(out) / "run.rrd")] if mode != "none" else [])
     try:
         app(arguments)
     except SystemExit as stop:
@@ -102,7 +103,55 @@ def child(mode: str, task: str, out: str) -> None:
     rrd = Path(out) / "run.rrd"
     summary = {"mode": mode, "exit": code, "loop": loop, "cpu": time.process_time(), "main_thread": time.thread_time(),
                "rrd_bytes": rrd.stat().st_size if rrd.exists() else 0}
+    if parts is not None:
+        summary["parts"] = {**parts, "tick_us": _tick_cost(Path(out) / "calibration.rrd") * 1e6}
     (Path(out) / "times.json").write_text(json.dumps(summary))
+
+
+def _measure_logger_calls() -> dict[str, float]:
+    """Wrap the visualizer's and the logger's calls (all but the per-tick one) to add up their
+    CPU time (this thread's) by kind; ``open`` includes importing rerun."""
+    from dmpctl.viz.hooks import RunVisualizer
+    from dmpctl.viz.rerun_log import RerunLogger
+
+    spent = {"open": 0.0, "start": 0.0, "step starts": 0.0, "step ends": 0.0, "close": 0.0}
+    for owner, name, kind in ((RerunLogger, "open", "open"), (RunVisualizer, "on_start", "start"),
+                              (RunVisualizer, "on_step_start", "step starts"), (RunVisualizer, "on_step_end", "step ends"),
+                              (RunVisualizer, "close", "close")):
+        function = getattr(owner, name)
+
+        def timed(*args, _function=function, _kind=kind, **kwargs):
+            started = time.thread_time()
+            try:
+                return _function(*args, **kwargs)
+            finally:
+                spent[_kind] += time.thread_time() - started
+
+        setattr(owner, name, classmethod(lambda cls, *a, _t=timed, **k: _t(*a, **k)) if name == "open" else timed)
+    return spent
+
+
+def _tick_cost(path: Path, ticks: int = 20000) -> float:
+    """CPU seconds of one ``RerunLogger.tick`` (the sampled ticks' copies included), timed in
+    bulk on a fresh logger of the scene (wrapping every call would cost more than the call)."""
+    from dmpctl.sim import Simulation
+    from dmpctl.viz.rerun_log import RerunLogger
+
+    sim = Simulation.load()
+    logger = RerunLogger.open(save=path)
+    logger.log_model(sim.model, sim.data)
+    sim.step()
+    tick = logger.tick
+    started = time.thread_time()
+    for _ in range(ticks):
+        tick(sim)
+    inside = time.thread_time() - started
+    started = time.thread_time()
+    for _ in range(ticks):
+        pass
+    empty = time.thread_time() - started
+    logger.close()
+    return (inside - empty) / ticks
 
 
 def run_command(mode: str, task: Path, directory: Path) -> dict:
@@ -126,7 +175,7 @@ def run_command(mode: str, task: Path, directory: Path) -> dict:
     return summary
 
 
-def main_task(pairs: int, task: Path) -> None:
+def main_task(pairs: int, task: Path, parts: bool = True) -> None:
     """Pairs of runs without and with ``--rrd``, the order alternating; CPU-time ratios per pair."""
     rows = []
     with tempfile.TemporaryDirectory() as directory:
@@ -156,6 +205,21 @@ def main_task(pairs: int, task: Path) -> None:
     best = {key: [min(r[m][key] if key == "whole" else r[m]["loop"]["cpu"] for r in rows) for m in (1, 2)] for key in ("whole", "loop")}
     print(f"{'least of each':<15} {best['whole'][0]:>7.2f} {best['whole'][1]:>7.2f} {best['whole'][1] / best['whole'][0]:>6.3f}   "
           f"{best['loop'][0]:>7.2f} {best['loop'][1]:>7.2f} {best['loop'][1] / best['loop'][0]:>6.3f}")
+    if parts:
+        # the logger's own work, measured call by call in one more --rrd run: no other process adds to it much
+        with tempfile.TemporaryDirectory() as directory:
+            measured = run_command("parts", task, Path(directory))
+        own = measured["parts"]
+        ticks = measured["loop"]["ticks"]
+        threads = measured["cpu"] - measured["main_thread"]
+        tick_total = own.pop("tick_us") * 1e-6 * ticks
+        total = sum(own.values()) + tick_total + threads
+        in_loop = own["step starts"] + own["step ends"] + tick_total + threads
+        print(f"the logger's own CPU seconds (one more --rrd run, call by call): "
+              + ", ".join(f"{kind} {value:.3f}" for kind, value in own.items())
+              + f", ticks {tick_total:.3f} ({tick_total / ticks * 1e6:.2f} µs each), Rerun's threads {threads:.3f}; "
+              f"total {total:.2f} s = {100 * total / best['whole'][0]:.1f} % of the least whole run without --rrd "
+              f"(in the loop {in_loop:.2f} s = {100 * in_loop / best['loop'][0]:.1f} % of its loop)")
 
 
 def main() -> None:
@@ -165,13 +229,14 @@ def main() -> None:
     parser.add_argument("--task", nargs="?", const=str(REPO / "tasks" / "cut_eggplant.yaml"), default=None, metavar="FILE",
                         help="whole `dmpctl run FILE` (default: the shipped task) without and with --rrd")
     parser.add_argument("--pairs", type=int, default=2, help="with --task: pairs of runs (order alternates)")
+    parser.add_argument("--no-parts", action="store_true", help="with --task: skip the run measuring the logger's calls")
     parser.add_argument("--child", nargs=3, metavar=("MODE", "TASK", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         child(*args.child)
         return
     if args.task:
-        main_task(args.pairs, Path(args.task).resolve())
+        main_task(args.pairs, Path(args.task).resolve(), parts=not args.no_parts)
         return
 
     ticks = int(round(args.seconds * 1000))
