@@ -11,7 +11,8 @@ pytest.importorskip("pinocchio")
 from dmpctl.robot import SIDES  # noqa: E402
 from dmpctl.robot.model import DEFAULT_ROBOT_XML, Darias, build_pinocchio_model  # noqa: E402
 
-#: Where the object starts, in the right TCP frame, and the closing torques (j0, j1, j2).
+#: Where the object starts, in the right TCP frame, and the closing torques (j0, j1, j2), commanded
+#: through the hand's joint servos (target = q + (τ + D q̇) / K: the servo then pushes with τ).
 OBJECT_IN_TCP = np.array([0.0, 0.0, 0.0])
 FINGER_TORQUE = np.array([0.0, 0.9, 0.5])
 
@@ -42,6 +43,7 @@ def grasp_and_shake(finger_torque: np.ndarray, seconds: float = 2.0) -> float:
     hand = robot.hands["right"]
     tcp = robot.arms["right"].tcp_site
     q_home = {side: data.qpos[robot.arms[side].qpos].copy() for side in SIDES}
+    kp, kv = model.actuator_gainprm[hand.actuators, 0], -model.actuator_biasprm[hand.actuators, 2]
     torques = np.tile(finger_torque, 5)
     support = model.geom("support").id
     body = model.body("object").id
@@ -55,9 +57,12 @@ def grasp_and_shake(finger_torque: np.ndarray, seconds: float = 2.0) -> float:
             arm = robot.arms[side]
             target = q_home[side] + (0.15 * np.sin(4 * np.pi * (t - 0.8)) * shake
                                      if side == "right" and t > 0.8 else 0.0)
-            tau = robot.arm_bias(side) + 800 * (target - data.qpos[arm.qpos]) - 40 * data.qvel[arm.dof]
+            # (the hand compensates its fingers' weight itself: gravcomp, not twice)
+            bias = robot.arm_bias(side) - data.qfrc_gravcomp[arm.dof]
+            tau = bias + 800 * (target - data.qpos[arm.qpos]) - 40 * data.qvel[arm.dof]
             data.ctrl[arm.actuators] = np.clip(tau, -arm.torque_limit, arm.torque_limit)
-        data.ctrl[hand.actuators] = torques * min(1.0, t / 0.2) + robot.hand_bias("right")
+        closing = torques * min(1.0, t / 0.2)
+        data.ctrl[hand.actuators] = data.qpos[hand.qpos] + (closing + kv * data.qvel[hand.dof]) / kp
         if t > 0.4:
             model.geom_contype[support] = model.geom_conaffinity[support] = 0
         mujoco.mj_step2(model, data)

@@ -86,8 +86,17 @@ def test_both_libraries_read_the_same_robot(robot):
         np.testing.assert_allclose(m.actuator_ctrlrange[arm.actuators, 1], spec.ARM_TORQUE_LIMIT)
         hand = robot.hands[side]
         assert len(hand.actuators) == 15
-        np.testing.assert_allclose(m.actuator_ctrlrange[hand.actuators, 1],
+        # The hand's firmware impedance: position servos, torque-limited, targets allowed a
+        # margin beyond the joint range.
+        np.testing.assert_allclose(m.actuator_forcerange[hand.actuators, 1],
                                    np.tile(spec.FINGER_TORQUE_LIMIT, 5))
+        assert m.actuator_forcelimited[hand.actuators].all() and m.actuator_ctrllimited[hand.actuators].all()
+        np.testing.assert_allclose(m.actuator_ctrlrange[hand.actuators],
+                                   np.column_stack([hand.lower, hand.upper]) + [-spec.FINGER_TARGET_MARGIN,
+                                                                                spec.FINGER_TARGET_MARGIN])
+        np.testing.assert_allclose(m.actuator_gainprm[hand.actuators, 0], spec.FINGER_STIFFNESS)
+        np.testing.assert_allclose(m.actuator_biasprm[hand.actuators, :3],
+                                   np.tile([0.0, -spec.FINGER_STIFFNESS, -spec.FINGER_SERVO_DAMPING], (15, 1)))
         assert [m.actuator(a).name for a in hand.actuators] == list(hand.joint_names)
 
 
@@ -98,7 +107,13 @@ def test_masses_are_the_published_ones(robot):
         hand_mass = m.body_subtreemass[m.body(f"{side}_hand").id]
         assert hand_mass == pytest.approx(1.5, abs=0.05)
         assert arm_mass - hand_mass == pytest.approx(spec.ARM_BASE_MASS + spec.ARM_LINK_MASSES.sum())
-    assert not m.body_gravcomp.any()
+    # The hand compensates its fingers' weight (its firmware), through the finger motors; the
+    # arm's gravity (palm included) is left to the controller.
+    finger_body = np.array([any(f"_{finger}_" in m.body(b).name for finger in FINGERS) for b in range(m.nbody)])
+    assert finger_body.sum() == 40
+    np.testing.assert_array_equal(m.body_gravcomp, finger_body.astype(float))
+    finger_joint = np.array([any(f"_{finger}_" in m.joint(j).name for finger in FINGERS) for j in range(m.njnt)])
+    np.testing.assert_array_equal(m.jnt_actgravcomp.astype(bool), finger_joint)
 
 
 def test_frames_jacobians_mass_and_bias_agree(robot):
@@ -108,7 +123,13 @@ def test_frames_jacobians_mass_and_bias_agree(robot):
     sites = [m.site(i).name for i in range(m.nsite)]
     M = np.zeros((m.nv, m.nv))
     jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-    worst = dict(pos=0.0, rot=0.0, jac=0.0, mass=0.0, bias=0.0, gravity=0.0)
+    worst = dict(pos=0.0, rot=0.0, jac=0.0, mass=0.0, bias=0.0, gravity=0.0, gravcomp=0.0)
+    # Pinocchio's gravity of the finger links alone: what MuJoCo's gravcomp must compensate.
+    fingers_only = pin.Model(pm)
+    for j in range(1, pm.njoints):
+        if not any(f"_{finger}_" in pm.names[j] for finger in FINGERS):
+            fingers_only.inertias[j] = pin.Inertia.Zero()
+    fingers_only_data = fingers_only.createData()
     for qpos, qvel in random_configurations(robot, 5):
         set_state(robot, qpos, qvel)
         for name in sites:
@@ -130,12 +151,15 @@ def test_frames_jacobians_mass_and_bias_agree(robot):
         worst["mass"] = max(worst["mass"], abs(G.T @ M @ G - M_pin).max())
         worst["bias"] = max(worst["bias"], abs(G.T @ d.qfrc_bias - pd.nle).max())
         gravity = pin.computeGeneralizedGravity(pm, pd, robot.q)
+        finger_gravity = pin.computeGeneralizedGravity(fingers_only, fingers_only_data, robot.q)
         d.qvel[:] = 0.0
         mujoco.mj_forward(m, d)
         worst["gravity"] = max(worst["gravity"], abs(G.T @ d.qfrc_bias - gravity).max())
+        worst["gravcomp"] = max(worst["gravcomp"], abs(G.T @ d.qfrc_gravcomp - finger_gravity).max())
     assert worst["pos"] < 1e-12 and worst["rot"] < 1e-12, worst
     assert worst["jac"] < 1e-12, worst
     assert worst["mass"] < 1e-10 and worst["bias"] < 1e-9 and worst["gravity"] < 1e-10, worst
+    assert worst["gravcomp"] < 1e-10, worst
 
 
 @pytest.mark.parametrize("backend", ["pinocchio", "mujoco"])
@@ -237,11 +261,14 @@ def test_distal_joint_follows_medial_while_fingers_close(robot):
     m, d = robot.model, robot.data
     robot.reset_home()
     worst = 0.0
-    for side in SIDES:
-        hand = robot.hands[side]
-        d.ctrl[hand.actuators[1::3]] = 0.5  # proximal
-        d.ctrl[hand.actuators[2::3]] = 0.3  # medial (drives the distal through the coupling)
-    for _ in range(400):
+    start = {side: d.qpos[robot.hands[side].qpos].copy() for side in SIDES}
+    for i in range(400):
+        ramp = min(1.0, i / 300)  # the servo targets close in 0.3 s, as SetFingers moves them
+        for side in SIDES:
+            hand = robot.hands[side]
+            d.ctrl[hand.actuators[1::3]] = start[side][1::3] + ramp * (0.8 - start[side][1::3])  # proximal, rad
+            # medial (drives the distal through the coupling)
+            d.ctrl[hand.actuators[2::3]] = start[side][2::3] + ramp * (0.9 - start[side][2::3])
         mujoco.mj_step(m, d)
         for side in SIDES:
             hand = robot.hands[side]

@@ -73,6 +73,14 @@ PALM_MASS = 0.90
 FINGER_LINK_MASSES = np.array([0.02, 0.05, 0.03, 0.02])
 FINGER_ARMATURE = 2e-4
 FINGER_DAMPING = 0.02
+#: The hand runs joint impedance in its own firmware [HIT]; the model's finger actuators are
+#: position servos with these default gains (our choice: a 0.3 rad offset squeezes ~1 N m, about
+#: 10 N at a tip), retuned at run time from the controller's ``FingerGains``.
+FINGER_STIFFNESS = 3.0  # N m/rad
+FINGER_SERVO_DAMPING = 0.03  # N m s/rad (on top of the joints' passive damping)
+#: How far beyond a finger joint's range a target may lie, rad: a closed hand then keeps
+#: squeezing (the paper's goal offsets) while the joint limit stops the finger itself.
+FINGER_TARGET_MARGIN = 0.5
 
 # --- Mounting on the torso [MOUNT] ------------------------------------------------------------
 #: Left base flange position in the world, m (the right one mirrors y).

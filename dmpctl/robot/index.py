@@ -1,6 +1,7 @@
-"""Index maps of the robot inside the whole scene, by the contract's MJCF names.
+"""Index maps of Darias inside a whole MuJoCo scene, by the MJCF names of ``darias.py``.
 
-Looked up by name, never by slicing ``qpos``: the objects' free joints shift addresses.
+Looked up by name, never by slicing ``qpos``: the objects' free joints shift addresses. MuJoCo
+only (no Pinocchio): the 1 kHz loop uses it, and ``Darias`` builds its per-side maps from it.
 """
 
 from __future__ import annotations
@@ -34,13 +35,17 @@ class RobotIndex:
     hand_qpos: np.ndarray  # (2, 15) actuated finger joints, contract order
     hand_dof: np.ndarray  # (2, 15)
     hand_actuator: np.ndarray  # (2, 15)
-    hand_distal_dof: np.ndarray  # (2, 5) the coupled distal joints (j3), thumb..little
+    hand_distal_qpos: np.ndarray  # (2, 5) the coupled distal joints (j3), thumb..little
+    hand_distal_dof: np.ndarray  # (2, 5)
     tcp_site: np.ndarray  # (2,)
+    flange_site: np.ndarray  # (2,)
+    palm_site: np.ndarray  # (2,)
+    tip_site: np.ndarray  # (2, 5) fingertips, thumb..little
     arm_range: np.ndarray  # (2, 7, 2) joint position limits, rad
     arm_velocity_limit: np.ndarray  # (2, 7) rad/s
-    arm_torque_limit: np.ndarray  # (2, 7) N·m (the actuators' ctrlrange)
+    arm_torque_limit: np.ndarray  # (2, 7) N·m (the motors' ctrlrange)
     finger_velocity_limit: np.ndarray  # (2, 15)
-    finger_torque_limit: np.ndarray  # (2, 15)
+    finger_torque_limit: np.ndarray  # (2, 15) N·m (the finger servos' forcerange)
     finger_lower: np.ndarray  # (15,)
     finger_upper: np.ndarray  # (15,)
 
@@ -52,7 +57,8 @@ class RobotIndex:
         arm_act = np.array([_ids(model, A, darias.arm_joint_names(s)) for s in sides])
         hand_act = np.array([_ids(model, A, darias.finger_joint_names(s)) for s in sides])
         torque = np.abs(model.actuator_ctrlrange[arm_act]).min(axis=-1)
-        finger_torque = np.abs(model.actuator_ctrlrange[hand_act]).min(axis=-1)
+        finger_torque = np.abs(model.actuator_forcerange[hand_act]).min(axis=-1)
+        distal = [_ids(model, J, [f"{s}_{f}_j3" for f in darias.FINGERS]) for s in sides]
         return cls(
             sides=tuple(sides),
             arm_qpos=np.array([model.jnt_qposadr[j] for j in arm_joints]),
@@ -61,9 +67,12 @@ class RobotIndex:
             hand_qpos=np.array([model.jnt_qposadr[j] for j in hand_joints]),
             hand_dof=np.array([model.jnt_dofadr[j] for j in hand_joints]),
             hand_actuator=hand_act,
-            hand_distal_dof=np.array([model.jnt_dofadr[_ids(model, J, [f"{s}_{f}_j3" for f in darias.FINGERS])]
-                                      for s in sides]),
+            hand_distal_qpos=np.array([model.jnt_qposadr[j] for j in distal]),
+            hand_distal_dof=np.array([model.jnt_dofadr[j] for j in distal]),
             tcp_site=_ids(model, S, [f"{s}_tcp" for s in sides]),
+            flange_site=_ids(model, S, [f"{s}_flange" for s in sides]),
+            palm_site=_ids(model, S, [f"{s}_palm" for s in sides]),
+            tip_site=np.array([_ids(model, S, [f"{s}_{f}_tip" for f in darias.FINGERS]) for s in sides]),
             arm_range=np.array([model.jnt_range[j] for j in arm_joints]),
             arm_velocity_limit=np.tile(darias.ARM_VELOCITY_LIMIT, (len(sides), 1)),
             arm_torque_limit=torque,

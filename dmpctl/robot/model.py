@@ -3,8 +3,9 @@
 MuJoCo simulates the whole scene (robot and objects); Pinocchio holds the robot alone, read from
 ``robots/darias/darias.xml``, with each distal finger joint turned into a mimic of the medial one
 (MuJoCo couples them by a joint equality), so Pinocchio has 44 DoF where MuJoCo's robot has 54.
-Everything is mapped by joint, site and actuator name: objects' free joints shift ``qpos``
-addresses, so nothing here slices ``qpos``.
+Everything is mapped by joint, site and actuator name (MuJoCo's side: ``RobotIndex``, the one
+map the 1 kHz loop uses too): objects' free joints shift ``qpos`` addresses, so nothing here
+slices ``qpos``.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import pinocchio as pin
 
 from dmpctl.errors import DmpctlError
 from dmpctl.robot import darias as spec
+from dmpctl.robot.index import RobotIndex
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 ROBOT_DIR = REPO_ROOT / "robots" / "darias"
@@ -139,6 +141,10 @@ class Darias:
             raise DmpctlError("Pinocchio's joints are not in q order; unexpected model")
         self.q = np.zeros(pin_model.nq)  # Pinocchio configuration, refreshed each tick
         self.v = np.zeros(pin_model.nv)
+        try:
+            self.index = RobotIndex.from_model(model)
+        except ValueError as error:
+            raise DmpctlError(f"the MuJoCo scene does not hold Darias: {error}") from None
         self.arms = {side: self._arm_index(side) for side in spec.SIDES}
         self.hands = {side: self._hand_index(side) for side in spec.SIDES}
         self._arm_slice = {}
@@ -203,51 +209,38 @@ class Darias:
         if missing:
             raise DmpctlError(f"the MuJoCo scene lacks robot joints: {', '.join(missing[:5])}")
 
-    def _ids(self, kind: mujoco.mjtObj, names) -> np.ndarray:
-        ids = np.array([mujoco.mj_name2id(self.model, kind, n) for n in names])
-        if (ids < 0).any():
-            bad = [n for n, i in zip(names, ids) if i < 0]
-            raise DmpctlError(f"the MuJoCo scene lacks {kind.name[6:].lower()}s: {', '.join(bad)}")
-        return ids
-
     def _pin_index(self, names, attr: str) -> np.ndarray:
         return np.array([getattr(self.pin_model.joints[self.pin_model.getJointId(n)], attr)
                          for n in names])
 
     def _arm_index(self, side: str) -> ArmIndex:
         names = tuple(spec.arm_joint_names(side))
-        joints = self._ids(mujoco.mjtObj.mjOBJ_JOINT, names)
-        sites = self._ids(mujoco.mjtObj.mjOBJ_SITE, [f"{side}_tcp", f"{side}_flange", f"{side}_palm"])
+        ix, k = self.index, self.index.side_index(side)
         frames = [self.pin_model.getFrameId(f"{side}_{s}") for s in ("tcp", "flange", "palm")]
         return ArmIndex(
-            side=side, joint_names=names, qpos=self.model.jnt_qposadr[joints].copy(),
-            dof=self.model.jnt_dofadr[joints].copy(),
-            actuators=self._ids(mujoco.mjtObj.mjOBJ_ACTUATOR, names),
+            side=side, joint_names=names, qpos=ix.arm_qpos[k].copy(), dof=ix.arm_dof[k].copy(),
+            actuators=ix.arm_actuator[k].copy(),
             pin_q=self._pin_index(names, "idx_q"), pin_v=self._pin_index(names, "idx_v"),
-            tcp_site=int(sites[0]), flange_site=int(sites[1]), palm_site=int(sites[2]),
+            tcp_site=int(ix.tcp_site[k]), flange_site=int(ix.flange_site[k]), palm_site=int(ix.palm_site[k]),
             tcp_frame=frames[0], flange_frame=frames[1], palm_frame=frames[2],
             lower=-spec.ARM_POSITION_LIMIT.copy(), upper=spec.ARM_POSITION_LIMIT.copy(),
             velocity_limit=spec.ARM_VELOCITY_LIMIT.copy(), torque_limit=spec.ARM_TORQUE_LIMIT.copy())
 
     def _hand_index(self, side: str) -> HandIndex:
         names = tuple(spec.finger_joint_names(side))
-        distal = tuple(f"{side}_{finger}_j3" for finger in spec.FINGERS)
-        joints = self._ids(mujoco.mjtObj.mjOBJ_JOINT, names)
-        distal_joints = self._ids(mujoco.mjtObj.mjOBJ_JOINT, distal)
-        tips = [f"{side}_{finger}_tip" for finger in spec.FINGERS]
+        ix, k = self.index, self.index.side_index(side)
         n = len(spec.FINGERS)
         return HandIndex(
-            side=side, joint_names=names, qpos=self.model.jnt_qposadr[joints].copy(),
-            dof=self.model.jnt_dofadr[joints].copy(),
-            actuators=self._ids(mujoco.mjtObj.mjOBJ_ACTUATOR, names),
+            side=side, joint_names=names, qpos=ix.hand_qpos[k].copy(), dof=ix.hand_dof[k].copy(),
+            actuators=ix.hand_actuator[k].copy(),
             pin_q=self._pin_index(names, "idx_q"), pin_v=self._pin_index(names, "idx_v"),
             lower=spec.hand_lower(), upper=spec.hand_upper(),
             velocity_limit=np.tile(spec.FINGER_VELOCITY_LIMIT, n),
             torque_limit=np.tile(spec.FINGER_TORQUE_LIMIT, n),
-            distal_names=distal, distal_qpos=self.model.jnt_qposadr[distal_joints].copy(),
-            distal_dof=self.model.jnt_dofadr[distal_joints].copy(),
-            tip_sites=self._ids(mujoco.mjtObj.mjOBJ_SITE, tips),
-            tip_frames=np.array([self.pin_model.getFrameId(t) for t in tips]))
+            distal_names=tuple(f"{side}_{finger}_j3" for finger in spec.FINGERS),
+            distal_qpos=ix.hand_distal_qpos[k].copy(), distal_dof=ix.hand_distal_dof[k].copy(),
+            tip_sites=ix.tip_site[k].copy(),
+            tip_frames=np.array([self.pin_model.getFrameId(f"{side}_{finger}_tip") for finger in spec.FINGERS]))
 
     # --- once a tick ----------------------------------------------------------------------
     def update_kinematics(self, mujoco_is_current: bool = False) -> None:

@@ -8,13 +8,15 @@ Per arm, one of three modes:
   D = 2ζ √(K Λ_ii), Λ = (J M⁻¹ Jᵀ)⁻¹, J̄ = M⁻¹ Jᵀ Λ, orientation error from the quaternion
   difference (world-aligned axis-angle);
 - joint impedance (``GoToPosture``): τ = K_j (q_d − q) + D_j (q̇_d − q̇) + bias.
-The 15 finger DoF of each hand are always under joint impedance.
+The 15 finger DoF of each hand are always under joint impedance, run by the hand itself as on
+the DLR-HIT II (its firmware): the model's finger actuators are position servos, the loop writes
+their targets into ``ctrl``, and ``FingerGains`` sets the servos' gains.
 
 Kinematics and dynamics come from MuJoCo's own forward pass of the same tick (``mj_step1``
 computes positions, Jacobian inputs, the mass matrix and the bias forces anyway), so a tick does
 one kinematics update and no second model (Pinocchio agrees with it to ~1e-13, see the robot's
-consistency test). ``bias`` is ``qfrc_bias`` (gravity + Coriolis), minus whatever the model
-already compensates passively through ``gravcomp``: never both.
+consistency test). ``bias`` is ``qfrc_bias`` (gravity + Coriolis) minus what the model already
+compensates through ``gravcomp`` (the fingers' weight, by the hand): never both.
 """
 
 from __future__ import annotations
@@ -26,11 +28,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from dmpctl.sim.robot_index import RobotIndex
+from dmpctl.robot.index import RobotIndex
 from dmpctl.sim.safety import SafetyEvent, SafetyLimits
-
-
-_INV_SQRT3 = 1.0 / np.sqrt(3.0)
 
 
 def _quaternion_error_tensor() -> np.ndarray:
@@ -47,6 +46,24 @@ def _quaternion_error_tensor() -> np.ndarray:
 
 
 _QUAT_ERROR_TENSOR = _quaternion_error_tensor()
+
+
+def _rows_view(array: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """A view of ``array`` (flattened) equal to ``array.ravel()[index]`` for an (n, k) index whose
+    rows are consecutive and equally spaced (the robot's layout in MuJoCo's arrays), so that a
+    tick copies from MuJoCo with one call instead of gathering. Raises if the layout differs."""
+    flat = array.reshape(-1)
+    index = np.asarray(index)
+    start = int(index[0, 0])
+    row_step = int(index[1, 0] - index[0, 0]) if len(index) > 1 else 0
+    expected = start + row_step * np.arange(len(index))[:, None] + np.arange(index.shape[1])[None, :]
+    if row_step < 0 or not np.array_equal(index, expected):
+        raise ValueError("the robot's joints are not laid out as generate.py writes them "
+                         f"(rows of consecutive addresses): {index.tolist()}")
+    s = flat.strides[0]
+    view = np.lib.stride_tricks.as_strided(flat[start:], shape=index.shape, strides=(row_step * s, s))
+    assert np.shares_memory(view, array)
+    return view
 
 
 class ArmMode(enum.Enum):
@@ -79,7 +96,8 @@ class JointGains:
 
 @dataclass
 class FingerGains:
-    """Joint impedance of the 15 finger DoF (a 0.3 rad offset squeezes ~1 N·m ≈ 10 N at a tip)."""
+    """Joint impedance of the 15 finger DoF (a 0.3 rad offset squeezes ~1 N·m ≈ 10 N at a tip),
+    set into the hand's servos (the model's finger actuators) when the controller starts."""
 
     stiffness: float = 3.0  # N·m/rad
     damping: float = 0.03  # N·m·s/rad (plus the model's passive joint damping)
@@ -99,20 +117,49 @@ class ControllerConfig:
     #: Ticks between refreshes of the configuration-dependent matrices (J, Λ, J̄, the null-space
     #: projector, D). The pose error from the measured TCP pose, the velocities and the
     #: impedance law are evaluated at every tick.
-    dynamics_period: int = 4
+    dynamics_period: int = 8
     safety: SafetyLimits = field(default_factory=SafetyLimits)
 
 
+# Column layout of the per-arm rows (see ImpedanceController).
+#   targets:  [fingers 15 | quat 4 | p_d 3 | v_d 6 | q_n 7 | 0 7 | q_j 7 | q̇_j 7]
+#   measured: [quat 4 | fingers 15 | p 3 | v 6 | q 7 | q̇ 7 | q 7 | q̇ 7]
+#   law input z, then the rest of the monitor:
+#             [bias 7 | e_rot 3 | e_p 3 | v_d−v 6 | q_n−q 7 | −q̇ 7 | q_j−q 7 | q̇_j−q̇ 7 | finger q̇ 15 | wrench 6 | |F|² | |e_rot|² | |e_p|²]
+_T_FINGERS, _T_QUAT, _T_PD, _T_VD, _T_QN, _T_QJ, _T_QDJ, _T_END = 0, 15, 19, 22, 28, 42, 49, 56
+_M_QUAT, _M_FINGERS, _M_P, _M_V, _M_Q, _M_QD, _M_END = 0, 4, 19, 22, 28, 35, 56
+_Z_BIAS, _Z_EROT, _Z_EP, _Z_VERR, _Z_POST, _Z_QD, _Z_JERR, _Z_JVERR = 0, 7, 10, 13, 19, 26, 33, 40
+_Z_END, _B_FQD, _B_WRENCH, _B_FORCE2, _B_EROT2, _B_EP2, _B_END = 47, 47, 62, 68, 69, 70, 71
+_MONITOR = slice(_Z_EROT, _B_END)
+#: The columns of a measured row a recorder keeps: quaternion, fingers, p, v, q, q̇.
+MEASURED_COLUMNS = {"tcp_quaternion": slice(_M_QUAT, _M_FINGERS), "fingers": slice(_M_FINGERS, _M_P),
+                    "tcp_position": slice(_M_P, _M_V), "tcp_velocity": slice(_M_V, _M_Q),
+                    "joint_position": slice(_M_Q, _M_QD), "joint_velocity": slice(_M_QD, _M_QD + 7)}
+MEASURED_WIDTH = _M_QD + 7
+#: The columns of a target row a reference sample fills: [fingers] quaternion, position, velocity.
+REFERENCE_COLUMNS = slice(_T_FINGERS, _T_QN)
+
+
 class ImpedanceController:
-    """Torques for both arms and hands, computed once a tick between ``mj_step1`` and ``mj_step2``.
+    """Torques for both arms, finger targets for both hands, once a tick between ``mj_step1`` and
+    ``mj_step2``.
 
     The targets (``position_target`` ...) are plain arrays indexed by arm (0 left, 1 right);
     the simulation's command handling writes them. Work arrays are preallocated once.
 
     Why the layout: at this size numpy's per-call overhead, not the arithmetic, sets the cost of
-    a tick, so both arms are computed together and the whole Cartesian law is one product
-    τ = G z with z = [e, v_d − v, q_n − q, q̇] and G = [Jᵀ K, Jᵀ D, N K_n, −N D_n], G rebuilt
-    with the configuration-dependent matrices every ``dynamics_period`` ticks.
+    a tick, so both arms are computed together and every mode is one law τ = G z:
+
+        z = [bias, e_rot, e_p, v_d − v, q_n − q, −q̇, q_j − q, q̇_j − q̇]
+        Cartesian: G = [I, Jᵀ K_r, Jᵀ K_t, Jᵀ D, N K_n, N D_n, 0, 0]
+        joint:     G = [I, 0, 0, 0, 0, 0, K_j, D_j]
+        gravity compensation: G = [I, 0, 0, 0, 0, 0, 0, D_g]   (q̇_j = 0)
+
+    The Cartesian blocks are one product [Jᵀ N] S (S holds the gains) every ``dynamics_period``
+    ticks, the joint blocks are set on a mode change. Targets and measurements sit in rows laid
+    out alike, so that all the differences in z are one subtraction; the safety monitor is one
+    comparison of a slice of z's row (bounds per mode), the finite check one sum over ``ctrl``;
+    the diagnosis per arm runs only when either trips.
     """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, index: RobotIndex,
@@ -125,111 +172,228 @@ class ImpedanceController:
         n_arms = len(self.sides)
         nv = model.nv
         self.modes = [ArmMode.GRAVITY_COMPENSATION] * n_arms
-        # Targets.
-        self.position_target = np.zeros((n_arms, 3))
-        self.quaternion_target = np.tile([1.0, 0, 0, 0], (n_arms, 1))
-        self.velocity_target = np.zeros((n_arms, 6))
-        self.nullspace_posture = np.zeros((n_arms, 7))
-        self.joint_target = np.zeros((n_arms, 7))
-        self.joint_velocity_target = np.zeros((n_arms, 7))
-        self.finger_target = np.zeros((n_arms, 15))
+        # Targets: one row per arm.
+        self.target_rows = np.zeros((n_arms, _T_END))
+        t = self.target_rows
+        self.finger_target = t[:, _T_FINGERS:_T_QUAT]
+        self.quaternion_target = t[:, _T_QUAT:_T_PD]
+        self.quaternion_target[:, 0] = 1.0
+        self.position_target = t[:, _T_PD:_T_VD]
+        self.velocity_target = t[:, _T_VD:_T_QN]
+        self.nullspace_posture = t[:, _T_QN:_T_QN + 7]
+        self.joint_target = t[:, _T_QJ:_T_QDJ]
+        self.joint_velocity_target = t[:, _T_QDJ:_T_END]
+        # Measured state of the last tick (read by recorders and callers): one row per arm.
+        self.measured_rows = np.zeros((n_arms, _M_END))
+        ms = self.measured_rows
+        self.tcp_quaternion = ms[:, _M_QUAT:_M_FINGERS]
+        self.fingers = ms[:, _M_FINGERS:_M_P]
+        self.tcp_position = ms[:, _M_P:_M_V]
+        self.tcp_velocity = ms[:, _M_V:_M_Q]
+        self.q = ms[:, _M_Q:_M_QD]
+        self.qd = ms[:, _M_QD:_M_QD + 7]
+        pairs = ms[:, _M_Q:_M_END].reshape(n_arms, 2, 14)  # [q, q̇] twice
+        self._q_twice, self._qd_twice = pairs[:, :, :7], pairs[:, :, 7:]
+        self._fingers3 = self.fingers.reshape(n_arms, 5, 3)
+        # Law input and monitor.
+        self._row = np.zeros((n_arms, _B_END))
+        b = self._row
+        self._z = b[:, :_Z_END]
+        self._bias = b[:, _Z_BIAS:_Z_EROT]
+        self.orientation_error = b[:, _Z_EROT:_Z_EP]
+        self.position_error = b[:, _Z_EP:_Z_VERR]
+        self._differences = b[:, _Z_EP:_Z_END]
+        self._joint_error = b[:, _Z_JERR:_Z_JVERR]
+        self.finger_velocity = b[:, _B_FQD:_B_WRENCH]
+        self._finger_velocity3 = self.finger_velocity.reshape(n_arms, 5, 3)
+        self.external_wrench = b[:, _B_WRENCH:_B_FORCE2]  # contact wrench on arm + hand at the TCP, filtered
+        self._external_force = self.external_wrench[:, :3]
+        self._external_force2 = b[:, _B_FORCE2]  # its force's squared norm
+        self._pose_errors = b[:, _Z_EROT:_Z_VERR].reshape(n_arms, 2, 3)  # e_rot, e_p
+        self._pose_errors2 = b[:, _B_EROT2:_B_END]  # their squared norms
+        self._monitor = b[:, _MONITOR]
+        self._monitor_abs = np.zeros_like(self._monitor)
+        self._monitor_flags = np.zeros(self._monitor.shape, bool)
+        self._monitor_bound = np.full(self._monitor.shape, np.inf)
+        self._quat_outer = np.zeros((n_arms, 4, 4))
+        self._quat_outer16 = self._quat_outer.reshape(n_arms, 16)
+        self._quat_error = np.zeros((n_arms, 4))
+        self._quat_sign = np.zeros((n_arms, 1))
+        self._wrench_step = np.zeros((n_arms, 6))
+        self._wrench_filter = model.opt.timestep / 0.010  # 10 ms low-pass
+        self._wrench_decay = 1.0 - self._wrench_filter
+        # Views into MuJoCo's arrays (one copy each a tick, no gathering).
+        d = data
+        # Each hand's 20 finger joints are consecutive, j0..j3 per finger; j3 (coupled) is skipped.
+        hand_qpos = index.hand_qpos[:, :1] + np.arange(20)[None, :]
+        hand_dof = index.hand_dof[:, :1] + np.arange(20)[None, :]
+        for block, actuated in ((hand_qpos, index.hand_qpos), (hand_dof, index.hand_dof)):
+            if not np.array_equal(block.reshape(n_arms, 5, 4)[:, :, :3].reshape(n_arms, 15), actuated):
+                raise ValueError("the finger joints are not laid out as generate.py writes them (j0..j3 per finger)")
+        self._mj_q = _rows_view(d.qpos, index.arm_qpos)
+        self._mj_qd = _rows_view(d.qvel, index.arm_dof)
+        self._mj_fingers3 = _rows_view(d.qpos, hand_qpos).reshape(n_arms, 5, 4)[:, :, :3]
+        self._mj_finger_qd3 = _rows_view(d.qvel, hand_dof).reshape(n_arms, 5, 4)[:, :, :3]
+        self._mj_bias = _rows_view(d.qfrc_bias, index.arm_dof)
+        self._mj_gravcomp = _rows_view(d.qfrc_gravcomp, index.arm_dof)
+        self._mj_constraint = _rows_view(d.qfrc_constraint, index.arm_dof)
+        self._mj_tcp_position = _rows_view(d.site_xpos, 3 * index.tcp_site[:, None] + np.arange(3)[None, :])
+        self._mj_tcp_quaternion = _rows_view(d.site_xquat, 4 * index.tcp_site[:, None] + np.arange(4)[None, :])
+        self._ctrl_arm = _rows_view(d.ctrl, index.arm_actuator)
+        self._ctrl_fingers = _rows_view(d.ctrl, index.hand_actuator)
+        robot_actuators = np.sort(np.concatenate([index.arm_actuator.ravel(), index.hand_actuator.ravel()]))
+        if not np.array_equal(robot_actuators, np.arange(robot_actuators[0], robot_actuators[0] + len(robot_actuators))):
+            raise ValueError("the robot's actuators are not consecutive")
+        self._ctrl_robot = d.ctrl[robot_actuators[0]:robot_actuators[-1] + 1]
         # Gains, per arm.
         self.stiffness = np.tile(self.config.cartesian.stiffness_vector(), (n_arms, 1))
         self.damping_ratio = np.full(n_arms, self.config.cartesian.damping_ratio)
         self.nullspace_stiffness = np.full((n_arms, 1), self.config.cartesian.nullspace_stiffness)
         self.nullspace_damping = np.full((n_arms, 1), self.config.cartesian.nullspace_damping)
-        # One row per arm holds everything the tick computes, laid out so that safety checks a
-        # single slice (the monitor) and the whole control law is one product with another (z):
-        # [ext. wrench 6 | pose error 6 | joint velocities 22 | v_d - v 6 | q_n - q 7 | f_d - f 15]
-        self._buffer = np.zeros((n_arms, 62))
-        b = self._buffer
-        self.external_wrench = b[:, 0:6]  # contact wrench on arm + hand at the TCP, filtered
-        self.error = b[:, 6:12]  # pose error (position, axis-angle) in Cartesian mode
-        self.joint_velocity = b[:, 12:34]  # 7 arm joints, then 15 finger joints
-        self.qd, self.finger_velocity = b[:, 12:19], b[:, 19:34]
-        self._velocity_error, self._posture_error, self._finger_error = b[:, 34:40], b[:, 40:47], b[:, 47:62]
-        self._monitor = b[:, 0:34]
-        self._z = b[:, 6:62]
-        self.raw_external_wrench = np.zeros((n_arms, 6))  # unfiltered, last step
-        self._wrench_filter = model.opt.timestep / 0.010  # 10 ms low-pass
-        self._monitor_abs = np.zeros_like(self._monitor)
-        self._monitor_flags = np.zeros(self._monitor.shape, bool)
-        limits_v = np.concatenate([index.arm_velocity_limit, index.finger_velocity_limit], axis=1)
-        sl = self.config.safety
-        self._velocity_soft = self.config.velocity_margin * limits_v
-        self._velocity_stop = sl.max_velocity_ratio * limits_v
-        # Exceeding a bound / sqrt(3) in one component is necessary for a norm beyond the bound;
-        # joint speeds are flagged from the barrier's onset (90 %).
-        self._monitor_bound = np.concatenate([
-            np.tile(np.r_[np.full(3, sl.max_contact_force * _INV_SQRT3), np.full(3, np.inf)], (n_arms, 1)),
-            np.tile(np.r_[np.full(3, sl.max_position_error * _INV_SQRT3),
-                          np.full(3, sl.max_orientation_error * _INV_SQRT3)], (n_arms, 1)),
-            self._velocity_soft], axis=1)
-        # Measured state (read by recorders and callers).
-        self.joints = np.zeros((n_arms, 22))
-        self.q, self.fingers = self.joints[:, :7], self.joints[:, 7:]
-        self.tcp_position = np.zeros((n_arms, 3))
-        self.tcp_quaternion = np.zeros((n_arms, 4))
-        self.tcp_velocity = np.zeros((n_arms, 6))
-        self.joint_error = np.zeros(n_arms)  # max |q_d - q| in joint mode
-        self.torques = np.zeros((n_arms, 22))  # commanded: 7 arm joints, 15 finger joints
-        self.torque, self.finger_torque = self.torques[:, :7], self.torques[:, 7:]
-        # The law's matrix G: 22 torques from z (56); the finger rows are constant.
-        self._law = np.zeros((n_arms, 22, 56))
-        self._set_finger_law()
-        # Index maps.
-        self._qpos_index = np.concatenate([index.arm_qpos, index.hand_qpos], axis=1)
-        self._dof_index = np.concatenate([index.arm_dof, index.hand_dof], axis=1)
-        self._actuator_index = np.concatenate([index.arm_actuator, index.hand_actuator], axis=1)
+        # The law's matrix G: 7 arm torques from z; its Cartesian blocks are [Jᵀ N] S.
+        self._law = np.zeros((n_arms, 7, _Z_END))
+        self._law[:, :, _Z_BIAS:_Z_EROT] = np.eye(7)
+        self._law_cartesian = self._law[:, :, _Z_EROT:_Z_JERR]
+        self._jt_and_nullspace = np.zeros((n_arms, 7, 13))  # [Jᵀ, N = I − Jᵀ J̄ᵀ]
+        self._jacobian_T = self._jt_and_nullspace[:, :, :6]
+        self._nullspace_projector = self._jt_and_nullspace[:, :, 6:]
+        self._nullspace_projector[:] = np.eye(7)
+        #: rows: task (linear 3, angular 3), then joints (7); columns: z from e_rot to −q̇. The
+        #: gains of an arm not in Cartesian mode are zero.
+        self._gains = np.zeros((n_arms, 13, _Z_JERR - _Z_EROT))
+        g = self._gains.strides
+        self._gains_damping = np.lib.stride_tricks.as_strided(  # the diagonal D (task × v_d − v)
+            self._gains[:, 0, _Z_VERR - _Z_EROT:], shape=(n_arms, 6), strides=(g[0], g[1] + g[2]))
+        self._stiffness = np.zeros((n_arms, 6))  # K, zero for an arm in another mode
+        self._two_zeta = np.zeros((n_arms, 6))
+        self._damping_work = np.zeros((n_arms, 6))
         self._arm_dof = index.arm_dof
-        self._distal_dof = index.hand_distal_dof
         # [0]: the TCP Jacobians (full width), [1]: (M^-1 J^T)^T with M^-1 from MuJoCo's
         # factorization of the whole tree (so the hand's inertia counts).
         self._jac_and_minv = np.zeros((2, n_arms, 6, nv))
         self._jac_full, self._minv_jt_full = self._jac_and_minv
-        self._gather_both = (slice(None), np.arange(n_arms)[:, None, None], np.arange(6)[None, :, None],
-                             index.arm_dof[:, None, :])
+        self._jac_rows = [(self._jac_full[arm, :3], self._jac_full[arm, 3:], int(site))
+                          for arm, site in enumerate(index.tcp_site)]
+        self._jac_flat = self._jac_full.reshape(n_arms * 6, nv)
+        self._minv_flat = self._minv_jt_full.reshape(n_arms * 6, nv)
+        # The arms' columns of both, as one view (each arm's dofs are consecutive).
+        _rows_view(np.zeros(nv), index.arm_dof)  # checks the layout
+        dof0 = int(index.arm_dof[0, 0])
+        step = int(index.arm_dof[-1, 0] - index.arm_dof[0, 0]) if n_arms > 1 else 0
+        s = self._jac_and_minv.strides
+        self._jac_and_minv_arm = np.lib.stride_tricks.as_strided(
+            self._jac_and_minv[..., dof0:], shape=(2, n_arms, 6, 7), strides=(s[0], s[1] + step * s[3], s[2], s[3]))
         # Configuration-dependent matrices.
-        self.jacobian = np.zeros((n_arms, 6, 7))
-        self.operational_inertia = np.zeros((n_arms, 6, 6))  # Λ
+        self.jacobian = self._jacobian_T.transpose(0, 2, 1)  # (arms, 6, 7)
+        self.operational_inertia = np.tile(np.eye(6), (n_arms, 1, 1))  # Λ
         self._jbar_T = np.zeros((n_arms, 6, 7))  # J̄ᵀ = Λ J M⁻¹
-        self._nullspace_projector = np.tile(np.eye(7), (n_arms, 1, 1))  # I − Jᵀ J̄ᵀ
-        self._damping = np.zeros((n_arms, 6))
+        self._jbar_T_filter = np.zeros((n_arms, 6, 7))  # the same times the wrench filter's gain
+        self._jt_jbar_T = np.zeros((n_arms, 7, 7))
         self._regularization = np.eye(6) * 1e-6
         self._eye7 = np.eye(7)
-        self._gravcomp = bool(np.any(model.body_gravcomp > 0))
-        self._barrier = np.concatenate([np.full(7, self.config.velocity_barrier_damping),
-                                        np.full(15, self.config.velocity_barrier_damping * 0.01)])
-        self._torque_limit = np.concatenate([index.arm_torque_limit, index.finger_torque_limit], axis=1)
+        # Limits and the velocity barrier (arms: torque; fingers: a shift of the servo target).
+        sl = self.config.safety
+        self._velocity_soft = self.config.velocity_margin * index.arm_velocity_limit
+        self._velocity_stop = sl.max_velocity_ratio * index.arm_velocity_limit
+        self._finger_velocity_soft = self.config.velocity_margin * index.finger_velocity_limit
+        self._barrier = self.config.velocity_barrier_damping
+        self._finger_barrier = self.config.velocity_barrier_damping * 0.01
+        self._set_finger_gains(self.config.fingers)
         self._ticks = 0
         #: True while an arm holds after a safety stop (until its next command).
         self.stopped = [False] * n_arms
+        for arm in range(n_arms):
+            self._set_law_for_mode(arm)
+
+    # --- modes and gains -------------------------------------------------------------------------
 
     def set_mode(self, arm: int, mode: ArmMode) -> None:
-        """Switch an arm's mode (a new command: a safety stop is over); errors are cleared."""
+        """Switch an arm's mode (a new command: a safety stop is over).
+
+        The targets of the other modes are set to the measured state: their gains are zero, and
+        finite values keep them out of the law (0 · NaN would not be). Outside joint mode
+        q̇_j = 0, so that the gravity compensation's damping acts on q̇_j − q̇ = −q̇.
+        """
         self.modes[arm] = mode
         self.stopped[arm] = False
-        self.error[arm] = 0.0
-        self.joint_error[arm] = 0.0
+        if mode is not ArmMode.JOINT:
+            self.joint_target[arm] = self.q[arm]
+            self.joint_velocity_target[arm] = 0.0
+        if mode is not ArmMode.CARTESIAN:
+            self.position_target[arm] = self.tcp_position[arm]
+            self.quaternion_target[arm] = self.tcp_quaternion[arm]
+            self.velocity_target[arm] = 0.0
+            self.nullspace_posture[arm] = self.q[arm]
+        self._set_law_for_mode(arm)
 
-    # --- gains ---------------------------------------------------------------------------------
+    def _set_law_for_mode(self, arm: int) -> None:
+        """G's joint blocks and the Cartesian gains of one arm, and the monitor's bounds, for its mode."""
+        mode, cfg, sl = self.modes[arm], self.config, self.config.safety
+        G = self._law[arm]
+        G[:, _Z_JERR:] = 0.0
+        if mode is ArmMode.JOINT:
+            G[:, _Z_JERR:_Z_JVERR] = np.diag(cfg.joint.stiffness)
+            G[:, _Z_JVERR:_Z_END] = np.diag(cfg.joint.damping)
+        elif mode is ArmMode.GRAVITY_COMPENSATION:
+            G[:, _Z_JVERR:_Z_END] = cfg.gravity_compensation_damping * self._eye7
+        bound = self._monitor_bound[arm]
+        base = _MONITOR.start
+        bound[:] = np.inf
+        if mode is ArmMode.CARTESIAN:
+            bound[_B_EROT2 - base] = sl.max_orientation_error**2
+            bound[_B_EP2 - base] = sl.max_position_error**2
+        if mode is ArmMode.JOINT:
+            bound[_Z_JERR - base:_Z_JVERR - base] = sl.max_joint_error
+        # Joint speeds are flagged from the barrier's onset (90 %).
+        bound[_Z_QD - base:_Z_JERR - base] = self._velocity_soft[arm]
+        bound[_B_FQD - base:_B_WRENCH - base] = self._finger_velocity_soft[arm]
+        bound[_B_FORCE2 - base] = sl.max_contact_force**2
+        self._set_cartesian_law(arm)
+
+    def _set_cartesian_law(self, arm: int) -> None:
+        """The gain matrix S of one arm (zero unless Cartesian), then G's Cartesian blocks."""
+        on = float(self.modes[arm] is ArmMode.CARTESIAN)
+        k = self.stiffness[arm] * on
+        self._stiffness[arm] = k
+        self._two_zeta[arm] = 2.0 * self.damping_ratio[arm] * on
+        S = self._gains[arm]
+        S[:] = 0.0
+        e_rot, e_p, post, qd = _Z_EROT - _Z_EROT, _Z_EP - _Z_EROT, _Z_POST - _Z_EROT, _Z_QD - _Z_EROT
+        for i in range(3):
+            S[3 + i, e_rot + i] = k[3 + i]
+            S[i, e_p + i] = k[i]
+        for j in range(7):
+            S[6 + j, post + j] = self.nullspace_stiffness[arm, 0] * on
+            S[6 + j, qd + j] = self.nullspace_damping[arm, 0] * on
+        self._build_law()
 
     def set_cartesian_gains(self, arm: int, gains: CartesianGains) -> None:
         self.stiffness[arm] = gains.stiffness_vector()
         self.damping_ratio[arm] = gains.damping_ratio
         self.nullspace_stiffness[arm] = gains.nullspace_stiffness
         self.nullspace_damping[arm] = gains.nullspace_damping
-        self._build_law()
+        self._set_cartesian_law(arm)
+
+    def _set_finger_gains(self, gains: FingerGains) -> None:
+        """Set the hand servos' gains: force = K (target − q) − D q̇."""
+        m = self.model
+        actuators = self.index.hand_actuator.ravel()
+        m.actuator_gainprm[actuators, 0] = gains.stiffness
+        m.actuator_biasprm[actuators, 0] = 0.0
+        m.actuator_biasprm[actuators, 1] = -gains.stiffness
+        m.actuator_biasprm[actuators, 2] = -gains.damping
+        self._finger_stiffness = float(gains.stiffness)
 
     # --- the tick ------------------------------------------------------------------------------
 
     def measure(self) -> None:
         """Read this tick's state (after ``mj_step1``): joints, TCP pose and velocity."""
-        d, ix = self.data, self.index
-        np.take(d.qpos, self._qpos_index, out=self.joints)
-        self.joint_velocity[:] = d.qvel[self._dof_index]
-        np.take(d.site_xpos, ix.tcp_site, axis=0, out=self.tcp_position)
-        np.take(d.site_xquat, ix.tcp_site, axis=0, out=self.tcp_quaternion)
+        np.copyto(self.tcp_quaternion, self._mj_tcp_quaternion)
+        np.copyto(self._fingers3, self._mj_fingers3)
+        np.copyto(self.tcp_position, self._mj_tcp_position)
+        np.copyto(self._q_twice, self._mj_q[:, None, :])
+        np.copyto(self._qd_twice, self._mj_qd[:, None, :])
+        np.copyto(self._finger_velocity3, self._mj_finger_qd3)
         if self._ticks % self.config.dynamics_period == 0:
             self.refresh_dynamics()
         np.matvec(self.jacobian, self.qd, out=self.tcp_velocity)
@@ -237,146 +401,126 @@ class ImpedanceController:
     def refresh_dynamics(self) -> None:
         """J, Λ = (J M⁻¹ Jᵀ)⁻¹, J̄ᵀ = Λ J M⁻¹, N = I − Jᵀ J̄ᵀ, D = 2ζ√(K Λ_ii), and G."""
         m, d = self.model, self.data
-        jac = self._jac_full
-        for arm, site in enumerate(self.index.tcp_site):
-            mujoco.mj_jacSite(m, d, jac[arm, :3], jac[arm, 3:], site)
-        n = len(self.sides) * 6
-        mujoco.mj_solveM(m, d, self._minv_jt_full.reshape(n, m.nv), jac.reshape(n, m.nv))
-        J, minv_jt_T = self._jac_and_minv[self._gather_both]
-        self.jacobian[:] = J
+        for jac_pos, jac_rot, site in self._jac_rows:
+            mujoco.mj_jacSite(m, d, jac_pos, jac_rot, site)
+        mujoco.mj_solveM(m, d, self._minv_flat, self._jac_flat)
+        J, minv_jt_T = self._jac_and_minv_arm
+        np.copyto(self.jacobian, J)
         lam = np.linalg.inv(J @ minv_jt_T.transpose(0, 2, 1) + self._regularization)
-        self.operational_inertia[:] = lam
+        self.operational_inertia = lam
         np.matmul(lam, minv_jt_T, out=self._jbar_T)
-        np.subtract(self._eye7, J.transpose(0, 2, 1) @ self._jbar_T, out=self._nullspace_projector)
+        np.multiply(self._jbar_T, self._wrench_filter, out=self._jbar_T_filter)
+        np.matmul(self._jacobian_T, self._jbar_T, out=self._jt_jbar_T)
+        np.subtract(self._eye7, self._jt_jbar_T, out=self._nullspace_projector)
         self._build_law()
 
     def _build_law(self) -> None:
-        """G for the Cartesian law, z = [e, q̇ (22), v_d − v, q_n − q, f_d − f]:
-        τ_arm = Jᵀ K e + Jᵀ D (v_d − v) + N K_n (q_n − q) − N D_n q̇."""
-        lam_diag = np.diagonal(self.operational_inertia, axis1=1, axis2=2)
-        np.multiply(np.sqrt(self.stiffness * lam_diag), 2.0 * self.damping_ratio[:, None], out=self._damping)
-        Jt = self.jacobian.transpose(0, 2, 1)
-        G = self._law
-        np.multiply(Jt, self.stiffness[:, None, :], out=G[:, 0:7, 0:6])
-        np.multiply(self._nullspace_projector, -self.nullspace_damping[:, :, None], out=G[:, 0:7, 6:13])
-        np.multiply(Jt, self._damping[:, None, :], out=G[:, 0:7, 28:34])
-        np.multiply(self._nullspace_projector, self.nullspace_stiffness[:, :, None], out=G[:, 0:7, 34:41])
-
-    def _set_finger_law(self) -> None:
-        """Finger rows of G: τ_f = K_f (f_d − f) − D_f ḟ (joint impedance)."""
-        g = self.config.fingers
-        eye = np.eye(15)
-        self._law[:, 7:22, 13:28] = -g.damping * eye
-        self._law[:, 7:22, 41:56] = g.stiffness * eye
+        """G's Cartesian blocks [Jᵀ K_r, Jᵀ K_t, Jᵀ D, N K_n, N D_n] = [Jᵀ N] S, with the damping
+        D = 2ζ √(K Λ_ii) (zero for an arm in another mode)."""
+        work = self._damping_work
+        np.multiply(self._stiffness, np.diagonal(self.operational_inertia, axis1=1, axis2=2), out=work)
+        np.sqrt(work, out=work)
+        np.multiply(work, self._two_zeta, out=self._gains_damping)
+        np.matmul(self._jt_and_nullspace, self._gains, out=self._law_cartesian)
 
     def compute(self) -> list[SafetyEvent]:
-        """Torques for this tick into ``data.ctrl``; returns the safety stops it decided."""
-        d, cfg = self.data, self.config
+        """Arm torques and finger targets for this tick into ``data.ctrl``; returns the safety
+        stops it decided."""
         self._ticks += 1
         # External wrench at the TCP from last step's constraint forces (contacts, limits),
         # low-pass filtered (10 ms) so that the one-tick impulse of a stiff impact does not read
         # as a sustained force.
-        raw = self.raw_external_wrench
-        np.matvec(self._jbar_T, d.qfrc_constraint[self._arm_dof], out=raw)
         wrench = self.external_wrench
-        wrench *= 1.0 - self._wrench_filter
-        wrench += self._wrench_filter * raw
-        err = self.error
-        np.subtract(self.position_target, self.tcp_position, out=err[:, :3])
+        np.matvec(self._jbar_T_filter, self._mj_constraint, out=self._wrench_step)
+        wrench *= self._wrench_decay
+        wrench += self._wrench_step
+        np.vecdot(self._external_force, self._external_force, out=self._external_force2)
+        # e_p, v_d − v, q_n − q, −q̇, q_j − q, q̇_j − q̇ in one subtraction.
+        np.subtract(self.target_rows[:, _T_PD:], self.measured_rows[:, _M_P:], out=self._differences)
         # q_err = q_d ⊗ q⁻¹ (world frame); error = 2 sign(w) vec(q_err) = 2 sin(θ/2) · axis.
-        q_err = (self.quaternion_target[:, :, None] * self.tcp_quaternion[:, None, :]).reshape(-1, 16) @ _QUAT_ERROR_TENSOR
-        np.multiply(q_err[:, 1:], np.copysign(2.0, q_err[:, :1]), out=err[:, 3:])
-        np.subtract(self.velocity_target, self.tcp_velocity, out=self._velocity_error)
-        np.subtract(self.nullspace_posture, self.q, out=self._posture_error)
-        np.subtract(self.finger_target, self.fingers, out=self._finger_error)
-        tau = self.torques
-        np.matvec(self._law, self._z, out=tau)  # Cartesian law for the arms, joint law for fingers
-        for arm, mode in enumerate(self.modes):
-            if mode is ArmMode.CARTESIAN:
-                continue
-            err[arm] = 0.0
-            if mode is ArmMode.JOINT:
-                g = cfg.joint
-                joint_error = self.joint_target[arm] - self.q[arm]
-                self.joint_error[arm] = np.abs(joint_error).max()
-                tau[arm, :7] = g.stiffness * joint_error + g.damping * (self.joint_velocity_target[arm] - self.qd[arm])
-            else:
-                tau[arm, :7] = -cfg.gravity_compensation_damping * self.qd[arm]
-        # Gravity and Coriolis (minus what the model compensates passively); the distal finger
-        # joints ride on the medial ones through the coupling, so their share goes to j2.
-        tau += d.qfrc_bias[self._dof_index]
-        tau[:, 9::3] += d.qfrc_bias[self._distal_dof]
-        if self._gravcomp:
-            tau -= d.qfrc_gravcomp[self._dof_index]
-            tau[:, 9::3] -= d.qfrc_gravcomp[self._distal_dof]
-        events = self._check_safety()
-        np.clip(tau, -self._torque_limit, self._torque_limit, out=tau)
-        d.ctrl[self._actuator_index] = tau
-        return events
+        np.multiply(self.quaternion_target[:, :, None], self.tcp_quaternion[:, None, :], out=self._quat_outer)
+        np.matmul(self._quat_outer16, _QUAT_ERROR_TENSOR, out=self._quat_error)
+        np.copysign(2.0, self._quat_error[:, :1], out=self._quat_sign)
+        np.multiply(self._quat_error[:, 1:], self._quat_sign, out=self.orientation_error)
+        np.vecdot(self._pose_errors, self._pose_errors, out=self._pose_errors2)
+        # Gravity and Coriolis, minus what the model compensates itself (the fingers' weight).
+        np.subtract(self._mj_bias, self._mj_gravcomp, out=self._bias)
+        np.matvec(self._law, self._z, out=self._ctrl_arm)
+        np.copyto(self._ctrl_fingers, self.finger_target)
+        np.abs(self._monitor, out=self._monitor_abs)
+        np.greater(self._monitor_abs, self._monitor_bound, out=self._monitor_flags)
+        if not self._monitor_flags.any() and math.isfinite(self._ctrl_robot.sum()):
+            return []
+        return self._check_safety()
+
+    @property
+    def joint_error(self) -> np.ndarray:
+        """Per arm, max |q_d − q| in joint mode (0 in the other modes)."""
+        joint = np.array([mode is ArmMode.JOINT for mode in self.modes])
+        return np.abs(self._joint_error).max(axis=1) * joint
 
     # --- safety --------------------------------------------------------------------------------
 
     def _check_safety(self) -> list[SafetyEvent]:
-        """One comparison for the common case; the per-arm diagnosis runs only when it fails."""
+        """The per-arm diagnosis, when the monitor or the finite check tripped."""
         s = self.config.safety
-        tau = self.torques
-        np.abs(self._monitor, out=self._monitor_abs)
-        np.greater(self._monitor_abs, self._monitor_bound, out=self._monitor_flags)
-        if math.isfinite(tau.sum()) and not self._monitor_flags.any() and self.joint_error.max() < s.max_joint_error:
-            return []
-        # Velocity barrier: brake each joint beyond 90 % of its limit.
-        qd = self.joint_velocity
-        tau -= self._barrier * (qd - np.clip(qd, -self._velocity_soft, self._velocity_soft))
+        tau, fingers, flags = self._ctrl_arm, self._ctrl_fingers, self._monitor_flags
+        base = _MONITOR.start
+        # Velocity barrier: brake each joint beyond 90 % of its limit (the fingers through their
+        # servo targets: the hand runs its own impedance).
+        qd = self.qd
+        if flags[:, _Z_QD - base:_Z_JERR - base].any():
+            tau -= self._barrier * (qd - np.clip(qd, -self._velocity_soft, self._velocity_soft))
+        fqd = self.finger_velocity
+        if self._finger_stiffness > 0 and flags[:, _B_FQD - base:_B_WRENCH - base].any():
+            excess = fqd - np.clip(fqd, -self._finger_velocity_soft, self._finger_velocity_soft)
+            fingers -= (self._finger_barrier / self._finger_stiffness) * excess
         events = []
-        t = self.data.time
         for arm, side in enumerate(self.sides):
+            finite = math.isfinite(tau[arm].sum() + fingers[arm].sum())
+            if finite and (self.stopped[arm] or not flags[arm].any()):
+                continue  # within bounds, or already holding after a stop: one event per stop
             reason = None
-            if self.stopped[arm] and np.isfinite(tau[arm]).all():
-                continue  # already holding after a stop: one event per stop
-            speed_over = np.abs(qd[arm, :7]) > self._velocity_stop[arm, :7]  # fingers only brake
-            if not np.isfinite(tau[arm]).all():
+            speed_over = np.abs(qd[arm]) > self._velocity_stop[arm]  # fingers only brake
+            force = math.sqrt(self._external_force2[arm])
+            if not finite:
                 reason = "NaN or inf in the commanded torque (check the reference and the gains)"
-            elif np.linalg.norm(self.external_wrench[arm, :3]) > s.max_contact_force \
-                    and np.linalg.norm(self._contact_wrench(arm)[:3]) > 0.5 * s.max_contact_force:
-                reason = (f"contact force {np.linalg.norm(self.external_wrench[arm, :3]):.1f} N "
-                          f"beyond {s.max_contact_force:.1f} N")
+            elif force > s.max_contact_force and np.linalg.norm(self._contact_wrench(arm)[:3]) > 0.5 * s.max_contact_force:
+                reason = f"contact force {force:.1f} N beyond {s.max_contact_force:.1f} N"
             elif speed_over.any():
                 j = int(np.argmax(speed_over))
                 reason = f"joint a{j + 1} speed {abs(qd[arm, j]):.2f} rad/s beyond its limit"
             elif self.modes[arm] is ArmMode.CARTESIAN:
-                e_pos = np.linalg.norm(self.error[arm, :3])
-                e_rot = np.linalg.norm(self.error[arm, 3:])
+                e_pos = np.linalg.norm(self.position_error[arm])
+                e_rot = np.linalg.norm(self.orientation_error[arm])
                 if e_pos > s.max_position_error:
                     reason = f"tracking error {e_pos * 1e3:.0f} mm beyond {s.max_position_error * 1e3:.0f} mm"
                 elif e_rot > s.max_orientation_error:
                     reason = f"orientation error {e_rot:.2f} rad beyond {s.max_orientation_error:.2f} rad"
             elif self.modes[arm] is ArmMode.JOINT:
-                e_joint = self.joint_error[arm]
+                e_joint = float(np.abs(self._joint_error[arm]).max())
                 if e_joint > s.max_joint_error:
                     reason = f"joint tracking error {e_joint:.2f} rad beyond {s.max_joint_error:.2f} rad"
             if reason is not None:
-                events.append(SafetyEvent(side, t, reason))
+                events.append(SafetyEvent(side, self.data.time, reason))
                 self.hold(arm)
                 self.stopped[arm] = True
-                # This tick already holds safely: gravity compensation with joint damping.
-                tau[arm, :7] = np.nan_to_num(self._safe_hold_torque(arm))
-                if not np.isfinite(tau[arm, 7:]).all():
-                    self.finger_target[arm] = np.nan_to_num(self.finger_target[arm])
-                    tau[arm, 7:] = 0.0
+                # This tick already holds safely: gravity compensation with joint damping, the
+                # fingers at their (finite) targets.
+                tau[arm] = np.nan_to_num(self._safe_hold_torque(arm))
+                fingers[arm] = self.finger_target[arm]
         return events
 
     def _contact_wrench(self, arm: int) -> np.ndarray:
         """The external wrench of this step without the reaction of joint limits (no contact)."""
-        tau_c = self.data.qfrc_constraint[self._arm_dof[arm]].copy()
+        tau_c = self._mj_constraint[arm].copy()
         lower, upper = self.index.arm_range[arm].T
         margin = 0.02
         tau_c[(self.q[arm] < lower + margin) | (self.q[arm] > upper - margin)] = 0.0
         return self._jbar_T[arm] @ tau_c
 
     def _safe_hold_torque(self, arm: int) -> np.ndarray:
-        d = self.data
-        dof = self._arm_dof[arm]
-        bias = d.qfrc_bias[dof] - (d.qfrc_gravcomp[dof] if self._gravcomp else 0.0)
+        bias = self._mj_bias[arm] - self._mj_gravcomp[arm]
         return bias - self.config.joint.damping * self.qd[arm]
 
     def hold(self, arm: int) -> None:

@@ -24,18 +24,21 @@ import numpy as np
 from dmpctl.sim.commands import (
     CONTROL_PERIOD, Command, ExecuteReference, GoToPosture, Recording, Reference, SetFingers, Stop, Teach,
 )
+from dmpctl.robot import darias
+from dmpctl.robot.darias import FINGER_TARGET_MARGIN
+from dmpctl.robot.index import RobotIndex
+from dmpctl.sim import controller as _layout
 from dmpctl.sim.controller import ArmMode, ControllerConfig, ImpedanceController
 from dmpctl.sim.cutting import CuttingModel, CuttingParameters
-from dmpctl.sim.robot_index import RobotIndex
 from dmpctl.sim.safety import SafetyEvent, SimulationDiverged
 from dmpctl.sim.tracking import MotionCapture, MotionCaptureSettings
 
 log = logging.getLogger("dmpctl.sim")
 
-#: How far beyond a finger joint's range a target may lie, rad.
-FINGER_TARGET_MARGIN = 0.5
-
 SCENE_PATH = Path(__file__).resolve().parents[2] / "robots" / "darias" / "scene.xml"
+#: Finger targets may lie a little beyond the joint range (the servos' ctrlrange): a closed hand
+#: then keeps squeezing (the paper's goal offsets), the joint limit stops the finger itself.
+_FINGER_TARGET_RANGE = (darias.hand_lower() - FINGER_TARGET_MARGIN, darias.hand_upper() + FINGER_TARGET_MARGIN)
 
 
 def minimum_jerk(s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
@@ -45,9 +48,10 @@ def minimum_jerk(s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Recorder:
-    """Growable 1 kHz buffer of one arm's state; one row a tick, no allocation per tick."""
+    """Growable 1 kHz buffer of one arm's state; one row a tick (the time and the controller's
+    measured row as it lies), no allocation per tick; sorted into a ``Recording`` at the end."""
 
-    WIDTH = 1 + 7 + 7 + 3 + 4 + 6 + 15
+    WIDTH = 1 + _layout.MEASURED_WIDTH
 
     def __init__(self, side: str, result: Future | None, capacity: int = 20000) -> None:
         self.side, self.result = side, result
@@ -59,39 +63,39 @@ class _Recorder:
             self.buffer = np.concatenate([self.buffer, np.empty_like(self.buffer)])
         row = self.buffer[self.n]
         row[0] = t
-        row[1:8] = ctrl.q[arm]
-        row[8:15] = ctrl.qd[arm]
-        row[15:18] = ctrl.tcp_position[arm]
-        row[18:22] = ctrl.tcp_quaternion[arm]
-        row[22:28] = ctrl.tcp_velocity[arm]
-        row[28:43] = ctrl.fingers[arm]
+        row[1:] = ctrl.measured_rows[arm, : self.WIDTH - 1]
         self.n += 1
 
     def finish(self) -> Recording:
-        b = self.buffer[: self.n].copy()
-        rec = Recording(b[:, 0], b[:, 1:8], b[:, 8:15], b[:, 15:18], b[:, 18:22], b[:, 22:28], b[:, 28:43], self.side)
+        measured = self.buffer[: self.n, 1:]
+        columns = {name: measured[:, c].copy() for name, c in _layout.MEASURED_COLUMNS.items()}
+        rec = Recording(self.buffer[: self.n, 0].copy(), side=self.side, **columns)
         if self.result is not None and not self.result.done():
             self.result.set_result(rec)
         return rec
 
 
 class _ReferencePlayer:
+    """Writes a reference's samples into the controller's target row, one copy a tick: the
+    samples are packed once in the row's layout ([fingers] quaternion, position, velocity)."""
+
     def __init__(self, reference: Reference, start_tick: int) -> None:
         self.reference, self.start_tick = reference, start_tick
         self.last = len(reference) - 1
+        parts = [reference.quaternion, reference.position, reference.velocity]
+        if reference.fingers is not None:
+            parts.insert(0, np.clip(reference.fingers, *_FINGER_TARGET_RANGE))
+        self.samples = np.concatenate(parts, axis=1)
+        end = _layout.REFERENCE_COLUMNS.stop
+        self.columns = slice(end - self.samples.shape[1], end)
 
     def write(self, ctrl: ImpedanceController, arm: int, tick: int) -> bool:
         """Targets of this tick; False once the reference is over (the last pose is held)."""
         k = tick - self.start_tick
-        ref = self.reference
         if k > self.last:  # over: hold the last pose at rest
             ctrl.velocity_target[arm] = 0.0
             return False
-        ctrl.position_target[arm] = ref.position[k]
-        ctrl.quaternion_target[arm] = ref.quaternion[k]
-        ctrl.velocity_target[arm] = ref.velocity[k]
-        if ref.fingers is not None:
-            ctrl.finger_target[arm] = ref.fingers[k]
+        ctrl.target_rows[arm, self.columns] = self.samples[k]
         return True
 
 
@@ -136,6 +140,7 @@ class Simulation:
         self._finger_source: list[_Interpolation | None] = [None, None]
         self._recorders: list[_Recorder | None] = [None, None]
         self.recordings: dict[str, Recording] = {}
+        self._qvel = data.qvel
         self._initialise_targets()
 
     @classmethod
@@ -163,6 +168,7 @@ class Simulation:
         """Every arm holds its current pose; fingers hold their current positions."""
         mujoco.mj_forward(self.model, self.data)
         ctrl = self.controller
+        ctrl.refresh_dynamics()  # the state may be a new one: no stale Jacobians
         ctrl.measure()
         ctrl.finger_target[:] = ctrl.fingers
         for arm in range(len(self.index.sides)):
@@ -254,7 +260,7 @@ class Simulation:
             raise ValueError(f"a hand needs 15 finger joint positions, got shape {goal.shape}")
         # Targets may lie a little beyond the joint range: a closed hand then keeps squeezing
         # (the paper's goal offsets), the joint limit stops the finger itself.
-        goal = np.clip(goal, self.index.finger_lower - FINGER_TARGET_MARGIN, self.index.finger_upper + FINGER_TARGET_MARGIN)
+        goal = np.clip(goal, *_FINGER_TARGET_RANGE)
         self._finger_source[arm] = _Interpolation(
             self.controller.finger_target[arm], goal, duration, self.tick, fingers=True)
 
@@ -311,7 +317,7 @@ class Simulation:
                 recorder.append(d.time, ctrl, arm)
         mujoco.mj_step2(m, d)
         self.tick = tick + 1
-        if not math.isfinite(d.qvel.sum()):  # a NaN anywhere reaches the velocities within a step
+        if not math.isfinite(self._qvel.sum()):  # a NaN anywhere reaches the velocities within a step
             for arm in (0, 1):
                 self._arm_source[arm] = None
             self._end_recordings()

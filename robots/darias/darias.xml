@@ -23,7 +23,7 @@
         <joint damping="0.2" armature="0.05"/>
       </default>
       <default class="finger">
-        <joint damping="0.02" armature="0.0002"/>
+        <joint damping="0.02" armature="0.0002" actuatorgravcomp="true"/>
       </default>
     </default>
   </default>
@@ -85,21 +85,21 @@
                         <geom name="left_thumb_base_collision" class="collision" type="box" pos="0.04 -0.04 0.072" size="0.024 0.014 0.012"/>
                         <site name="left_palm" pos="0.015 0 0.065"/>
                         <site name="left_tcp" pos="0.05 0 0.105" rgba="0.2 0.9 0.2 1" size="0.008"/>
-                        <body name="left_thumb_knuckle" pos="0.0626 -0.0445 0.08" quat="0 0.3420201433 0 0.9396926208" childclass="finger">
+                        <body name="left_thumb_knuckle" pos="0.0626 -0.0445 0.08" quat="0 0.3420201433 0 0.9396926208" childclass="finger" gravcomp="1">
                           <joint name="left_thumb_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="left_thumb_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
-                          <body name="left_thumb_proximal" pos="0 0 0">
+                          <body name="left_thumb_proximal" pos="0 0 0" gravcomp="1">
                             <joint name="left_thumb_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
                             <geom name="left_thumb_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="left_thumb_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
-                            <body name="left_thumb_medial" pos="0 0 0.055">
+                            <body name="left_thumb_medial" pos="0 0 0.055" gravcomp="1">
                               <joint name="left_thumb_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
                               <geom name="left_thumb_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="left_thumb_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
-                              <body name="left_thumb_distal" pos="0 0 0.025">
+                              <body name="left_thumb_distal" pos="0 0 0.025" gravcomp="1">
                                 <joint name="left_thumb_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
                                 <geom name="left_thumb_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
@@ -109,21 +109,21 @@
                             </body>
                           </body>
                         </body>
-                        <body name="left_index_knuckle" pos="-0.0025 -0.0368 0.1087" quat="1 0 0 0" childclass="finger">
+                        <body name="left_index_knuckle" pos="-0.0025 -0.0368 0.1087" quat="1 0 0 0" childclass="finger" gravcomp="1">
                           <joint name="left_index_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="left_index_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
-                          <body name="left_index_proximal" pos="0 0 0">
+                          <body name="left_index_proximal" pos="0 0 0" gravcomp="1">
                             <joint name="left_index_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
                             <geom name="left_index_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="left_index_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
-                            <body name="left_index_medial" pos="0 0 0.055">
+                            <body name="left_index_medial" pos="0 0 0.055" gravcomp="1">
                               <joint name="left_index_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
                               <geom name="left_index_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="left_index_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
-                              <body name="left_index_distal" pos="0 0 0.025">
+                              <body name="left_index_distal" pos="0 0 0.025" gravcomp="1">
                                 <joint name="left_index_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
                                 <geom name="left_index_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
@@ -133,21 +133,21 @@
                             </body>
                           </body>
                         </body>
-                        <body name="left_middle_knuckle" pos="-0.0037 -0.01 0.119" quat="1 0 0 0" childclass="finger">
+                        <body name="left_middle_knuckle" pos="-0.0037 -0.01 0.119" quat="1 0 0 0" childclass="finger" gravcomp="1">
                           <joint name="left_middle_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="left_middle_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
-                          <body name="left_middle_proximal" pos="0 0 0">
+                          <body name="left_middle_proximal" pos="0 0 0" gravcomp="1">
                             <joint name="left_middle_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
                             <geom name="left_middle_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="left_middle_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
-                            <body name="left_middle_medial" pos="0 0 0.055">
+                            <body name="left_middle_medial" pos="0 0 0.055" gravcomp="1">
                               <joint name="left_middle_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
                               <geom name="left_middle_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="left_middle_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
-                              <body name="left_middle_distal" pos="0 0 0.025">
+                              <body name="left_middle_distal" pos="0 0 0.025" gravcomp="1">
                                 <joint name="left_middle_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
                                 <geom name="left_middle_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
@@ -157,21 +157,21 @@
                             </body>
                           </body>
                         </body>
-                        <body name="left_ring_knuckle" pos="-0.0025 0.0168 0.114" quat="1 0 0 0" childclass="finger">
+                        <body name="left_ring_knuckle" pos="-0.0025 0.0168 0.114" quat="1 0 0 0" childclass="finger" gravcomp="1">
                           <joint name="left_ring_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="left_ring_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
-                          <body name="left_ring_proximal" pos="0 0 0">
+                          <body name="left_ring_proximal" pos="0 0 0" gravcomp="1">
                             <joint name="left_ring_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
                             <geom name="left_ring_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="left_ring_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
-                            <body name="left_ring_medial" pos="0 0 0.055">
+                            <body name="left_ring_medial" pos="0 0 0.055" gravcomp="1">
                               <joint name="left_ring_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
                               <geom name="left_ring_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="left_ring_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
-                              <body name="left_ring_distal" pos="0 0 0.025">
+                              <body name="left_ring_distal" pos="0 0 0.025" gravcomp="1">
                                 <joint name="left_ring_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
                                 <geom name="left_ring_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
@@ -181,21 +181,21 @@
                             </body>
                           </body>
                         </body>
-                        <body name="left_little_knuckle" pos="0.001 0.0434 0.095" quat="1 0 0 0" childclass="finger">
+                        <body name="left_little_knuckle" pos="0.001 0.0434 0.095" quat="1 0 0 0" childclass="finger" gravcomp="1">
                           <joint name="left_little_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="left_little_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
-                          <body name="left_little_proximal" pos="0 0 0">
+                          <body name="left_little_proximal" pos="0 0 0" gravcomp="1">
                             <joint name="left_little_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
                             <geom name="left_little_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="left_little_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
-                            <body name="left_little_medial" pos="0 0 0.055">
+                            <body name="left_little_medial" pos="0 0 0.055" gravcomp="1">
                               <joint name="left_little_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
                               <geom name="left_little_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="left_little_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
-                              <body name="left_little_distal" pos="0 0 0.025">
+                              <body name="left_little_distal" pos="0 0 0.025" gravcomp="1">
                                 <joint name="left_little_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
                                 <geom name="left_little_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
@@ -264,21 +264,21 @@
                         <geom name="right_thumb_base_collision" class="collision" type="box" pos="0.04 0.04 0.072" size="0.024 0.014 0.012"/>
                         <site name="right_palm" pos="0.015 0 0.065"/>
                         <site name="right_tcp" pos="0.05 0 0.105" rgba="0.2 0.9 0.2 1" size="0.008"/>
-                        <body name="right_thumb_knuckle" pos="0.0626 0.0445 0.08" quat="0 0.3420201433 0 0.9396926208" childclass="finger">
+                        <body name="right_thumb_knuckle" pos="0.0626 0.0445 0.08" quat="0 0.3420201433 0 0.9396926208" childclass="finger" gravcomp="1">
                           <joint name="right_thumb_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="right_thumb_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
-                          <body name="right_thumb_proximal" pos="0 0 0">
+                          <body name="right_thumb_proximal" pos="0 0 0" gravcomp="1">
                             <joint name="right_thumb_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
                             <geom name="right_thumb_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="right_thumb_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
-                            <body name="right_thumb_medial" pos="0 0 0.055">
+                            <body name="right_thumb_medial" pos="0 0 0.055" gravcomp="1">
                               <joint name="right_thumb_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
                               <geom name="right_thumb_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="right_thumb_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
-                              <body name="right_thumb_distal" pos="0 0 0.025">
+                              <body name="right_thumb_distal" pos="0 0 0.025" gravcomp="1">
                                 <joint name="right_thumb_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
                                 <geom name="right_thumb_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
@@ -288,21 +288,21 @@
                             </body>
                           </body>
                         </body>
-                        <body name="right_index_knuckle" pos="-0.0025 0.0368 0.1087" quat="1 0 0 0" childclass="finger">
+                        <body name="right_index_knuckle" pos="-0.0025 0.0368 0.1087" quat="1 0 0 0" childclass="finger" gravcomp="1">
                           <joint name="right_index_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="right_index_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
-                          <body name="right_index_proximal" pos="0 0 0">
+                          <body name="right_index_proximal" pos="0 0 0" gravcomp="1">
                             <joint name="right_index_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
                             <geom name="right_index_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="right_index_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
-                            <body name="right_index_medial" pos="0 0 0.055">
+                            <body name="right_index_medial" pos="0 0 0.055" gravcomp="1">
                               <joint name="right_index_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
                               <geom name="right_index_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="right_index_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
-                              <body name="right_index_distal" pos="0 0 0.025">
+                              <body name="right_index_distal" pos="0 0 0.025" gravcomp="1">
                                 <joint name="right_index_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
                                 <geom name="right_index_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
@@ -312,21 +312,21 @@
                             </body>
                           </body>
                         </body>
-                        <body name="right_middle_knuckle" pos="-0.0037 0.01 0.119" quat="1 0 0 0" childclass="finger">
+                        <body name="right_middle_knuckle" pos="-0.0037 0.01 0.119" quat="1 0 0 0" childclass="finger" gravcomp="1">
                           <joint name="right_middle_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="right_middle_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
-                          <body name="right_middle_proximal" pos="0 0 0">
+                          <body name="right_middle_proximal" pos="0 0 0" gravcomp="1">
                             <joint name="right_middle_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
                             <geom name="right_middle_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="right_middle_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
-                            <body name="right_middle_medial" pos="0 0 0.055">
+                            <body name="right_middle_medial" pos="0 0 0.055" gravcomp="1">
                               <joint name="right_middle_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
                               <geom name="right_middle_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="right_middle_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
-                              <body name="right_middle_distal" pos="0 0 0.025">
+                              <body name="right_middle_distal" pos="0 0 0.025" gravcomp="1">
                                 <joint name="right_middle_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
                                 <geom name="right_middle_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
@@ -336,21 +336,21 @@
                             </body>
                           </body>
                         </body>
-                        <body name="right_ring_knuckle" pos="-0.0025 -0.0168 0.114" quat="1 0 0 0" childclass="finger">
+                        <body name="right_ring_knuckle" pos="-0.0025 -0.0168 0.114" quat="1 0 0 0" childclass="finger" gravcomp="1">
                           <joint name="right_ring_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="right_ring_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
-                          <body name="right_ring_proximal" pos="0 0 0">
+                          <body name="right_ring_proximal" pos="0 0 0" gravcomp="1">
                             <joint name="right_ring_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
                             <geom name="right_ring_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="right_ring_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
-                            <body name="right_ring_medial" pos="0 0 0.055">
+                            <body name="right_ring_medial" pos="0 0 0.055" gravcomp="1">
                               <joint name="right_ring_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
                               <geom name="right_ring_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="right_ring_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
-                              <body name="right_ring_distal" pos="0 0 0.025">
+                              <body name="right_ring_distal" pos="0 0 0.025" gravcomp="1">
                                 <joint name="right_ring_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
                                 <geom name="right_ring_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
@@ -360,21 +360,21 @@
                             </body>
                           </body>
                         </body>
-                        <body name="right_little_knuckle" pos="0.001 -0.0434 0.095" quat="1 0 0 0" childclass="finger">
+                        <body name="right_little_knuckle" pos="0.001 -0.0434 0.095" quat="1 0 0 0" childclass="finger" gravcomp="1">
                           <joint name="right_little_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="right_little_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
-                          <body name="right_little_proximal" pos="0 0 0">
+                          <body name="right_little_proximal" pos="0 0 0" gravcomp="1">
                             <joint name="right_little_j1" axis="0 1 0" range="0 1.483529864" actuatorfrcrange="-1.15 1.15"/>
                             <inertial pos="0 0 0.0275" mass="0.05" diaginertia="1.373229167e-05 1.373229167e-05 2.25625e-06"/>
                             <geom name="right_little_proximal_visual" class="visual" fromto="0 0 0 0 0 0.055" size="0.00931" rgba="0.25 0.25 0.28 1"/>
                             <geom name="right_little_proximal_pad" class="finger_pad" fromto="0 0 0 0 0 0.055" size="0.0095"/>
-                            <body name="right_little_medial" pos="0 0 0.055">
+                            <body name="right_little_medial" pos="0 0 0.055" gravcomp="1">
                               <joint name="right_little_j2" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                               <inertial pos="0 0 0.0125" mass="0.03" diaginertia="2.17e-06 2.17e-06 1.215e-06"/>
                               <geom name="right_little_medial_visual" class="visual" fromto="0 0 0 0 0 0.025" size="0.00882" rgba="0.25 0.25 0.28 1"/>
                               <geom name="right_little_medial_pad" class="finger_pad" fromto="0 0 0 0 0 0.025" size="0.009"/>
-                              <body name="right_little_distal" pos="0 0 0.025">
+                              <body name="right_little_distal" pos="0 0 0.025" gravcomp="1">
                                 <joint name="right_little_j3" axis="0 1 0" range="0 1.134464014" actuatorfrcrange="-0.6 0.6"/>
                                 <inertial pos="0 0 0.0125" mass="0.02" diaginertia="1.402916667e-06 1.402916667e-06 7.225e-07"/>
                                 <geom name="right_little_distal_visual" class="visual" fromto="0 0 0 0 0 0.0165" size="0.00833" rgba="0.25 0.25 0.28 1"/>
@@ -418,6 +418,72 @@
     <exclude body1="right_hand" body2="right_little_proximal"/>
     <exclude body1="right_thumb_proximal" body2="right_index_proximal"/>
     <exclude body1="right_thumb_knuckle" body2="right_index_proximal"/>
+    <exclude body1="torso" body2="left_link2"/>
+    <exclude body1="torso" body2="left_link3"/>
+    <exclude body1="torso" body2="left_link4"/>
+    <exclude body1="torso" body2="left_link5"/>
+    <exclude body1="torso" body2="left_link6"/>
+    <exclude body1="torso" body2="left_link7"/>
+    <exclude body1="torso" body2="left_hand"/>
+    <exclude body1="left_base" body2="left_link2"/>
+    <exclude body1="left_base" body2="left_link3"/>
+    <exclude body1="left_base" body2="left_link4"/>
+    <exclude body1="left_base" body2="left_link5"/>
+    <exclude body1="left_base" body2="left_link6"/>
+    <exclude body1="left_base" body2="left_link7"/>
+    <exclude body1="left_base" body2="left_hand"/>
+    <exclude body1="left_link1" body2="left_link3"/>
+    <exclude body1="left_link1" body2="left_link4"/>
+    <exclude body1="left_link1" body2="left_link5"/>
+    <exclude body1="left_link1" body2="left_link6"/>
+    <exclude body1="left_link1" body2="left_link7"/>
+    <exclude body1="left_link1" body2="left_hand"/>
+    <exclude body1="left_link2" body2="left_link4"/>
+    <exclude body1="left_link2" body2="left_link5"/>
+    <exclude body1="left_link2" body2="left_link6"/>
+    <exclude body1="left_link2" body2="left_link7"/>
+    <exclude body1="left_link2" body2="left_hand"/>
+    <exclude body1="left_link3" body2="left_link5"/>
+    <exclude body1="left_link3" body2="left_link6"/>
+    <exclude body1="left_link3" body2="left_link7"/>
+    <exclude body1="left_link3" body2="left_hand"/>
+    <exclude body1="left_link4" body2="left_link6"/>
+    <exclude body1="left_link4" body2="left_link7"/>
+    <exclude body1="left_link4" body2="left_hand"/>
+    <exclude body1="left_link6" body2="left_hand"/>
+    <exclude body1="torso" body2="right_link2"/>
+    <exclude body1="torso" body2="right_link3"/>
+    <exclude body1="torso" body2="right_link4"/>
+    <exclude body1="torso" body2="right_link5"/>
+    <exclude body1="torso" body2="right_link6"/>
+    <exclude body1="torso" body2="right_link7"/>
+    <exclude body1="torso" body2="right_hand"/>
+    <exclude body1="right_base" body2="right_link2"/>
+    <exclude body1="right_base" body2="right_link3"/>
+    <exclude body1="right_base" body2="right_link4"/>
+    <exclude body1="right_base" body2="right_link5"/>
+    <exclude body1="right_base" body2="right_link6"/>
+    <exclude body1="right_base" body2="right_link7"/>
+    <exclude body1="right_base" body2="right_hand"/>
+    <exclude body1="right_link1" body2="right_link3"/>
+    <exclude body1="right_link1" body2="right_link4"/>
+    <exclude body1="right_link1" body2="right_link5"/>
+    <exclude body1="right_link1" body2="right_link6"/>
+    <exclude body1="right_link1" body2="right_link7"/>
+    <exclude body1="right_link1" body2="right_hand"/>
+    <exclude body1="right_link2" body2="right_link4"/>
+    <exclude body1="right_link2" body2="right_link5"/>
+    <exclude body1="right_link2" body2="right_link6"/>
+    <exclude body1="right_link2" body2="right_link7"/>
+    <exclude body1="right_link2" body2="right_hand"/>
+    <exclude body1="right_link3" body2="right_link5"/>
+    <exclude body1="right_link3" body2="right_link6"/>
+    <exclude body1="right_link3" body2="right_link7"/>
+    <exclude body1="right_link3" body2="right_hand"/>
+    <exclude body1="right_link4" body2="right_link6"/>
+    <exclude body1="right_link4" body2="right_link7"/>
+    <exclude body1="right_link4" body2="right_hand"/>
+    <exclude body1="right_link6" body2="right_hand"/>
   </contact>
   <equality>
     <joint name="left_thumb_coupling" joint1="left_thumb_j3" joint2="left_thumb_j2" polycoef="0 1 0 0 0" solref="0.004 1" solimp="0.99 0.999 0.001"/>
@@ -446,36 +512,36 @@
     <motor name="right_a5" joint="right_a5" class="darias" ctrlrange="-100 100"/>
     <motor name="right_a6" joint="right_a6" class="darias" ctrlrange="-38 38"/>
     <motor name="right_a7" joint="right_a7" class="darias" ctrlrange="-38 38"/>
-    <motor name="left_thumb_j0" joint="left_thumb_j0" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="left_thumb_j1" joint="left_thumb_j1" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="left_thumb_j2" joint="left_thumb_j2" class="darias" ctrlrange="-0.6 0.6"/>
-    <motor name="left_index_j0" joint="left_index_j0" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="left_index_j1" joint="left_index_j1" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="left_index_j2" joint="left_index_j2" class="darias" ctrlrange="-0.6 0.6"/>
-    <motor name="left_middle_j0" joint="left_middle_j0" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="left_middle_j1" joint="left_middle_j1" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="left_middle_j2" joint="left_middle_j2" class="darias" ctrlrange="-0.6 0.6"/>
-    <motor name="left_ring_j0" joint="left_ring_j0" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="left_ring_j1" joint="left_ring_j1" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="left_ring_j2" joint="left_ring_j2" class="darias" ctrlrange="-0.6 0.6"/>
-    <motor name="left_little_j0" joint="left_little_j0" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="left_little_j1" joint="left_little_j1" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="left_little_j2" joint="left_little_j2" class="darias" ctrlrange="-0.6 0.6"/>
-    <motor name="right_thumb_j0" joint="right_thumb_j0" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="right_thumb_j1" joint="right_thumb_j1" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="right_thumb_j2" joint="right_thumb_j2" class="darias" ctrlrange="-0.6 0.6"/>
-    <motor name="right_index_j0" joint="right_index_j0" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="right_index_j1" joint="right_index_j1" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="right_index_j2" joint="right_index_j2" class="darias" ctrlrange="-0.6 0.6"/>
-    <motor name="right_middle_j0" joint="right_middle_j0" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="right_middle_j1" joint="right_middle_j1" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="right_middle_j2" joint="right_middle_j2" class="darias" ctrlrange="-0.6 0.6"/>
-    <motor name="right_ring_j0" joint="right_ring_j0" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="right_ring_j1" joint="right_ring_j1" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="right_ring_j2" joint="right_ring_j2" class="darias" ctrlrange="-0.6 0.6"/>
-    <motor name="right_little_j0" joint="right_little_j0" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="right_little_j1" joint="right_little_j1" class="darias" ctrlrange="-1.15 1.15"/>
-    <motor name="right_little_j2" joint="right_little_j2" class="darias" ctrlrange="-0.6 0.6"/>
+    <general name="left_thumb_j0" joint="left_thumb_j0" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.7617993878 0.7617993878" forcerange="-1.15 1.15"/>
+    <general name="left_thumb_j1" joint="left_thumb_j1" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.983529864" forcerange="-1.15 1.15"/>
+    <general name="left_thumb_j2" joint="left_thumb_j2" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.634464014" forcerange="-0.6 0.6"/>
+    <general name="left_index_j0" joint="left_index_j0" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.7617993878 0.7617993878" forcerange="-1.15 1.15"/>
+    <general name="left_index_j1" joint="left_index_j1" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.983529864" forcerange="-1.15 1.15"/>
+    <general name="left_index_j2" joint="left_index_j2" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.634464014" forcerange="-0.6 0.6"/>
+    <general name="left_middle_j0" joint="left_middle_j0" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.7617993878 0.7617993878" forcerange="-1.15 1.15"/>
+    <general name="left_middle_j1" joint="left_middle_j1" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.983529864" forcerange="-1.15 1.15"/>
+    <general name="left_middle_j2" joint="left_middle_j2" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.634464014" forcerange="-0.6 0.6"/>
+    <general name="left_ring_j0" joint="left_ring_j0" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.7617993878 0.7617993878" forcerange="-1.15 1.15"/>
+    <general name="left_ring_j1" joint="left_ring_j1" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.983529864" forcerange="-1.15 1.15"/>
+    <general name="left_ring_j2" joint="left_ring_j2" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.634464014" forcerange="-0.6 0.6"/>
+    <general name="left_little_j0" joint="left_little_j0" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.7617993878 0.7617993878" forcerange="-1.15 1.15"/>
+    <general name="left_little_j1" joint="left_little_j1" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.983529864" forcerange="-1.15 1.15"/>
+    <general name="left_little_j2" joint="left_little_j2" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.634464014" forcerange="-0.6 0.6"/>
+    <general name="right_thumb_j0" joint="right_thumb_j0" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.7617993878 0.7617993878" forcerange="-1.15 1.15"/>
+    <general name="right_thumb_j1" joint="right_thumb_j1" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.983529864" forcerange="-1.15 1.15"/>
+    <general name="right_thumb_j2" joint="right_thumb_j2" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.634464014" forcerange="-0.6 0.6"/>
+    <general name="right_index_j0" joint="right_index_j0" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.7617993878 0.7617993878" forcerange="-1.15 1.15"/>
+    <general name="right_index_j1" joint="right_index_j1" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.983529864" forcerange="-1.15 1.15"/>
+    <general name="right_index_j2" joint="right_index_j2" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.634464014" forcerange="-0.6 0.6"/>
+    <general name="right_middle_j0" joint="right_middle_j0" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.7617993878 0.7617993878" forcerange="-1.15 1.15"/>
+    <general name="right_middle_j1" joint="right_middle_j1" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.983529864" forcerange="-1.15 1.15"/>
+    <general name="right_middle_j2" joint="right_middle_j2" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.634464014" forcerange="-0.6 0.6"/>
+    <general name="right_ring_j0" joint="right_ring_j0" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.7617993878 0.7617993878" forcerange="-1.15 1.15"/>
+    <general name="right_ring_j1" joint="right_ring_j1" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.983529864" forcerange="-1.15 1.15"/>
+    <general name="right_ring_j2" joint="right_ring_j2" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.634464014" forcerange="-0.6 0.6"/>
+    <general name="right_little_j0" joint="right_little_j0" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.7617993878 0.7617993878" forcerange="-1.15 1.15"/>
+    <general name="right_little_j1" joint="right_little_j1" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.983529864" forcerange="-1.15 1.15"/>
+    <general name="right_little_j2" joint="right_little_j2" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.634464014" forcerange="-0.6 0.6"/>
   </actuator>
   <keyframe>
     <key name="home" qpos="0.168524 1.252795 1.75518 -1.68487 -0.430026 0.861101 -1.189794 0 0.1 0.1 0.1 0 0.1 0.1 0.1 0 0.1 0.1 0.1 0 0.1 0.1 0.1 0 0.1 0.1 0.1 -0.168524 1.252795 -1.75518 -1.68487 0.430026 0.861101 1.189794 0 0.1 0.1 0.1 0 0.1 0.1 0.1 0 0.1 0.1 0.1 0 0.1 0.1 0.1 0 0.1 0.1 0.1"/>

@@ -214,7 +214,10 @@ def write_defaults(x: Xml) -> None:
     x.leaf("joint", damping="0.2", armature="0.05")
     x.close("default")
     x.open("default", **{"class": "finger"})
-    x.leaf("joint", damping=fmt(spec.FINGER_DAMPING), armature=fmt(spec.FINGER_ARMATURE))
+    # The hand's firmware compensates its fingers' weight (body gravcomp), through the motors:
+    # the finger torque limits clamp it too.
+    x.leaf("joint", damping=fmt(spec.FINGER_DAMPING), armature=fmt(spec.FINGER_ARMATURE),
+           actuatorgravcomp="true")
     x.close("default")
     x.close("default")
     x.close("default")
@@ -313,7 +316,7 @@ def write_finger(x: Xml, side: str, finger: str) -> None:
                actuatorfrcrange=fmt([-limit, limit]))
 
     x.open("body", name=f"{name}_knuckle", pos=fmt(pos), quat=fmt(quat_from_matrix(R)),
-           childclass="finger")
+           childclass="finger", gravcomp="1")
     joint(0, abduction)
     r = radii[0]
     inertial(x, [0, 0, 0], masses[0], np.full(3, 0.4 * masses[0] * r**2))
@@ -321,7 +324,7 @@ def write_finger(x: Xml, side: str, finger: str) -> None:
            size=fmt(r), rgba=FINGER_RGBA)
     segments = [("proximal", 0.0), ("medial", lengths[0]), ("distal", lengths[1])]
     for k, (link, offset) in enumerate(segments, start=1):
-        x.open("body", name=f"{name}_{link}", pos=fmt([0, 0, offset]))
+        x.open("body", name=f"{name}_{link}", pos=fmt([0, 0, offset]), gravcomp="1")
         joint(k, flexion)
         L, r, m = lengths[k - 1], radii[k], masses[k]
         z1 = L - r if link == "distal" else L
@@ -364,6 +367,21 @@ def contact_excludes(x: Xml) -> None:
             x.leaf("exclude", body1=f"{side}_hand", body2=f"{side}_{finger}_proximal")
         x.leaf("exclude", body1=f"{side}_thumb_proximal", body2=f"{side}_index_proximal")
         x.leaf("exclude", body1=f"{side}_thumb_knuckle", body2=f"{side}_index_proximal")
+    # Within one arm (links and palm; MuJoCo already filters parent and child) and between an arm
+    # and the torso: the joint ranges and the home keep them apart, and the collision checks of
+    # their capsules cost the physics 10 % in the cutting stroke (bench/profile_physics.py,
+    # variant "x arm-self/torso": the same motion to the micrometre). The hands' own pairs, the
+    # fingers, and left against right stay.
+    done = {("torso", f"{side}_link1") for side in spec.SIDES} | {
+        (f"{side}_{a}", f"{side}_{b}") for side in spec.SIDES
+        for a, b in (("base", "link1"), ("link5", "link7"), ("link5", "hand"))}
+    for side in spec.SIDES:
+        links = [f"{side}_base"] + [f"{side}_link{i}" for i in range(1, 8)] + [f"{side}_hand"]
+        pairs = [("torso", link) for link in links[1:]]
+        pairs += [(a, b) for i, a in enumerate(links) for b in links[i + 2:]]
+        for a, b in pairs:
+            if (a, b) not in done:
+                x.leaf("exclude", body1=a, body2=b)
     x.close("contact")
 
 
@@ -384,12 +402,20 @@ def actuators(x: Xml) -> None:
             t = spec.ARM_TORQUE_LIMIT[i]
             x.leaf("motor", name=f"{side}_a{i + 1}", joint=f"{side}_a{i + 1}",
                    **{"class": "darias"}, ctrlrange=fmt([-t, t]))
+    # The DLR-HIT II hand runs joint impedance in its firmware: each actuated finger joint is a
+    # position servo, force = kp (ctrl - q) - kv q', clamped to the joint's torque limit; ctrl is
+    # the joint target, allowed FINGER_TARGET_MARGIN beyond the range (a closed hand squeezes).
+    kp, kv = spec.FINGER_STIFFNESS, spec.FINGER_SERVO_DAMPING
+    margin = spec.FINGER_TARGET_MARGIN
     for side in spec.SIDES:
         for finger in spec.FINGERS:
             for k in range(3):
                 t = spec.FINGER_TORQUE_LIMIT[k]
-                x.leaf("motor", name=f"{side}_{finger}_j{k}", joint=f"{side}_{finger}_j{k}",
-                       **{"class": "darias"}, ctrlrange=fmt([-t, t]))
+                x.leaf("general", name=f"{side}_{finger}_j{k}", joint=f"{side}_{finger}_j{k}",
+                       **{"class": "darias"}, gaintype="fixed", biastype="affine",
+                       gainprm=fmt(kp), biasprm=fmt([0.0, -kp, -kv]),
+                       ctrlrange=fmt([spec.FINGER_LOWER[k] - margin, spec.FINGER_UPPER[k] + margin]),
+                       forcerange=fmt([-t, t]))
     x.close("actuator")
 
 
