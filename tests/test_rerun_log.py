@@ -266,3 +266,8 @@ def test_dmp_terms_are_the_rollouts_phase_and_forcing() -> None:
     expected = duration**2 * ydd - dmp.alpha_z * (dmp.beta_z * (goal[:3] - y) - duration * yd)
     np.testing.assert_allclose(forcing, expected, atol=1e-6 * np.abs(expected).max())
     assert np.abs(forcing).max() > 0.1  # a real forcing term, not zeros
+    # at the series rate: the same values at every 10th sample, computed for those alone
+    t10, phase10, forcing10 = dmp_terms(primitive, motion, stride=10)
+    np.testing.assert_array_equal(t10, times[::10])
+    np.testing.assert_allclose(phase10, phase[::10], rtol=1e-15)
+    np.testing.assert_allclose(forcing10, forcing[::10], rtol=1e-12, atol=1e-15)
