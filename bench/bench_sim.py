@@ -1,23 +1,30 @@
-"""Wall time per simulated second: the full scene with both arms under the 1 kHz controller
-against bare ``mj_step`` on the same scene and the same trajectory, in one run.
+"""CPU time per simulated second: the full scene with both arms under the 1 kHz controller
+against bare ``mj_step`` on the same scene and the same torques, in one run, as a ratio.
 
-Both arms track slow circles (Cartesian impedance, fingers under joint impedance; the right hand
-holds the knife), then the torques the controller produced are replayed through bare
-``mj_step`` from the same start state, so that both runs see the same contacts. Each figure is
-the best of a few repeats (the machine is shared).
+Both arms track slow circles (Cartesian impedance, the hands' servos holding their targets; the
+right hand holds the knife). The controlled run and a bare replay advance side by side in chunks
+of 20 ticks: a chunk of ``Simulation.step`` (controller, safety, commands, cutting, motion
+capture), then the same 20 ticks of bare ``mj_step`` with the ``ctrl`` rows the controller just
+wrote, from the same start state (``ctrl`` only enters ``mj_step2``, so both follow the same
+trajectory and meet the same contacts). Alternating keeps both under the same load: the machine
+is shared. Times are this process's CPU time (``time.process_time``); the table shows the median
+of ``--repeats`` runs of each configuration.
 
-    python bench/bench_sim.py [--seconds 3] [--repeats 3]
+    python bench/bench_sim.py [--seconds 3] [--repeats 3] [--periods 8,4]
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
 import mujoco
 import numpy as np
 
 from dmpctl.sim import ControllerConfig, ExecuteReference, Reference, Simulation
+
+CHUNK = 20  # ticks
 
 
 def circles(sim: Simulation, seconds: float) -> dict[str, Reference]:
@@ -34,59 +41,65 @@ def circles(sim: Simulation, seconds: float) -> dict[str, Reference]:
     return references
 
 
-def run_controlled(config: ControllerConfig, start: tuple, seconds: float) -> tuple[float, np.ndarray]:
+def paired_run(config: ControllerConfig, start: tuple, seconds: float) -> tuple[float, float, float]:
+    """CPU s/tick of the controlled run and of the bare replay, alternating in chunks; and the
+    largest difference of the two trajectories' qpos at the end (0: the same physics)."""
     sim = Simulation.load(config=config)
     sim.set_state(start[0], finger_targets=start[1])
-    references = circles(sim, seconds)
-    for side, reference in references.items():
+    bare = Simulation.load()
+    bare.set_state(start[0], finger_targets=start[1])
+    m, d = bare.model, bare.data
+    d.ctrl[:] = sim.data.ctrl
+    for side, reference in circles(sim, seconds).items():
         sim.submit(ExecuteReference(side, reference))
-    n = int(round(seconds * 1000))
-    ctrl = np.empty((n, sim.model.nu))
-    begin = time.perf_counter()
-    for k in range(n):
-        sim.step()
-        ctrl[k] = sim.data.ctrl
-    wall = time.perf_counter() - begin
+    n = int(round(seconds * 1000)) // CHUNK * CHUNK
+    rows = np.empty((CHUNK, sim.model.nu))
+    ctrl = sim.data.ctrl
+    ours = theirs = 0.0
+    step = sim.step
+    for _ in range(n // CHUNK):
+        begin = time.process_time()
+        for row in rows:
+            step()
+            row[:] = ctrl
+        middle = time.process_time()
+        for row in rows:
+            d.ctrl[:] = row
+            mujoco.mj_step(m, d)
+        end = time.process_time()
+        ours += middle - begin
+        theirs += end - middle
     assert not sim.events, sim.events
-    return wall, ctrl
-
-
-def run_bare(start: tuple, ctrl: np.ndarray) -> float:
-    sim = Simulation.load()
-    sim.set_state(start[0])
-    m, d = sim.model, sim.data
-    begin = time.perf_counter()
-    for row in ctrl:
-        d.ctrl[:] = row
-        mujoco.mj_step(m, d)
-    return time.perf_counter() - begin
+    return ours / n, theirs / n, float(np.abs(sim.data.qpos - d.qpos).max())
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="simulated seconds per run")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--periods", type=str, default="", help="dynamics periods to compare (ticks), "
+                        "default: the configured one, then 4")
     args = parser.parse_args()
+    default = ControllerConfig().dynamics_period
+    periods = [int(p) for p in args.periods.split(",") if p] or list(dict.fromkeys([default, 4]))
     sim = Simulation.load_task_start()
     start = (sim.get_state(), sim.controller.finger_target.copy())
-    rows = []
-    ctrl = None
-    for period in (1, 4, 8):
-        config = ControllerConfig(dynamics_period=period)
-        walls = []
-        for _ in range(args.repeats):
-            wall, ctrl_run = run_controlled(config, start, args.seconds)
-            walls.append(wall)
-            if period == ControllerConfig().dynamics_period:
-                ctrl = ctrl_run
-        rows.append((f"Simulation.step, dynamics every {period} ms", min(walls)))
-    bare = min(run_bare(start, ctrl) for _ in range(args.repeats))
-    rows.insert(0, ("bare mj_step (same torques replayed)", bare))
-    print(f"full scene, both arms under control, {args.seconds:.1f} s simulated, best of {args.repeats}")
-    print(f"{'run':44s} {'us/tick':>8s} {'wall s/sim s':>13s} {'x real time':>12s} {'vs bare':>8s}")
-    for name, wall in rows:
-        per_second = wall / args.seconds
-        print(f"{name:44s} {per_second * 1e3:8.1f} {per_second:13.3f} {1 / per_second:12.1f} {wall / bare:8.2f}")
+    print(f"full scene (nv {sim.model.nv}), both arms under control, knife in the right hand, "
+          f"{args.seconds:.1f} s simulated per run, median of {args.repeats} paired runs, CPU time")
+    print(f"{'run':44s} {'µs/tick':>8s} {'x real time':>12s} {'vs bare':>8s} {'bare µs/tick':>13s} {'same path':>10s}")
+    for period in periods:
+        runs = [paired_run(ControllerConfig(dynamics_period=period), start, args.seconds)
+                for _ in range(args.repeats)]
+        ours = statistics.median(r[0] for r in runs)
+        bare = statistics.median(r[1] for r in runs)
+        ratio = statistics.median(r[0] / r[1] for r in runs)
+        drift = max(r[2] for r in runs)
+        name = f"Simulation.step, dynamics every {period} ms" + (" (default)" if period == default else "")
+        print(f"{name:44s} {ours * 1e6:8.1f} {1e-3 / ours:12.1f} {ratio:8.2f} {bare * 1e6:13.1f} "
+              f"{'yes' if drift < 1e-9 else f'{drift:.1e}':>10s}")
+    print("vs bare: ratio of the CPU times within each paired run (median); bare: mj_step with the same ctrl "
+          "rows, alternating with the controlled run in 20-tick chunks; target: vs bare <= 1.5 and "
+          ">= 8x real time (<= 125 µs/tick)")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ Physics checks (bounds of the existing tests): knife drift in the hand through t
 and its slip in the hand during the shake (< 12 mm).
 
     python bench/profile_physics.py [--repeats 3] [--variants baseline,noslip=0,...] [--list]
-    python bench/profile_physics.py --controller      # the controller's Python per tick
+    python bench/profile_physics.py --controller      # the controller's Python per tick (CPU time)
 """
 
 from __future__ import annotations
@@ -144,6 +144,15 @@ def _arm_arm_pairs():
         yield from itertools.combinations(links, 2)
 
 
+def _arm_self_torso_pairs():
+    """Within one arm (its links and palm, non-adjacent ones: MuJoCo already filters parent and
+    child) and each arm and palm against the torso; the hands' pairs and left against right stay."""
+    for side in ("left", "right"):
+        links = _arm_bodies(side) + [f"{side}_hand"]
+        yield from (("torso", b) for b in links)
+        yield from itertools.combinations(links, 2)
+
+
 def _floor_only_objects(model: mujoco.MjModel) -> None:
     """The floor meets only the loose objects (a dropped object still lands), not the robot."""
     floor = model.geom("floor").id
@@ -197,6 +206,10 @@ VARIANTS = {v.name: v for v in [
     Variant("x finger-finger", spec_edits=[_exclude_pairs(_finger_finger_pairs())]),
     Variant("x finger-palm", spec_edits=[_exclude_pairs(_finger_palm_pairs())]),
     Variant("x arm-arm/torso", spec_edits=[_exclude_pairs(_arm_arm_pairs())]),
+    Variant("x arm-self/torso", spec_edits=[_exclude_pairs(_arm_self_torso_pairs())],
+            note="within one arm and arm/palm vs torso; hands and left vs right kept"),
+    Variant("tolerance=1e-7", model_edits=[_opt(tolerance=1e-7)]),
+    Variant("ls_tolerance=0.1", model_edits=[_opt(ls_tolerance=0.1)]),
     Variant("floor: objects only", model_edits=[_floor_only_objects]),
     Variant("egg cyl->capsule", spec_edits=[_cylinders_to_capsules]),
     Variant("handle box->capsule", spec_edits=[_knife_handle_capsule]),
@@ -528,51 +541,92 @@ def paired_replay(model, window, base_model, base_window, repeats, cutting=False
 
 # --- the controller's Python per tick ---------------------------------------------------------------
 
+class _TimedMujoco:
+    """``mujoco`` as ``dmpctl.sim.simulation`` sees it, with ``mj_step1``/``mj_step2`` timed."""
+
+    def __init__(self, parts: Counter, clock) -> None:
+        self._parts, self._clock = parts, clock
+
+    def __getattr__(self, name):
+        return getattr(mujoco, name)
+
+    def mj_step1(self, m, d) -> None:
+        begin = self._clock()
+        mujoco.mj_step1(m, d)
+        self._parts["mj_step1"] += self._clock() - begin
+
+    def mj_step2(self, m, d) -> None:
+        begin = self._clock()
+        mujoco.mj_step2(m, d)
+        self._parts["mj_step2"] += self._clock() - begin
+
+
 def profile_controller(start, repeats: int) -> None:
-    """Time the parts of ``Simulation.step`` over the knife window (closed loop), medians."""
+    """CPU time of the parts of ``Simulation.step`` over the knife window (closed loop), medians;
+    each part's timer overhead (measured on an empty call) is taken off."""
+    import dmpctl.sim.simulation as simulation_module
+
+    clock = time.process_time
     results = []
     for _ in range(repeats):
         sim = Simulation.load()
         sim.set_state(start[0], finger_targets=start[1])
-        d = sim.data
         parts = Counter()
-        wrapped = {}
+        calls = Counter()
         for owner, name in [(sim.controller, "measure"), (sim.controller, "compute"),
                             (sim.controller, "refresh_dynamics"), (sim.cutting, "update"), (sim.mocap, "capture")]:
             original = getattr(owner, name)
 
             def timed(*args, _f=original, _n=name, **kwargs):
-                begin = time.perf_counter()
+                begin = clock()
                 result = _f(*args, **kwargs)
-                parts[_n] += time.perf_counter() - begin
+                parts[_n] += clock() - begin
+                calls[_n] += 1
                 return result
-            wrapped[name] = timed
             setattr(owner, name, timed)
+
+        def empty() -> None:
+            pass
+        begin = clock()
+        for _ in range(20000):
+            a = clock()
+            empty()
+            parts["(calibration)"] += clock() - a
+        overhead = parts.pop("(calibration)") / 20000
         p, q = sim.tcp_pose("right")
         ticks = 0
-        begin = time.perf_counter()
-        physics0 = sum(d.timer[t].duration for t in PHYSICS_TIMERS)
-        for offset in ([0.10, 0.0, -0.05], [-0.10, 0.0, 0.05], [0.10, 0.0, -0.05], [-0.10, 0.0, 0.05]):
-            p0, q0 = sim.tcp_pose("right")
-            sim.submit(ExecuteReference("right", minimum_jerk_reference(p0, q0, p + offset, q, 0.5)))
-            sim.run(0.55)
-            ticks += 550
-        wall = time.perf_counter() - begin
-        physics = sum(d.timer[t].duration for t in PHYSICS_TIMERS) - physics0
-        parts["physics (MuJoCo timers)"] = physics
-        parts["step total"] = wall
+        simulation_module.mujoco = _TimedMujoco(parts, clock)
+        try:
+            begin = clock()
+            for offset in ([0.10, 0.0, -0.05], [-0.10, 0.0, 0.05], [0.10, 0.0, -0.05], [-0.10, 0.0, 0.05]):
+                p0, q0 = sim.tcp_pose("right")
+                sim.submit(ExecuteReference("right", minimum_jerk_reference(p0, q0, p + offset, q, 0.5)))
+                sim.run(0.55)
+                ticks += 550
+            total = clock() - begin
+        finally:
+            simulation_module.mujoco = mujoco
+        calls["mj_step1"] = calls["mj_step2"] = ticks
+        # Each timed part's own timer overhead off; the parts nested in measure (refresh) once more.
+        for name in parts:
+            parts[name] -= calls[name] * overhead
+        parts["measure"] -= calls["refresh_dynamics"] * overhead
+        total -= sum(calls.values()) * overhead
+        parts["step total"] = total
         results.append({k: v / ticks * 1e6 for k, v in parts.items()})
-    keys = results[0].keys()
-    med = {k: statistics.median(r[k] for r in results) for k in keys}
+    med = {k: statistics.median(r[k] for r in results) for k in results[0]}
     med["measure (excl. refresh)"] = med["measure"] - med["refresh_dynamics"]
-    med["rest of step (commands, sources, checks, bindings)"] = (
-        med["step total"] - med["physics (MuJoCo timers)"] - med["measure"] - med["compute"] - med["update"]
-        - med["capture"])
-    print(f"\ncontroller per tick, knife window closed loop (2.2 s), median of {repeats}  [µs/tick]")
-    for k in ["step total", "physics (MuJoCo timers)", "measure", "measure (excl. refresh)", "refresh_dynamics",
-              "compute", "update", "capture", "rest of step (commands, sources, checks, bindings)"]:
-        label = {"update": "cutting.update", "capture": "mocap.capture",
-                 "refresh_dynamics": "refresh_dynamics (every 4th tick, averaged)"}.get(k, k)
+    med["physics"] = med["mj_step1"] + med["mj_step2"]
+    med["python"] = med["step total"] - med["physics"]
+    med["rest of step (commands, sources, recorders, checks)"] = (
+        med["python"] - med["measure"] - med["compute"] - med["update"] - med["capture"])
+    period = sim.controller.config.dynamics_period
+    print(f"\ncontroller per tick, knife window closed loop (2.2 s), median of {repeats}  [CPU µs/tick]")
+    for k in ["step total", "physics", "python", "measure (excl. refresh)", "refresh_dynamics", "compute", "update",
+              "capture", "rest of step (commands, sources, recorders, checks)"]:
+        label = {"update": "cutting.update", "capture": "mocap.capture", "physics": "physics (mj_step1 + mj_step2)",
+                 "python": "python (the rest, split below)",
+                 "refresh_dynamics": f"refresh_dynamics (every {period} ticks, averaged)"}.get(k, k)
         print(f"  {label:52s} {med[k]:8.1f}")
 
 
