@@ -9,7 +9,7 @@ pair, and the CPU seconds of the threads Rerun starts (encoding, writing the fil
 
 Default: the Darias scene at 1 kHz for a few simulated seconds with both arms tracking
 minimum-jerk references, three ways, alternating: no logger, a logger without a sink (the
-default), and a logger saving an .rrd; wall time of the loop and of the logger's calls.
+default), and a logger saving an .rrd; CPU time of the loop and of the logger's calls.
 
     python bench/bench_rerun.py --task [FILE] [--pairs 2]
     python bench/bench_rerun.py [--seconds 4] [--rounds 3]
@@ -31,7 +31,8 @@ sys.path.insert(0, str(REPO))
 
 
 def run_once(mode: str, seconds: float, directory: Path) -> tuple[float, float, int]:
-    """Wall seconds of the loop (incl. flushes and close), of logger calls alone, and the .rrd size."""
+    """CPU seconds of the loop (process time: flushes, close and Rerun's threads included), of the
+    logger's calls alone (this thread's time), and the .rrd size."""
     from dmpctl.sim import ExecuteReference, Reference, Simulation, minimum_jerk
     from dmpctl.viz.rerun_log import RerunLogger
 
@@ -42,7 +43,7 @@ def run_once(mode: str, seconds: float, directory: Path) -> tuple[float, float, 
     steps = 2
     per_step = int(round(seconds * 1000 / steps))
     in_logger = 0.0
-    started = time.perf_counter()
+    started = time.process_time()
     for k in range(steps):
         for side, sign in (("left", 1.0), ("right", -1.0)):
             p, q = sim.tcp_pose(side)
@@ -52,20 +53,20 @@ def run_once(mode: str, seconds: float, directory: Path) -> tuple[float, float, 
         for _ in range(per_step):
             sim.step()
             if mode != "none":
-                t0 = time.perf_counter()
+                t0 = time.thread_time()
                 logger.tick(sim)
-                in_logger += time.perf_counter() - t0
+                in_logger += time.thread_time() - t0
         if mode != "none":
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             for side in ("left", "right"):
                 logger.step_finished(side, f"move{k}", sim.time)
-            in_logger += time.perf_counter() - t0
-    t0 = time.perf_counter()
+            in_logger += time.thread_time() - t0
+    t0 = time.thread_time()
     logger.close("outcome: benchmark")
-    in_logger += time.perf_counter() - t0
-    wall = time.perf_counter() - started
+    in_logger += time.thread_time() - t0
+    cpu = time.process_time() - started
     size = (directory / f"{mode}.rrd").stat().st_size if mode == "rrd" else 0
-    return wall, in_logger, size
+    return cpu, in_logger, size
 
 
 CHILD_ENV = {"OPENBLAS_NUM_THREADS": "1"}  # BLAS threads spinning on a shared 2-core box only add noise
@@ -247,12 +248,13 @@ def main() -> None:
                 results[mode].append(run_once(mode, args.seconds, Path(directory)))
     base = statistics.median(r[0] for r in results["none"]) / ticks * 1e6
     print(f"{args.seconds:g} s simulated ({ticks} ticks), median of {args.rounds} rounds")
-    print(f"{'logger':<10} {'wall µs/tick':>13} {'logger µs/tick':>15} {'overhead':>9} {'rrd MB':>7}")
+    print(f"{'logger':<10} {'CPU µs/tick':>12} {'logger µs/tick':>15} {'overhead':>9} {'rrd MB':>7}")
     for mode, rows in results.items():
-        wall = statistics.median(r[0] for r in rows) / ticks * 1e6
+        cpu = statistics.median(r[0] for r in rows) / ticks * 1e6
         inside = statistics.median(r[1] for r in rows) / ticks * 1e6
         size = rows[-1][2] / 1e6
-        print(f"{mode:<10} {wall:>13.1f} {inside:>15.2f} {100 * inside / base:>8.2f}% {size:>7.2f}")
+        print(f"{mode:<10} {cpu:>12.1f} {inside:>15.2f} {100 * inside / base:>8.2f}% {size:>7.2f}")
+    print("(logger µs/tick: its calls timed one by one, the timer's own cost and the fixed cost of close, ~20 ms, included)")
 
 
 if __name__ == "__main__":
