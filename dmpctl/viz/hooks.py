@@ -183,7 +183,7 @@ class RunVisualizer:
         logger.log_dmp(log.arm, log.start, *dmp_terms(learned.primitive, motion, stride=logger.series_stride))
 
     def on_step_end(self, log: ExecutionLog) -> None:
-        """An execution ended: flush its data, an event, a picture, one more step on the bar."""
+        """An execution ended: its path and an event in the recording, a picture, one more step on the bar."""
         self.logger.step_finished(log.arm, log.step, log.end,
                                   note=f"{log.goal_error_mm:.1f} mm / {log.goal_error_deg:.1f} deg from its goal")
         if self.snapshots is not None and self.sim is not None:
