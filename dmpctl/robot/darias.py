@@ -113,3 +113,17 @@ def hand_lower() -> np.ndarray:
 def hand_upper() -> np.ndarray:
     """Upper limits of the 15 actuated finger joints in the contract order."""
     return np.tile(FINGER_UPPER[:3], len(FINGERS))
+
+
+def state_sensors(side: str) -> list[tuple[str, str, int]]:
+    """The robot's state as MuJoCo sensors of one side, in the order ``darias.xml`` declares them
+    (the 1 kHz loop reads a side's block as one row): (MJCF sensor type, name, dimension) for the
+    TCP quaternion, the 15 finger joints, the TCP position, linear and angular velocity (world
+    frame), the 7 arm joints and their velocities, then the speeds of the 7 arm motors and the 15
+    finger servos (what the safety monitor watches)."""
+    fingers, arm = finger_joint_names(side), arm_joint_names(side)
+    return ([("framequat", f"{side}_tcp_quat", 4)] + [("jointpos", f"{j}_pos", 1) for j in fingers]
+            + [("framepos", f"{side}_tcp_pos", 3), ("framelinvel", f"{side}_tcp_linvel", 3),
+               ("frameangvel", f"{side}_tcp_angvel", 3)]
+            + [("jointpos", f"{j}_pos", 1) for j in arm] + [("jointvel", f"{j}_vel", 1) for j in arm]
+            + [("actuatorvel", f"{j}_motor_vel", 1) for j in arm + fingers])

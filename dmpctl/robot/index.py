@@ -41,6 +41,7 @@ class RobotIndex:
     flange_site: np.ndarray  # (2,)
     palm_site: np.ndarray  # (2,)
     tip_site: np.ndarray  # (2, 5) fingertips, thumb..little
+    state_sensor_adr: np.ndarray  # (2,) where each side's block of darias.state_sensors starts in sensordata
     arm_range: np.ndarray  # (2, 7, 2) joint position limits, rad
     arm_velocity_limit: np.ndarray  # (2, 7) rad/s
     arm_torque_limit: np.ndarray  # (2, 7) N·m (the motors' ctrlrange)
@@ -59,6 +60,16 @@ class RobotIndex:
         torque = np.abs(model.actuator_ctrlrange[arm_act]).min(axis=-1)
         finger_torque = np.abs(model.actuator_forcerange[hand_act]).min(axis=-1)
         distal = [_ids(model, J, [f"{s}_{f}_j3" for f in darias.FINGERS]) for s in sides]
+        sensor_adr = []
+        for s in sides:
+            sensors = darias.state_sensors(s)
+            ids = _ids(model, mujoco.mjtObj.mjOBJ_SENSOR, [name for _, name, _ in sensors])
+            offsets = np.cumsum([0] + [dim for *_, dim in sensors[:-1]])
+            adr = model.sensor_adr[ids]
+            if not np.array_equal(adr - adr[0], offsets) or not np.array_equal(model.sensor_dim[ids],
+                                                                                [d for *_, d in sensors]):
+                raise ValueError(f"the {s} state sensors are not one block in darias.state_sensors' order")
+            sensor_adr.append(int(adr[0]))
         return cls(
             sides=tuple(sides),
             arm_qpos=np.array([model.jnt_qposadr[j] for j in arm_joints]),
@@ -73,6 +84,7 @@ class RobotIndex:
             flange_site=_ids(model, S, [f"{s}_flange" for s in sides]),
             palm_site=_ids(model, S, [f"{s}_palm" for s in sides]),
             tip_site=np.array([_ids(model, S, [f"{s}_{f}_tip" for f in darias.FINGERS]) for s in sides]),
+            state_sensor_adr=np.array(sensor_adr),
             arm_range=np.array([model.jnt_range[j] for j in arm_joints]),
             arm_velocity_limit=np.tile(darias.ARM_VELOCITY_LIMIT, (len(sides), 1)),
             arm_torque_limit=torque,

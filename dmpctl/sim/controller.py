@@ -117,27 +117,32 @@ class ControllerConfig:
     #: Ticks between refreshes of the configuration-dependent matrices (J, Λ, J̄, the null-space
     #: projector, D). The pose error from the measured TCP pose, the velocities and the
     #: impedance law are evaluated at every tick.
-    dynamics_period: int = 8
+    dynamics_period: int = 16
     safety: SafetyLimits = field(default_factory=SafetyLimits)
 
 
 # Column layout of the per-arm rows (see ImpedanceController).
-#   targets:  [fingers 15 | quat 4 | p_d 3 | v_d 6 | q_n 7 | 0 7 | q_j 7 | q̇_j 7]
-#   measured: [quat 4 | fingers 15 | p 3 | v 6 | q 7 | q̇ 7 | q 7 | q̇ 7]
+#   targets:  [fingers 15 | quat 4 | p_d 3 | v_d 6 | q_t 7 | q̇_t 7 | 0 7 | 0 15]
+#   measured: [quat 4 | fingers 15 | p 3 | v 6 | q 7 | q̇ 7 | arm motor speeds 7 | finger servo speeds 15]
+#             (MuJoCo's state sensors, darias.state_sensors)
 #   law input z, then the rest of the monitor:
-#             [bias 7 | e_rot 3 | e_p 3 | v_d−v 6 | q_n−q 7 | −q̇ 7 | q_j−q 7 | q̇_j−q̇ 7 | finger q̇ 15 | wrench 6 | |F|² | |e_rot|² | |e_p|²]
-_T_FINGERS, _T_QUAT, _T_PD, _T_VD, _T_QN, _T_QJ, _T_QDJ, _T_END = 0, 15, 19, 22, 28, 42, 49, 56
-_M_QUAT, _M_FINGERS, _M_P, _M_V, _M_Q, _M_QD, _M_END = 0, 4, 19, 22, 28, 35, 56
-_Z_BIAS, _Z_EROT, _Z_EP, _Z_VERR, _Z_POST, _Z_QD, _Z_JERR, _Z_JVERR = 0, 7, 10, 13, 19, 26, 33, 40
-_Z_END, _B_FQD, _B_WRENCH, _B_FORCE2, _B_EROT2, _B_EP2, _B_END = 47, 47, 62, 68, 69, 70, 71
-_MONITOR = slice(_Z_EROT, _B_END)
+#             [bias 7 | F 3 | M 3 | e_rot 3 | e_p 3 | v_d−v 6 | q_t−q 7 | q̇_t−q̇ 7 | −speeds 7 | −finger speeds 15
+#              | |F|² |M|² |e_rot|² |e_p|²]
+# q_t is the null-space posture in Cartesian mode and the joint target in joint mode; q̇_t is 0
+# outside joint mode.
+_T_FINGERS, _T_QUAT, _T_PD, _T_VD, _T_Q, _T_QD, _T_END = 0, 15, 19, 22, 28, 35, 64
+_M_QUAT, _M_FINGERS, _M_P, _M_V, _M_Q, _M_QD, _M_SPEED, _M_FSPEED, _M_END = 0, 4, 19, 22, 28, 35, 42, 49, 64
+_B_BIAS, _B_WRENCH, _B_EROT, _B_EP, _B_VERR, _B_QERR, _B_QDERR, _B_SPEED, _B_FSPEED = 0, 7, 13, 16, 19, 25, 32, 39, 46
+_B_NORMS, _B_END = 61, 65
+_Z_END = _B_SPEED  # the law reads z = row[:, :_Z_END]
+_MONITOR = slice(_B_WRENCH, _B_END)
 #: The columns of a measured row a recorder keeps: quaternion, fingers, p, v, q, q̇.
 MEASURED_COLUMNS = {"tcp_quaternion": slice(_M_QUAT, _M_FINGERS), "fingers": slice(_M_FINGERS, _M_P),
                     "tcp_position": slice(_M_P, _M_V), "tcp_velocity": slice(_M_V, _M_Q),
-                    "joint_position": slice(_M_Q, _M_QD), "joint_velocity": slice(_M_QD, _M_QD + 7)}
-MEASURED_WIDTH = _M_QD + 7
+                    "joint_position": slice(_M_Q, _M_QD), "joint_velocity": slice(_M_QD, _M_SPEED)}
+MEASURED_WIDTH = _M_SPEED
 #: The columns of a target row a reference sample fills: [fingers] quaternion, position, velocity.
-REFERENCE_COLUMNS = slice(_T_FINGERS, _T_QN)
+REFERENCE_COLUMNS = slice(_T_FINGERS, _T_Q)
 
 
 class ImpedanceController:
@@ -150,16 +155,18 @@ class ImpedanceController:
     Why the layout: at this size numpy's per-call overhead, not the arithmetic, sets the cost of
     a tick, so both arms are computed together and every mode is one law τ = G z:
 
-        z = [bias, e_rot, e_p, v_d − v, q_n − q, −q̇, q_j − q, q̇_j − q̇]
-        Cartesian: G = [I, Jᵀ K_r, Jᵀ K_t, Jᵀ D, N K_n, N D_n, 0, 0]
-        joint:     G = [I, 0, 0, 0, 0, 0, K_j, D_j]
-        gravity compensation: G = [I, 0, 0, 0, 0, 0, 0, D_g]   (q̇_j = 0)
+        z = [bias, wrench, e_rot, e_p, v_d − v, q_t − q, q̇_t − q̇]
+        Cartesian: G = [I, 0, Jᵀ K_r, Jᵀ K_t, Jᵀ D, N K_n, N D_n]   (q_t = q_n, q̇_t = 0)
+        joint:     G = [I, 0, 0, 0, 0, K_j, D_j]                     (q_t = q_d, q̇_t = q̇_d)
+        gravity compensation: G = [I, 0, 0, 0, 0, 0, D_g]            (q̇_t = 0)
 
     The Cartesian blocks are one product [Jᵀ N] S (S holds the gains) every ``dynamics_period``
-    ticks, the joint blocks are set on a mode change. Targets and measurements sit in rows laid
-    out alike, so that all the differences in z are one subtraction; the safety monitor is one
-    comparison of a slice of z's row (bounds per mode), the finite check one sum over ``ctrl``;
-    the diagnosis per arm runs only when either trips.
+    ticks, the joint blocks are set on a mode change. The measured state is the model's state
+    sensors (``darias.state_sensors``, filled by ``mj_step1``), read in place; the targets sit in
+    rows laid out like them, so that all the differences in z (and the speeds the monitor
+    watches) are one subtraction; the safety monitor is one comparison of a slice of z's row
+    (bounds per mode, squared norms for forces and pose errors), the finite check one dot product
+    over ``ctrl``; the diagnosis per arm runs only when either trips.
     """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, index: RobotIndex,
@@ -179,38 +186,33 @@ class ImpedanceController:
         self.quaternion_target = t[:, _T_QUAT:_T_PD]
         self.quaternion_target[:, 0] = 1.0
         self.position_target = t[:, _T_PD:_T_VD]
-        self.velocity_target = t[:, _T_VD:_T_QN]
-        self.nullspace_posture = t[:, _T_QN:_T_QN + 7]
-        self.joint_target = t[:, _T_QJ:_T_QDJ]
-        self.joint_velocity_target = t[:, _T_QDJ:_T_END]
-        # Measured state of the last tick (read by recorders and callers): one row per arm.
-        self.measured_rows = np.zeros((n_arms, _M_END))
+        self.velocity_target = t[:, _T_VD:_T_Q]
+        self.nullspace_posture = self.joint_target = t[:, _T_Q:_T_QD]  # one slot: see the layout
+        self.joint_velocity_target = t[:, _T_QD:_T_QD + 7]
+        # Measured state of this tick (read by recorders and callers): one row per arm, MuJoCo's
+        # state sensors in place (mj_step1 fills them; mj_step2 leaves them).
+        self.measured_rows = _rows_view(data.sensordata, index.state_sensor_adr[:, None] + np.arange(_M_END)[None, :])
         ms = self.measured_rows
         self.tcp_quaternion = ms[:, _M_QUAT:_M_FINGERS]
         self.fingers = ms[:, _M_FINGERS:_M_P]
         self.tcp_position = ms[:, _M_P:_M_V]
         self.tcp_velocity = ms[:, _M_V:_M_Q]
         self.q = ms[:, _M_Q:_M_QD]
-        self.qd = ms[:, _M_QD:_M_QD + 7]
-        pairs = ms[:, _M_Q:_M_END].reshape(n_arms, 2, 14)  # [q, q̇] twice
-        self._q_twice, self._qd_twice = pairs[:, :, :7], pairs[:, :, 7:]
-        self._fingers3 = self.fingers.reshape(n_arms, 5, 3)
+        self.qd = ms[:, _M_QD:_M_SPEED]
+        self.finger_velocity = ms[:, _M_FSPEED:_M_END]
         # Law input and monitor.
         self._row = np.zeros((n_arms, _B_END))
         b = self._row
         self._z = b[:, :_Z_END]
-        self._bias = b[:, _Z_BIAS:_Z_EROT]
-        self.orientation_error = b[:, _Z_EROT:_Z_EP]
-        self.position_error = b[:, _Z_EP:_Z_VERR]
-        self._differences = b[:, _Z_EP:_Z_END]
-        self._joint_error = b[:, _Z_JERR:_Z_JVERR]
-        self.finger_velocity = b[:, _B_FQD:_B_WRENCH]
-        self._finger_velocity3 = self.finger_velocity.reshape(n_arms, 5, 3)
-        self.external_wrench = b[:, _B_WRENCH:_B_FORCE2]  # contact wrench on arm + hand at the TCP, filtered
-        self._external_force = self.external_wrench[:, :3]
-        self._external_force2 = b[:, _B_FORCE2]  # its force's squared norm
-        self._pose_errors = b[:, _Z_EROT:_Z_VERR].reshape(n_arms, 2, 3)  # e_rot, e_p
-        self._pose_errors2 = b[:, _B_EROT2:_B_END]  # their squared norms
+        self._bias = b[:, _B_BIAS:_B_WRENCH]
+        self.external_wrench = b[:, _B_WRENCH:_B_EROT]  # contact wrench on arm + hand at the TCP, filtered
+        self.orientation_error = b[:, _B_EROT:_B_EP]
+        self.position_error = b[:, _B_EP:_B_VERR]
+        self._differences = b[:, _B_EP:_B_NORMS]
+        self._joint_error = b[:, _B_QERR:_B_QDERR]
+        self._vectors = b[:, _B_WRENCH:_B_VERR].reshape(n_arms, 4, 3)  # F, M, e_rot, e_p
+        self._norms = b[:, _B_NORMS:_B_END]  # their squared norms
+        self._external_force2 = b[:, _B_NORMS]
         self._monitor = b[:, _MONITOR]
         self._monitor_abs = np.zeros_like(self._monitor)
         self._monitor_flags = np.zeros(self._monitor.shape, bool)
@@ -222,48 +224,38 @@ class ImpedanceController:
         self._wrench_step = np.zeros((n_arms, 6))
         self._wrench_filter = model.opt.timestep / 0.010  # 10 ms low-pass
         self._wrench_decay = 1.0 - self._wrench_filter
-        # Views into MuJoCo's arrays (one copy each a tick, no gathering).
+        # Views into MuJoCo's arrays (no gathering).
         d = data
-        # Each hand's 20 finger joints are consecutive, j0..j3 per finger; j3 (coupled) is skipped.
-        hand_qpos = index.hand_qpos[:, :1] + np.arange(20)[None, :]
-        hand_dof = index.hand_dof[:, :1] + np.arange(20)[None, :]
-        for block, actuated in ((hand_qpos, index.hand_qpos), (hand_dof, index.hand_dof)):
-            if not np.array_equal(block.reshape(n_arms, 5, 4)[:, :, :3].reshape(n_arms, 15), actuated):
-                raise ValueError("the finger joints are not laid out as generate.py writes them (j0..j3 per finger)")
-        self._mj_q = _rows_view(d.qpos, index.arm_qpos)
-        self._mj_qd = _rows_view(d.qvel, index.arm_dof)
-        self._mj_fingers3 = _rows_view(d.qpos, hand_qpos).reshape(n_arms, 5, 4)[:, :, :3]
-        self._mj_finger_qd3 = _rows_view(d.qvel, hand_dof).reshape(n_arms, 5, 4)[:, :, :3]
         self._mj_bias = _rows_view(d.qfrc_bias, index.arm_dof)
         self._mj_gravcomp = _rows_view(d.qfrc_gravcomp, index.arm_dof)
         self._mj_constraint = _rows_view(d.qfrc_constraint, index.arm_dof)
-        self._mj_tcp_position = _rows_view(d.site_xpos, 3 * index.tcp_site[:, None] + np.arange(3)[None, :])
-        self._mj_tcp_quaternion = _rows_view(d.site_xquat, 4 * index.tcp_site[:, None] + np.arange(4)[None, :])
         self._ctrl_arm = _rows_view(d.ctrl, index.arm_actuator)
         self._ctrl_fingers = _rows_view(d.ctrl, index.hand_actuator)
         robot_actuators = np.sort(np.concatenate([index.arm_actuator.ravel(), index.hand_actuator.ravel()]))
         if not np.array_equal(robot_actuators, np.arange(robot_actuators[0], robot_actuators[0] + len(robot_actuators))):
             raise ValueError("the robot's actuators are not consecutive")
         self._ctrl_robot = d.ctrl[robot_actuators[0]:robot_actuators[-1] + 1]
+        self._ones = np.ones(len(self._ctrl_robot))
         # Gains, per arm.
         self.stiffness = np.tile(self.config.cartesian.stiffness_vector(), (n_arms, 1))
         self.damping_ratio = np.full(n_arms, self.config.cartesian.damping_ratio)
         self.nullspace_stiffness = np.full((n_arms, 1), self.config.cartesian.nullspace_stiffness)
         self.nullspace_damping = np.full((n_arms, 1), self.config.cartesian.nullspace_damping)
-        # The law's matrix G: 7 arm torques from z; its Cartesian blocks are [Jᵀ N] S.
+        # The law's matrix G: 7 arm torques from z; its blocks from e_rot on are [Jᵀ N] S + G_joint.
         self._law = np.zeros((n_arms, 7, _Z_END))
-        self._law[:, :, _Z_BIAS:_Z_EROT] = np.eye(7)
-        self._law_cartesian = self._law[:, :, _Z_EROT:_Z_JERR]
+        self._law[:, :, _B_BIAS:_B_WRENCH] = np.eye(7)
+        self._law_blocks = self._law[:, :, _B_EROT:_Z_END]
+        self._joint_law = np.zeros_like(self._law_blocks)  # K_j, D_j or D_g of the mode
         self._jt_and_nullspace = np.zeros((n_arms, 7, 13))  # [Jᵀ, N = I − Jᵀ J̄ᵀ]
         self._jacobian_T = self._jt_and_nullspace[:, :, :6]
         self._nullspace_projector = self._jt_and_nullspace[:, :, 6:]
         self._nullspace_projector[:] = np.eye(7)
-        #: rows: task (linear 3, angular 3), then joints (7); columns: z from e_rot to −q̇. The
-        #: gains of an arm not in Cartesian mode are zero.
-        self._gains = np.zeros((n_arms, 13, _Z_JERR - _Z_EROT))
+        #: rows: task (linear 3, angular 3), then joints (7); columns: z from e_rot on. Zero for
+        #: an arm not in Cartesian mode.
+        self._gains = np.zeros((n_arms, 13, _Z_END - _B_EROT))
         g = self._gains.strides
         self._gains_damping = np.lib.stride_tricks.as_strided(  # the diagonal D (task × v_d − v)
-            self._gains[:, 0, _Z_VERR - _Z_EROT:], shape=(n_arms, 6), strides=(g[0], g[1] + g[2]))
+            self._gains[:, 0, _B_VERR - _B_EROT:], shape=(n_arms, 6), strides=(g[0], g[1] + g[2]))
         self._stiffness = np.zeros((n_arms, 6))  # K, zero for an arm in another mode
         self._two_zeta = np.zeros((n_arms, 6))
         self._damping_work = np.zeros((n_arms, 6))
@@ -310,61 +302,61 @@ class ImpedanceController:
     def set_mode(self, arm: int, mode: ArmMode) -> None:
         """Switch an arm's mode (a new command: a safety stop is over).
 
-        The targets of the other modes are set to the measured state: their gains are zero, and
-        finite values keep them out of the law (0 · NaN would not be). Outside joint mode
-        q̇_j = 0, so that the gravity compensation's damping acts on q̇_j − q̇ = −q̇.
+        The targets are set to the measured state (the command then writes its own): the other
+        modes' gains are zero, and finite values keep their columns out of the law (0 · NaN would
+        not be). Outside joint mode q̇_t = 0: the damping then acts on q̇_t − q̇ = −q̇.
         """
         self.modes[arm] = mode
         self.stopped[arm] = False
-        if mode is not ArmMode.JOINT:
-            self.joint_target[arm] = self.q[arm]
-            self.joint_velocity_target[arm] = 0.0
+        self.joint_target[arm] = self.q[arm]
+        self.joint_velocity_target[arm] = 0.0
         if mode is not ArmMode.CARTESIAN:
             self.position_target[arm] = self.tcp_position[arm]
             self.quaternion_target[arm] = self.tcp_quaternion[arm]
             self.velocity_target[arm] = 0.0
-            self.nullspace_posture[arm] = self.q[arm]
         self._set_law_for_mode(arm)
 
     def _set_law_for_mode(self, arm: int) -> None:
         """G's joint blocks and the Cartesian gains of one arm, and the monitor's bounds, for its mode."""
         mode, cfg, sl = self.modes[arm], self.config, self.config.safety
-        G = self._law[arm]
-        G[:, _Z_JERR:] = 0.0
+        G = self._joint_law[arm]
+        G[:] = 0.0
+        qerr, qderr = _B_QERR - _B_EROT, _B_QDERR - _B_EROT
         if mode is ArmMode.JOINT:
-            G[:, _Z_JERR:_Z_JVERR] = np.diag(cfg.joint.stiffness)
-            G[:, _Z_JVERR:_Z_END] = np.diag(cfg.joint.damping)
+            G[:, qerr:qerr + 7] = np.diag(cfg.joint.stiffness)
+            G[:, qderr:qderr + 7] = np.diag(cfg.joint.damping)
         elif mode is ArmMode.GRAVITY_COMPENSATION:
-            G[:, _Z_JVERR:_Z_END] = cfg.gravity_compensation_damping * self._eye7
+            G[:, qderr:qderr + 7] = cfg.gravity_compensation_damping * self._eye7
         bound = self._monitor_bound[arm]
         base = _MONITOR.start
         bound[:] = np.inf
+        norms = _B_NORMS - base
+        bound[norms] = sl.max_contact_force**2
         if mode is ArmMode.CARTESIAN:
-            bound[_B_EROT2 - base] = sl.max_orientation_error**2
-            bound[_B_EP2 - base] = sl.max_position_error**2
+            bound[norms + 2] = sl.max_orientation_error**2
+            bound[norms + 3] = sl.max_position_error**2
         if mode is ArmMode.JOINT:
-            bound[_Z_JERR - base:_Z_JVERR - base] = sl.max_joint_error
+            bound[_B_QERR - base:_B_QDERR - base] = sl.max_joint_error
         # Joint speeds are flagged from the barrier's onset (90 %).
-        bound[_Z_QD - base:_Z_JERR - base] = self._velocity_soft[arm]
-        bound[_B_FQD - base:_B_WRENCH - base] = self._finger_velocity_soft[arm]
-        bound[_B_FORCE2 - base] = sl.max_contact_force**2
+        bound[_B_SPEED - base:_B_FSPEED - base] = self._velocity_soft[arm]
+        bound[_B_FSPEED - base:_B_NORMS - base] = self._finger_velocity_soft[arm]
         self._set_cartesian_law(arm)
 
     def _set_cartesian_law(self, arm: int) -> None:
-        """The gain matrix S of one arm (zero unless Cartesian), then G's Cartesian blocks."""
+        """The gain matrix S of one arm (zero unless Cartesian), then G."""
         on = float(self.modes[arm] is ArmMode.CARTESIAN)
         k = self.stiffness[arm] * on
         self._stiffness[arm] = k
         self._two_zeta[arm] = 2.0 * self.damping_ratio[arm] * on
         S = self._gains[arm]
         S[:] = 0.0
-        e_rot, e_p, post, qd = _Z_EROT - _Z_EROT, _Z_EP - _Z_EROT, _Z_POST - _Z_EROT, _Z_QD - _Z_EROT
+        e_rot, e_p, qerr, qderr = 0, _B_EP - _B_EROT, _B_QERR - _B_EROT, _B_QDERR - _B_EROT
         for i in range(3):
             S[3 + i, e_rot + i] = k[3 + i]
             S[i, e_p + i] = k[i]
         for j in range(7):
-            S[6 + j, post + j] = self.nullspace_stiffness[arm, 0] * on
-            S[6 + j, qd + j] = self.nullspace_damping[arm, 0] * on
+            S[6 + j, qerr + j] = self.nullspace_stiffness[arm, 0] * on
+            S[6 + j, qderr + j] = self.nullspace_damping[arm, 0] * on
         self._build_law()
 
     def set_cartesian_gains(self, arm: int, gains: CartesianGains) -> None:
@@ -387,16 +379,10 @@ class ImpedanceController:
     # --- the tick ------------------------------------------------------------------------------
 
     def measure(self) -> None:
-        """Read this tick's state (after ``mj_step1``): joints, TCP pose and velocity."""
-        np.copyto(self.tcp_quaternion, self._mj_tcp_quaternion)
-        np.copyto(self._fingers3, self._mj_fingers3)
-        np.copyto(self.tcp_position, self._mj_tcp_position)
-        np.copyto(self._q_twice, self._mj_q[:, None, :])
-        np.copyto(self._qd_twice, self._mj_qd[:, None, :])
-        np.copyto(self._finger_velocity3, self._mj_finger_qd3)
+        """This tick's state (after ``mj_step1``) is in the state sensors; refresh the
+        configuration-dependent matrices when due."""
         if self._ticks % self.config.dynamics_period == 0:
             self.refresh_dynamics()
-        np.matvec(self.jacobian, self.qd, out=self.tcp_velocity)
 
     def refresh_dynamics(self) -> None:
         """J, Λ = (J M⁻¹ Jᵀ)⁻¹, J̄ᵀ = Λ J M⁻¹, N = I − Jᵀ J̄ᵀ, D = 2ζ√(K Λ_ii), and G."""
@@ -415,13 +401,14 @@ class ImpedanceController:
         self._build_law()
 
     def _build_law(self) -> None:
-        """G's Cartesian blocks [Jᵀ K_r, Jᵀ K_t, Jᵀ D, N K_n, N D_n] = [Jᵀ N] S, with the damping
-        D = 2ζ √(K Λ_ii) (zero for an arm in another mode)."""
+        """G's blocks from e_rot on: [Jᵀ K_r, Jᵀ K_t, Jᵀ D, N K_n, N D_n] = [Jᵀ N] S with the
+        damping D = 2ζ √(K Λ_ii) (zero for an arm in another mode), plus the joint blocks."""
         work = self._damping_work
         np.multiply(self._stiffness, np.diagonal(self.operational_inertia, axis1=1, axis2=2), out=work)
         np.sqrt(work, out=work)
         np.multiply(work, self._two_zeta, out=self._gains_damping)
-        np.matmul(self._jt_and_nullspace, self._gains, out=self._law_cartesian)
+        np.matmul(self._jt_and_nullspace, self._gains, out=self._law_blocks)
+        self._law_blocks += self._joint_law
 
     def compute(self) -> list[SafetyEvent]:
         """Arm torques and finger targets for this tick into ``data.ctrl``; returns the safety
@@ -434,22 +421,21 @@ class ImpedanceController:
         np.matvec(self._jbar_T_filter, self._mj_constraint, out=self._wrench_step)
         wrench *= self._wrench_decay
         wrench += self._wrench_step
-        np.vecdot(self._external_force, self._external_force, out=self._external_force2)
-        # e_p, v_d − v, q_n − q, −q̇, q_j − q, q̇_j − q̇ in one subtraction.
+        # e_p, v_d − v, q_t − q, q̇_t − q̇, and the speeds (negated) in one subtraction.
         np.subtract(self.target_rows[:, _T_PD:], self.measured_rows[:, _M_P:], out=self._differences)
         # q_err = q_d ⊗ q⁻¹ (world frame); error = 2 sign(w) vec(q_err) = 2 sin(θ/2) · axis.
         np.multiply(self.quaternion_target[:, :, None], self.tcp_quaternion[:, None, :], out=self._quat_outer)
         np.matmul(self._quat_outer16, _QUAT_ERROR_TENSOR, out=self._quat_error)
         np.copysign(2.0, self._quat_error[:, :1], out=self._quat_sign)
         np.multiply(self._quat_error[:, 1:], self._quat_sign, out=self.orientation_error)
-        np.vecdot(self._pose_errors, self._pose_errors, out=self._pose_errors2)
+        np.vecdot(self._vectors, self._vectors, out=self._norms)
         # Gravity and Coriolis, minus what the model compensates itself (the fingers' weight).
         np.subtract(self._mj_bias, self._mj_gravcomp, out=self._bias)
         np.matvec(self._law, self._z, out=self._ctrl_arm)
         np.copyto(self._ctrl_fingers, self.finger_target)
         np.abs(self._monitor, out=self._monitor_abs)
         np.greater(self._monitor_abs, self._monitor_bound, out=self._monitor_flags)
-        if not self._monitor_flags.any() and math.isfinite(self._ctrl_robot.sum()):
+        if not np.count_nonzero(self._monitor_flags) and math.isfinite(np.dot(self._ctrl_robot, self._ones)):
             return []
         return self._check_safety()
 
@@ -469,10 +455,10 @@ class ImpedanceController:
         # Velocity barrier: brake each joint beyond 90 % of its limit (the fingers through their
         # servo targets: the hand runs its own impedance).
         qd = self.qd
-        if flags[:, _Z_QD - base:_Z_JERR - base].any():
+        if flags[:, _B_SPEED - base:_B_FSPEED - base].any():
             tau -= self._barrier * (qd - np.clip(qd, -self._velocity_soft, self._velocity_soft))
         fqd = self.finger_velocity
-        if self._finger_stiffness > 0 and flags[:, _B_FQD - base:_B_WRENCH - base].any():
+        if self._finger_stiffness > 0 and flags[:, _B_FSPEED - base:_B_NORMS - base].any():
             excess = fqd - np.clip(fqd, -self._finger_velocity_soft, self._finger_velocity_soft)
             fingers -= (self._finger_barrier / self._finger_stiffness) * excess
         events = []

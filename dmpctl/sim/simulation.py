@@ -325,7 +325,8 @@ class Simulation:
                 f"the physics diverged at t = {d.time:.3f} s (NaN/inf in qpos or qvel); "
                 "the state is left as it is, nothing was reset")
         self.cutting.update()
-        self.mocap.capture()
+        if d.time + 1e-9 >= self.mocap.next_capture:  # (what capture() checks first, without the call)
+            self.mocap.capture()
 
     def run(self, seconds: float) -> None:
         """Step for a span of simulated time."""

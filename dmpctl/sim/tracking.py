@@ -32,7 +32,8 @@ class MotionCaptureSettings:
 
 
 class MotionCapture:
-    """Call ``capture()`` every tick (it samples only at the capture rate); read with ``pose``."""
+    """Call ``capture()`` every tick (it samples only at the capture rate), or only once
+    ``data.time`` reaches ``next_capture``; read with ``pose``."""
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData,
                  bodies: tuple[str, ...] = TRACKED_BODIES, settings: MotionCaptureSettings | None = None) -> None:
@@ -44,19 +45,19 @@ class MotionCapture:
         self._ids = np.array([model.body(name).id for name in self.bodies])
         self._rng = np.random.default_rng(self.settings.seed)
         self._period = 1.0 / self.settings.rate
-        self._next_capture = -np.inf
+        self.next_capture = -np.inf  #: simulated time of the next frame, s
         depth = int(np.ceil(self.settings.latency / self._period)) + 2
         self._frames: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=depth)
 
     def reset(self) -> None:
         self._frames.clear()
-        self._next_capture = -np.inf
+        self.next_capture = -np.inf
 
     def capture(self) -> None:
         t = self.data.time
-        if t + 1e-9 < self._next_capture:
+        if t + 1e-9 < self.next_capture:
             return
-        self._next_capture = t + self._period
+        self.next_capture = t + self._period
         positions = self.data.xpos[self._ids].copy()
         quaternions = self.data.xquat[self._ids].copy()
         s = self.settings

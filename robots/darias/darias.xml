@@ -543,6 +543,118 @@
     <general name="right_little_j1" joint="right_little_j1" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.983529864" forcerange="-1.15 1.15"/>
     <general name="right_little_j2" joint="right_little_j2" class="darias" gaintype="fixed" biastype="affine" gainprm="3" biasprm="0 -3 -0.03" ctrlrange="-0.5 1.634464014" forcerange="-0.6 0.6"/>
   </actuator>
+  <sensor>
+    <framequat name="left_tcp_quat" objtype="site" objname="left_tcp"/>
+    <jointpos name="left_thumb_j0_pos" joint="left_thumb_j0"/>
+    <jointpos name="left_thumb_j1_pos" joint="left_thumb_j1"/>
+    <jointpos name="left_thumb_j2_pos" joint="left_thumb_j2"/>
+    <jointpos name="left_index_j0_pos" joint="left_index_j0"/>
+    <jointpos name="left_index_j1_pos" joint="left_index_j1"/>
+    <jointpos name="left_index_j2_pos" joint="left_index_j2"/>
+    <jointpos name="left_middle_j0_pos" joint="left_middle_j0"/>
+    <jointpos name="left_middle_j1_pos" joint="left_middle_j1"/>
+    <jointpos name="left_middle_j2_pos" joint="left_middle_j2"/>
+    <jointpos name="left_ring_j0_pos" joint="left_ring_j0"/>
+    <jointpos name="left_ring_j1_pos" joint="left_ring_j1"/>
+    <jointpos name="left_ring_j2_pos" joint="left_ring_j2"/>
+    <jointpos name="left_little_j0_pos" joint="left_little_j0"/>
+    <jointpos name="left_little_j1_pos" joint="left_little_j1"/>
+    <jointpos name="left_little_j2_pos" joint="left_little_j2"/>
+    <framepos name="left_tcp_pos" objtype="site" objname="left_tcp"/>
+    <framelinvel name="left_tcp_linvel" objtype="site" objname="left_tcp"/>
+    <frameangvel name="left_tcp_angvel" objtype="site" objname="left_tcp"/>
+    <jointpos name="left_a1_pos" joint="left_a1"/>
+    <jointpos name="left_a2_pos" joint="left_a2"/>
+    <jointpos name="left_a3_pos" joint="left_a3"/>
+    <jointpos name="left_a4_pos" joint="left_a4"/>
+    <jointpos name="left_a5_pos" joint="left_a5"/>
+    <jointpos name="left_a6_pos" joint="left_a6"/>
+    <jointpos name="left_a7_pos" joint="left_a7"/>
+    <jointvel name="left_a1_vel" joint="left_a1"/>
+    <jointvel name="left_a2_vel" joint="left_a2"/>
+    <jointvel name="left_a3_vel" joint="left_a3"/>
+    <jointvel name="left_a4_vel" joint="left_a4"/>
+    <jointvel name="left_a5_vel" joint="left_a5"/>
+    <jointvel name="left_a6_vel" joint="left_a6"/>
+    <jointvel name="left_a7_vel" joint="left_a7"/>
+    <actuatorvel name="left_a1_motor_vel" actuator="left_a1"/>
+    <actuatorvel name="left_a2_motor_vel" actuator="left_a2"/>
+    <actuatorvel name="left_a3_motor_vel" actuator="left_a3"/>
+    <actuatorvel name="left_a4_motor_vel" actuator="left_a4"/>
+    <actuatorvel name="left_a5_motor_vel" actuator="left_a5"/>
+    <actuatorvel name="left_a6_motor_vel" actuator="left_a6"/>
+    <actuatorvel name="left_a7_motor_vel" actuator="left_a7"/>
+    <actuatorvel name="left_thumb_j0_motor_vel" actuator="left_thumb_j0"/>
+    <actuatorvel name="left_thumb_j1_motor_vel" actuator="left_thumb_j1"/>
+    <actuatorvel name="left_thumb_j2_motor_vel" actuator="left_thumb_j2"/>
+    <actuatorvel name="left_index_j0_motor_vel" actuator="left_index_j0"/>
+    <actuatorvel name="left_index_j1_motor_vel" actuator="left_index_j1"/>
+    <actuatorvel name="left_index_j2_motor_vel" actuator="left_index_j2"/>
+    <actuatorvel name="left_middle_j0_motor_vel" actuator="left_middle_j0"/>
+    <actuatorvel name="left_middle_j1_motor_vel" actuator="left_middle_j1"/>
+    <actuatorvel name="left_middle_j2_motor_vel" actuator="left_middle_j2"/>
+    <actuatorvel name="left_ring_j0_motor_vel" actuator="left_ring_j0"/>
+    <actuatorvel name="left_ring_j1_motor_vel" actuator="left_ring_j1"/>
+    <actuatorvel name="left_ring_j2_motor_vel" actuator="left_ring_j2"/>
+    <actuatorvel name="left_little_j0_motor_vel" actuator="left_little_j0"/>
+    <actuatorvel name="left_little_j1_motor_vel" actuator="left_little_j1"/>
+    <actuatorvel name="left_little_j2_motor_vel" actuator="left_little_j2"/>
+    <framequat name="right_tcp_quat" objtype="site" objname="right_tcp"/>
+    <jointpos name="right_thumb_j0_pos" joint="right_thumb_j0"/>
+    <jointpos name="right_thumb_j1_pos" joint="right_thumb_j1"/>
+    <jointpos name="right_thumb_j2_pos" joint="right_thumb_j2"/>
+    <jointpos name="right_index_j0_pos" joint="right_index_j0"/>
+    <jointpos name="right_index_j1_pos" joint="right_index_j1"/>
+    <jointpos name="right_index_j2_pos" joint="right_index_j2"/>
+    <jointpos name="right_middle_j0_pos" joint="right_middle_j0"/>
+    <jointpos name="right_middle_j1_pos" joint="right_middle_j1"/>
+    <jointpos name="right_middle_j2_pos" joint="right_middle_j2"/>
+    <jointpos name="right_ring_j0_pos" joint="right_ring_j0"/>
+    <jointpos name="right_ring_j1_pos" joint="right_ring_j1"/>
+    <jointpos name="right_ring_j2_pos" joint="right_ring_j2"/>
+    <jointpos name="right_little_j0_pos" joint="right_little_j0"/>
+    <jointpos name="right_little_j1_pos" joint="right_little_j1"/>
+    <jointpos name="right_little_j2_pos" joint="right_little_j2"/>
+    <framepos name="right_tcp_pos" objtype="site" objname="right_tcp"/>
+    <framelinvel name="right_tcp_linvel" objtype="site" objname="right_tcp"/>
+    <frameangvel name="right_tcp_angvel" objtype="site" objname="right_tcp"/>
+    <jointpos name="right_a1_pos" joint="right_a1"/>
+    <jointpos name="right_a2_pos" joint="right_a2"/>
+    <jointpos name="right_a3_pos" joint="right_a3"/>
+    <jointpos name="right_a4_pos" joint="right_a4"/>
+    <jointpos name="right_a5_pos" joint="right_a5"/>
+    <jointpos name="right_a6_pos" joint="right_a6"/>
+    <jointpos name="right_a7_pos" joint="right_a7"/>
+    <jointvel name="right_a1_vel" joint="right_a1"/>
+    <jointvel name="right_a2_vel" joint="right_a2"/>
+    <jointvel name="right_a3_vel" joint="right_a3"/>
+    <jointvel name="right_a4_vel" joint="right_a4"/>
+    <jointvel name="right_a5_vel" joint="right_a5"/>
+    <jointvel name="right_a6_vel" joint="right_a6"/>
+    <jointvel name="right_a7_vel" joint="right_a7"/>
+    <actuatorvel name="right_a1_motor_vel" actuator="right_a1"/>
+    <actuatorvel name="right_a2_motor_vel" actuator="right_a2"/>
+    <actuatorvel name="right_a3_motor_vel" actuator="right_a3"/>
+    <actuatorvel name="right_a4_motor_vel" actuator="right_a4"/>
+    <actuatorvel name="right_a5_motor_vel" actuator="right_a5"/>
+    <actuatorvel name="right_a6_motor_vel" actuator="right_a6"/>
+    <actuatorvel name="right_a7_motor_vel" actuator="right_a7"/>
+    <actuatorvel name="right_thumb_j0_motor_vel" actuator="right_thumb_j0"/>
+    <actuatorvel name="right_thumb_j1_motor_vel" actuator="right_thumb_j1"/>
+    <actuatorvel name="right_thumb_j2_motor_vel" actuator="right_thumb_j2"/>
+    <actuatorvel name="right_index_j0_motor_vel" actuator="right_index_j0"/>
+    <actuatorvel name="right_index_j1_motor_vel" actuator="right_index_j1"/>
+    <actuatorvel name="right_index_j2_motor_vel" actuator="right_index_j2"/>
+    <actuatorvel name="right_middle_j0_motor_vel" actuator="right_middle_j0"/>
+    <actuatorvel name="right_middle_j1_motor_vel" actuator="right_middle_j1"/>
+    <actuatorvel name="right_middle_j2_motor_vel" actuator="right_middle_j2"/>
+    <actuatorvel name="right_ring_j0_motor_vel" actuator="right_ring_j0"/>
+    <actuatorvel name="right_ring_j1_motor_vel" actuator="right_ring_j1"/>
+    <actuatorvel name="right_ring_j2_motor_vel" actuator="right_ring_j2"/>
+    <actuatorvel name="right_little_j0_motor_vel" actuator="right_little_j0"/>
+    <actuatorvel name="right_little_j1_motor_vel" actuator="right_little_j1"/>
+    <actuatorvel name="right_little_j2_motor_vel" actuator="right_little_j2"/>
+  </sensor>
   <keyframe>
     <key name="home" qpos="0.168524 1.252795 1.75518 -1.68487 -0.430026 0.861101 -1.189794 0 0.1 0.1 0.1 0 0.1 0.1 0.1 0 0.1 0.1 0.1 0 0.1 0.1 0.1 0 0.1 0.1 0.1 -0.168524 1.252795 -1.75518 -1.68487 0.430026 0.861101 1.189794 0 0.1 0.1 0.1 0 0.1 0.1 0.1 0 0.1 0.1 0.1 0 0.1 0.1 0.1 0 0.1 0.1 0.1"/>
   </keyframe>

@@ -419,6 +419,22 @@ def actuators(x: Xml) -> None:
     x.close("actuator")
 
 
+def sensors(x: Xml) -> None:
+    """The robot's state as MuJoCo sensors (``spec.state_sensors``: TCP pose and velocity, arm and
+    finger joints): MuJoCo fills them in mj_step1, as a real robot's interface delivers its
+    state, and the 1 kHz loop reads each side's block as one row."""
+    x.open("sensor")
+    for side in spec.SIDES:
+        for kind, name, _ in spec.state_sensors(side):
+            if kind.startswith("frame"):
+                x.leaf(kind, name=name, objtype="site", objname=f"{side}_tcp")
+            elif kind == "actuatorvel":
+                x.leaf(kind, name=name, actuator=name.removesuffix("_motor_vel"))
+            else:
+                x.leaf(kind, name=name, joint=name.rsplit("_", 1)[0])
+    x.close("sensor")
+
+
 def build_xml(home_qpos: np.ndarray | None = None) -> str:
     """The whole MJCF text; ``home_qpos`` (robot nq) becomes the ``home`` keyframe."""
     x = Xml()
@@ -437,6 +453,7 @@ def build_xml(home_qpos: np.ndarray | None = None) -> str:
     contact_excludes(x)
     equalities(x)
     actuators(x)
+    sensors(x)
     if home_qpos is not None:
         x.open("keyframe")
         x.leaf("key", name="home", qpos=fmt(np.round(home_qpos, 6)))
