@@ -175,6 +175,10 @@ def test_the_controller_model_agrees_with_the_robot_contract(sim):
     sim.controller.refresh_dynamics()
     sim.controller.measure()
     for arm, side in enumerate(("left", "right")):
+        # The state sensors the loop reads are the MuJoCo state.
+        assert np.array_equal(sim.controller.q[arm], sim.data.qpos[sim.index.arm_qpos[arm]])
+        assert np.array_equal(sim.controller.qd[arm], sim.data.qvel[sim.index.arm_dof[arm]])
+        assert np.array_equal(sim.controller.fingers[arm], sim.data.qpos[sim.index.hand_qpos[arm]])
         p, q = robot.tcp_pose(side)
         assert np.allclose(p, sim.controller.tcp_position[arm], atol=1e-9)
         assert abs(abs(q @ sim.controller.tcp_quaternion[arm]) - 1.0) < 1e-9
@@ -200,3 +204,24 @@ def test_go_to_posture_moves_in_joint_space_and_holds(sim):
     # (thumb and index touch each other in this pre-shape; the other three reach their targets)
     assert np.abs(sim.controller.fingers[0, 6:] - fingers[6:]).max() < 0.01
     assert not sim.events
+
+
+def test_finger_gains_of_the_config_set_the_hand_servos():
+    """The hands' firmware impedance: K (target − q) − D q̇, K and D from FingerGains."""
+    from dmpctl.sim import ControllerConfig, FingerGains
+
+    sim = Simulation.load(config=ControllerConfig(fingers=FingerGains(stiffness=2.0, damping=0.05)))
+    m, d = sim.model, sim.data
+    actuators = sim.index.hand_actuator[0]
+    assert np.all(m.actuator_gainprm[actuators, 0] == 2.0) and np.all(m.actuator_biasprm[actuators, 2] == -0.05)
+    sim.submit(SetFingers("left", np.tile([0.0, 0.3, 0.3], 5), 0.3))
+    sim.run(0.6)
+    target = sim.controller.finger_target[0].copy()
+    sim.controller.finger_target[0, 7] += 0.1  # index j1: 0.1 rad more
+    sim.step()
+    # The state the step's forces came from (the sensors hold it until the next tick).
+    q, qd = sim.controller.fingers[0], sim.controller.finger_velocity[0]
+    expected = 2.0 * (sim.controller.finger_target[0] - q) - 0.05 * qd
+    np.testing.assert_allclose(d.actuator_force[actuators], expected, atol=1e-12)
+    assert d.actuator_force[actuators[7]] > 0.15  # ~K · 0.1 rad
+    assert np.allclose(sim.controller.finger_target[0, :7], target[:7])

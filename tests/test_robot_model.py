@@ -279,6 +279,22 @@ def test_distal_joint_follows_medial_while_fingers_close(robot):
     d.ctrl[:] = 0.0
 
 
+def test_excluded_contacts_keep_the_hands_and_the_arms_apart_from_each_other(robot):
+    """Within one arm (and arm against torso) contacts are excluded; hands and fingers against
+    the other side, and fingers among themselves, are not."""
+    m = robot.model
+    excluded = {frozenset((m.body(b1).name, m.body(b2).name))
+                for b1, b2 in ((s >> 16, s & 0xFFFF) for s in m.exclude_signature)}
+    assert frozenset(("left_link2", "left_link5")) in excluded
+    assert frozenset(("torso", "right_hand")) in excluded
+    for side, other in (("left", "right"), ("right", "left")):
+        for body in [f"{other}_hand", f"{other}_link5", f"{other}_index_distal", f"{other}_thumb_distal"]:
+            for mine in (f"{side}_hand", f"{side}_index_distal", f"{side}_thumb_medial"):
+                assert frozenset((mine, body)) not in excluded, (mine, body)
+        assert frozenset((f"{side}_index_distal", f"{side}_middle_distal")) not in excluded
+        assert frozenset((f"{side}_thumb_distal", f"{side}_index_distal")) not in excluded
+
+
 def test_committed_xml_is_what_the_generator_writes():
     sys.path.insert(0, str(REPO_ROOT / "robots" / "darias"))
     try:
