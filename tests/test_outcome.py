@@ -156,3 +156,21 @@ def test_held_still_needs_the_eggplant_on_the_board() -> None:
         recordings[k] = dataclasses.replace(recordings[k], objects=objects)
     held = check(evaluate(recordings, logs, None, THROUGH, demo), "held still during the cut")
     assert not held.passed and held.detail.startswith("the eggplant is not on the board")
+
+
+def test_eggplant_turning_with_the_hand_is_no_slip() -> None:
+    """The hand turns 45° about the vertical while it carries (back to the board's heading) and
+    the eggplant turns with it: held, although its offset from the TCP turned in the world."""
+    recordings, logs, demo = good_run()
+    place = recordings[0]
+    angle = np.linspace(0.0, np.radians(45.0), N)
+    tcp_quat = np.stack([np.cos(angle / 2), 0 * angle, 0 * angle, np.sin(angle / 2)], axis=1)
+    grip = np.array([0.12, 0.0, -0.03])  # its frame 12 cm ahead of the TCP, 3 cm under it: 47 mm turned at the top
+    turned = np.stack([np.cos(angle) * grip[0] - np.sin(angle) * grip[1],
+                       np.sin(angle) * grip[0] + np.cos(angle) * grip[1], np.full(N, grip[2])], axis=1)
+    objects = place.objects.copy()
+    objects[:, 0, :3] = place.tcp_pos + turned
+    recordings[0] = dataclasses.replace(place, objects=objects, tcp_quat=tcp_quat)
+    grasp = check(evaluate(recordings, logs, None, THROUGH, demo), "grasped and lifted")
+    assert grasp.passed, grasp.detail
+    assert "moved 0 mm relative to the hand" in grasp.detail

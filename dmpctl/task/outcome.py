@@ -196,8 +196,11 @@ def evaluate(
         item = rec.object_pose(r.item)
         rise = item[:, 2] - item[0, 2]
         k = int(np.argmax(rec.tcp_pos[:, 2]))  # where the hand carries it highest
-        grip_start = item[0, :3] - rec.tcp_pos[0]
-        slip = float(np.linalg.norm((item[k, :3] - rec.tcp_pos[k]) - grip_start))
+        # in the hand's frame: a hand that turns while it carries (back to the board's heading)
+        # turns the eggplant with it, which is no slip
+        hand = matrix_from_quat(rec.tcp_quat[[0, k]])
+        grip_start = hand[0].T @ (item[0, :3] - rec.tcp_pos[0])
+        slip = float(np.linalg.norm(hand[1].T @ (item[k, :3] - rec.tcp_pos[k]) - grip_start))
         lifted = rise[k] >= tol.lift and slip <= tol.follow
         checks.append(Check("grasped and lifted", bool(lifted),
                             f"rose {rise[k] * 1e3:.0f} mm (needs {tol.lift * 1e3:.0f}), moved {slip * 1e3:.0f} mm relative to the hand"))
