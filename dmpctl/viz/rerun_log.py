@@ -119,8 +119,11 @@ class RerunLogger:
         #: Send the buffers at every step's end (default: for a live viewer, not for a file).
         self.flush_at_step_ends = sink in ("spawn", "connect") if flush_at_step_ends is None else flush_at_step_ends
         self.series_stride = max(1, round(1000.0 / series_rate_hz))
-        self.scene_stride = max(1, round(1000.0 / scene_rate_hz))
-        self._ticks = 0
+        #: The scene is sampled on every scene_every-th series sample (every scene_stride ticks).
+        self.scene_every = max(1, round(1000.0 / scene_rate_hz / self.series_stride))
+        self.scene_stride = self.scene_every * self.series_stride
+        # Ticks until the next sample (1: the first tick is sampled); series samples until the scene's.
+        self._countdown = self._scene_countdown = 1
         self._series_n = 0
         self._scene_n = 0
         self._series_t = np.empty(0)
@@ -136,7 +139,6 @@ class RerunLogger:
         self._path_rows = 0  # rows of the series buffer already added to the executed paths
         self._closed = False
         self._sim: Simulation | None = None
-        self._series_tick = self._scene_tick = -1  # the tick each buffer sampled last
         self._timestep = 0.001
         self.last_time = 0.0
         self.counts = {"flushes": 0, "series_samples": 0, "scene_samples": 0}
@@ -258,28 +260,40 @@ class RerunLogger:
     # -- per tick ------------------------------------------------------------------------------
 
     def tick(self, sim: Simulation) -> None:
-        """Copy this tick's numbers into the buffers (the first tick, then every ``series_stride``
-        / ``scene_stride`` ticks; the last tick of a step too); flushes by itself when a buffer is
-        full. Call after ``sim.step()``."""
-        if not self.enabled:
+        """Copy this tick's numbers into the buffers: the first tick, then every ``series_stride``
+        (series) / ``scene_stride`` (scene) ticks, and a step's last tick (``step_finished``);
+        flushes by itself when a buffer is full. Call after ``sim.step()``. The ticks in between
+        cost one countdown (the loop calls this 1000 times a simulated second)."""
+        countdown = self._countdown - 1
+        if countdown:
+            self._countdown = countdown
             return
-        ticks = self._ticks
-        self._ticks = ticks + 1
-        if ticks % self.series_stride == 0:
-            self._sample_series(sim)
-        if ticks % self.scene_stride == 0:
-            self._sample_scene(sim)
+        self._sample(sim)
+
+    def _sample(self, sim: Simulation) -> None:
+        self._countdown = self.series_stride
+        if not self.enabled:
+            self._countdown = 1 << 62  # a logger without a sink: never again
+            return
+        self._sample_series(sim)
         self._sim = sim
+        scene = self._scene_countdown - 1
+        if scene:
+            self._scene_countdown = scene
+        else:
+            self._scene_countdown = self.scene_every
+            self._sample_scene(sim)
 
     def _sample_last_tick(self) -> None:
         """Sample the latest tick if the strides skipped it: a step's data ends where the step does."""
-        last = self._ticks - 1
-        if last < 0 or self._sim is None:
+        if self._sim is None:
             return
-        if self._series_tick != last:
+        if self._countdown != self.series_stride:  # the latest tick was not sampled
             self._sample_series(self._sim)
-        if self._scene_tick != last:
             self._sample_scene(self._sim)
+        elif self._scene_countdown != self.scene_every:  # its series were, not its scene
+            self._sample_scene(self._sim)
+        self._countdown, self._scene_countdown = self.series_stride, self.scene_every  # both hold this tick now
 
     def _sample_series(self, sim: Simulation) -> None:
         k = self._series_n
@@ -297,7 +311,6 @@ class RerunLogger:
         task[0] = sim.data.userdata[0]
         task[1] = sim.cutting.last_normal_force
         self._series_n = k + 1
-        self._series_tick = self._ticks - 1
 
     def _sample_scene(self, sim: Simulation) -> None:
         k = self._scene_n
@@ -311,7 +324,6 @@ class RerunLogger:
         np.take(data.xpos, self._bodies, axis=0, out=self._scene_position[k])
         np.take(data.xquat, self._bodies, axis=0, out=self._scene_quaternion[k])
         self._scene_n = k + 1
-        self._scene_tick = self._ticks - 1
 
     # -- per step ------------------------------------------------------------------------------
 
