@@ -11,9 +11,10 @@ every step's end either way. Per-call ``rr.log`` at 1 kHz costs about 140 µs a 
 well under 1 µs (shared/guides).
 
 Rates: the time series are sampled at 100 Hz and the scene at about 30 Hz (every third series
-sample: 33 Hz) of simulated time, plus each step's last tick, not at the 1 kHz of the loop: the arms' motions have no content above
-a few Hz, a plot of a whole run has fewer pixels than 100 Hz samples, and 30 Hz is a video's
-frame rate; every sample the viewer would not show costs buffering, encoding and file space.
+sample: 33 Hz) of simulated time, plus each step's last tick, not at the 1 kHz of the loop:
+the arms' motions have no content above a few Hz, a plot of a whole run has fewer pixels than
+100 Hz samples, and 30 Hz is a video's frame rate; every sample the viewer would not show
+costs buffering, encoding and file space.
 Contact forces sampled at 100 Hz can miss a 1 ms spike (the executed recordings keep every
 tick). Pass ``series_rate_hz`` / ``scene_rate_hz`` to :meth:`RerunLogger.open` for more.
 
