@@ -107,13 +107,12 @@ def test_masses_are_the_published_ones(robot):
         hand_mass = m.body_subtreemass[m.body(f"{side}_hand").id]
         assert hand_mass == pytest.approx(1.5, abs=0.05)
         assert arm_mass - hand_mass == pytest.approx(spec.ARM_BASE_MASS + spec.ARM_LINK_MASSES.sum())
-    # The hand compensates its fingers' weight (its firmware), through the finger motors; the
-    # arm's gravity (palm included) is left to the controller.
+    # The hand compensates its fingers' weight (its firmware, passive gravcomp); the arm's gravity
+    # (palm included) is left to the controller.
     finger_body = np.array([any(f"_{finger}_" in m.body(b).name for finger in FINGERS) for b in range(m.nbody)])
     assert finger_body.sum() == 40
     np.testing.assert_array_equal(m.body_gravcomp, finger_body.astype(float))
-    finger_joint = np.array([any(f"_{finger}_" in m.joint(j).name for finger in FINGERS) for j in range(m.njnt)])
-    np.testing.assert_array_equal(m.jnt_actgravcomp.astype(bool), finger_joint)
+    assert not m.jnt_actgravcomp.any()
 
 
 def test_frames_jacobians_mass_and_bias_agree(robot):

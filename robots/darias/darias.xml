@@ -23,7 +23,7 @@
         <joint damping="0.2" armature="0.05"/>
       </default>
       <default class="finger">
-        <joint damping="0.02" armature="0.0002" actuatorgravcomp="true"/>
+        <joint damping="0.02" armature="0.0002"/>
       </default>
     </default>
   </default>

@@ -214,10 +214,7 @@ def write_defaults(x: Xml) -> None:
     x.leaf("joint", damping="0.2", armature="0.05")
     x.close("default")
     x.open("default", **{"class": "finger"})
-    # The hand's firmware compensates its fingers' weight (body gravcomp), through the motors:
-    # the finger torque limits clamp it too.
-    x.leaf("joint", damping=fmt(spec.FINGER_DAMPING), armature=fmt(spec.FINGER_ARMATURE),
-           actuatorgravcomp="true")
+    x.leaf("joint", damping=fmt(spec.FINGER_DAMPING), armature=fmt(spec.FINGER_ARMATURE))
     x.close("default")
     x.close("default")
     x.close("default")
@@ -315,6 +312,9 @@ def write_finger(x: Xml, side: str, finger: str) -> None:
         x.leaf("joint", name=f"{name}_j{k}", axis=fmt(axis), range=fmt([lo[k], hi[k]]),
                actuatorfrcrange=fmt([-limit, limit]))
 
+    # The hand compensates its fingers' weight itself (body gravcomp, passive: a few 0.01 N m
+    # beside the servos' torque limits; routed through them, the saturated squeeze of the shipped
+    # task's grasp lost the eggplant).
     x.open("body", name=f"{name}_knuckle", pos=fmt(pos), quat=fmt(quat_from_matrix(R)),
            childclass="finger", gravcomp="1")
     joint(0, abduction)
