@@ -126,14 +126,14 @@ class ControllerConfig:
 #   measured: [quat 4 | fingers 15 | p 3 | v 6 | q 7 | q̇ 7 | arm motor speeds 7 | finger servo speeds 15]
 #             (MuJoCo's state sensors, darias.state_sensors)
 #   law input z, then the rest of the monitor:
-#             [bias 7 | F 3 | M 3 | e_rot 3 | e_p 3 | v_d−v 6 | q_t−q 7 | q̇_t−q̇ 7 | −speeds 7 | −finger speeds 15
-#              | |F|² |M|² |e_rot|² |e_p|²]
+#             [bias 7 | τ_c 7 | F 3 | M 3 | e_rot 3 | e_p 3 | v_d−v 6 | q_t−q 7 | q̇_t−q̇ 7 | −speeds 7
+#              | −finger speeds 15 | |F|² |M|² |e_rot|² |e_p|²]   (τ_c: the arm's constraint torques)
 # q_t is the null-space posture in Cartesian mode and the joint target in joint mode; q̇_t is 0
 # outside joint mode.
 _T_FINGERS, _T_QUAT, _T_PD, _T_VD, _T_Q, _T_QD, _T_END = 0, 15, 19, 22, 28, 35, 64
 _M_QUAT, _M_FINGERS, _M_P, _M_V, _M_Q, _M_QD, _M_SPEED, _M_FSPEED, _M_END = 0, 4, 19, 22, 28, 35, 42, 49, 64
-_B_BIAS, _B_WRENCH, _B_EROT, _B_EP, _B_VERR, _B_QERR, _B_QDERR, _B_SPEED, _B_FSPEED = 0, 7, 13, 16, 19, 25, 32, 39, 46
-_B_NORMS, _B_END = 61, 65
+_B_BIAS, _B_TAUC, _B_WRENCH, _B_EROT, _B_EP, _B_VERR, _B_QERR, _B_QDERR = 0, 7, 14, 20, 23, 26, 32, 39
+_B_SPEED, _B_FSPEED, _B_NORMS, _B_END = 46, 53, 68, 72
 _Z_END = _B_SPEED  # the law reads z = row[:, :_Z_END]
 _MONITOR = slice(_B_WRENCH, _B_END)
 #: The columns of a measured row a recorder keeps: quaternion, fingers, p, v, q, q̇.
@@ -155,13 +155,14 @@ class ImpedanceController:
     Why the layout: at this size numpy's per-call overhead, not the arithmetic, sets the cost of
     a tick, so both arms are computed together and every mode is one law τ = G z:
 
-        z = [bias, wrench, e_rot, e_p, v_d − v, q_t − q, q̇_t − q̇]
-        Cartesian: G = [I, 0, Jᵀ K_r, Jᵀ K_t, Jᵀ D, N K_n, N D_n]   (q_t = q_n, q̇_t = 0)
-        joint:     G = [I, 0, 0, 0, 0, K_j, D_j]                     (q_t = q_d, q̇_t = q̇_d)
-        gravity compensation: G = [I, 0, 0, 0, 0, 0, D_g]            (q̇_t = 0)
+        z = [bias, τ_c, wrench, e_rot, e_p, v_d − v, q_t − q, q̇_t − q̇]
+        Cartesian: G = [I, 0, 0, Jᵀ K_r, Jᵀ K_t, Jᵀ D, N K_n, N D_n]   (q_t = q_n, q̇_t = 0)
+        joint:     G = [I, 0, 0, 0, 0, 0, K_j, D_j]                     (q_t = q_d, q̇_t = q̇_d)
+        gravity compensation: G = [I, 0, 0, 0, 0, 0, 0, D_g]            (q̇_t = 0)
 
     The Cartesian blocks are one product [Jᵀ N] S (S holds the gains) every ``dynamics_period``
-    ticks, the joint blocks are set on a mode change. The measured state is the model's state
+    ticks, the joint blocks are set on a mode change; the wrench's low-pass is one product
+    [a J̄ᵀ, (1 − a) I] [τ_c, wrench] too. The measured state is the model's state
     sensors (``darias.state_sensors``, filled by ``mj_step1``), read in place; the targets sit in
     rows laid out like them, so that all the differences in z (and the speeds the monitor
     watches) are one subtraction; the safety monitor is one comparison of a slice of z's row
@@ -204,7 +205,9 @@ class ImpedanceController:
         self._row = np.zeros((n_arms, _B_END))
         b = self._row
         self._z = b[:, :_Z_END]
-        self._bias = b[:, _B_BIAS:_B_WRENCH]
+        self._bias = b[:, _B_BIAS:_B_TAUC]
+        self._constraint = b[:, _B_TAUC:_B_WRENCH]
+        self._wrench_input = b[:, _B_TAUC:_B_EROT]  # [τ_c, wrench]
         self.external_wrench = b[:, _B_WRENCH:_B_EROT]  # contact wrench on arm + hand at the TCP, filtered
         self.orientation_error = b[:, _B_EROT:_B_EP]
         self.position_error = b[:, _B_EP:_B_VERR]
@@ -221,9 +224,11 @@ class ImpedanceController:
         self._quat_outer16 = self._quat_outer.reshape(n_arms, 16)
         self._quat_error = np.zeros((n_arms, 4))
         self._quat_sign = np.zeros((n_arms, 1))
-        self._wrench_step = np.zeros((n_arms, 6))
         self._wrench_filter = model.opt.timestep / 0.010  # 10 ms low-pass
-        self._wrench_decay = 1.0 - self._wrench_filter
+        # [a J̄ᵀ, (1 − a) I]: the filtered wrench from τ_c and itself.
+        self._wrench_law = np.zeros((n_arms, 6, 13))
+        self._wrench_law[:, :, 7:] = (1.0 - self._wrench_filter) * np.eye(6)
+        self._jbar_T_filter = self._wrench_law[:, :, :7]
         # Views into MuJoCo's arrays (no gathering).
         d = data
         self._mj_bias = _rows_view(d.qfrc_bias, index.arm_dof)
@@ -243,7 +248,7 @@ class ImpedanceController:
         self.nullspace_damping = np.full((n_arms, 1), self.config.cartesian.nullspace_damping)
         # The law's matrix G: 7 arm torques from z; its blocks from e_rot on are [Jᵀ N] S + G_joint.
         self._law = np.zeros((n_arms, 7, _Z_END))
-        self._law[:, :, _B_BIAS:_B_WRENCH] = np.eye(7)
+        self._law[:, :, _B_BIAS:_B_TAUC] = np.eye(7)
         self._law_blocks = self._law[:, :, _B_EROT:_Z_END]
         self._joint_law = np.zeros_like(self._law_blocks)  # K_j, D_j or D_g of the mode
         self._jt_and_nullspace = np.zeros((n_arms, 7, 13))  # [Jᵀ, N = I − Jᵀ J̄ᵀ]
@@ -279,7 +284,6 @@ class ImpedanceController:
         self.jacobian = self._jacobian_T.transpose(0, 2, 1)  # (arms, 6, 7)
         self.operational_inertia = np.tile(np.eye(6), (n_arms, 1, 1))  # Λ
         self._jbar_T = np.zeros((n_arms, 6, 7))  # J̄ᵀ = Λ J M⁻¹
-        self._jbar_T_filter = np.zeros((n_arms, 6, 7))  # the same times the wrench filter's gain
         self._jt_jbar_T = np.zeros((n_arms, 7, 7))
         self._regularization = np.eye(6) * 1e-6
         self._eye7 = np.eye(7)
@@ -417,10 +421,8 @@ class ImpedanceController:
         # External wrench at the TCP from last step's constraint forces (contacts, limits),
         # low-pass filtered (10 ms) so that the one-tick impulse of a stiff impact does not read
         # as a sustained force.
-        wrench = self.external_wrench
-        np.matvec(self._jbar_T_filter, self._mj_constraint, out=self._wrench_step)
-        wrench *= self._wrench_decay
-        wrench += self._wrench_step
+        np.copyto(self._constraint, self._mj_constraint)
+        np.matvec(self._wrench_law, self._wrench_input, out=self.external_wrench)  # (reads it, then writes it)
         # e_p, v_d − v, q_t − q, q̇_t − q̇, and the speeds (negated) in one subtraction.
         np.subtract(self.target_rows[:, _T_PD:], self.measured_rows[:, _M_P:], out=self._differences)
         # q_err = q_d ⊗ q⁻¹ (world frame); error = 2 sign(w) vec(q_err) = 2 sin(θ/2) · axis.
