@@ -59,9 +59,13 @@ initial_posture:
 # three [j0 abduction, j1, j2]; a joint name like index_j1 sets one joint. 'open' is all zeros.
 hand_shapes:
   # The left hand's grasp of the eggplant (trials in the simulator): fingers along the eggplant,
-  # index and little spread to straddle it, then closed on its sides with the thumb from behind.
+  # index and little spread to straddle it, then closed hard on its sides (1.3 rad commanded, far
+  # beyond where the eggplant stops them: that is the squeeze), middle and ring resting lightly on
+  # its back, the thumb from behind. The index is not turned inward: its base sits 6 mm closer to
+  # the hand's middle than the little finger's (published layout), and turned inward it landed on
+  # top of the eggplant, which then pivoted in the hand by 10-25 deg at lift-off (measured).
   preshape:   {thumb: [0.26, 0.60, 0.20], index: [-0.26, 0.30, 0.27], middle: [0, 0.30, 0.27], ring: [0.13, 0.30, 0.27], little: [0.26, 0.30, 0.27]}
-  wrap:       {thumb: [-0.26, 0.70, 0.40], index: [0.15, 1.0, 0.90], middle: [0, 1.0, 0.90], ring: [-0.075, 1.0, 0.90], little: [-0.15, 1.0, 0.90]}
+  wrap:       {thumb: [-0.26, 0.70, 0.40], index: [0.0, 1.3, 1.1], middle: [0, 0.5, 0.5], ring: [-0.13, 0.5, 0.5], little: [-0.26, 1.3, 1.1]}
   knife_grip: {thumb: [0.15, 0.95, 0.75], index: [0, 1.20, 0.95], middle: [0, 1.25, 1.0], ring: [0, 1.25, 1.0], little: [0, 1.20, 0.95]}
 
 # Applied to every step that does not say otherwise.
@@ -82,29 +86,34 @@ teacher: {seed: 7, timing_jitter: 0.12, tremor: 0.0005, drift: 0.003}
 
 arms:
   left:
-    # (a) reach the eggplant and grasp it from above: palm down over its back end, the fingers
-    # along it toward the cut end, pitched 25 deg down (rpy [0, 115, 0]) so the thumb clears the table.
+    # (a) reach the eggplant and grasp it from above: palm down over its middle (the TCP 6 cm
+    # behind its frame, about 4 cm behind its centre of mass: held at its back end, 8.5 cm behind,
+    # it hung from the fingers and turned), the fingers along it toward the cut end, pitched 25 deg
+    # down (rpy [0, 115, 0]) so the thumb clears the table.
     - name: grasp_eggplant
       goal:
         frame: eggplant       # wherever the eggplant lies (and however it is turned), grasp it there
         offset:
           # Squeeze (section 5.4): the finger primitives are learned from the *commanded* finger
           # joints (hand_target), and the command 'wrap' is already far beyond where the eggplant
-          # stops the fingers (middle finger 1.0 rad commanded, 0.11 measured): the low-gain
-          # finger controllers press hard without an offset. Measured: +0.2 rad more made the
-          # preshape touch the eggplant early and hold the hand 35 mm above its goal (no
-          # grasp); +0.1 let the eggplant turn 10.1 deg during the cut; 0 lifted and held it.
+          # stops the fingers: the low-gain finger controllers press hard without a finger offset.
+          # Press (the position offset): the executed hand stops short of the taught end (the
+          # teacher pressed through forces); 1 cm lower puts the palm on the eggplant's back at
+          # every placement. Measured on 10 placements (grasp and place only): 0 cm: 5 held,
+          # the others dropped it where the arm reaches far; 2 cm: 4 held, it was squeezed out
+          # at the near ones; 1 cm: all held (lift 56-66 mm, 12-29 mm slip, placed within 6 mm, 3 deg).
+          position: [0.0, 0.0, -0.01]
           fingers: {thumb: 0.0, index: 0.0, middle: 0.0, ring: 0.0, little: 0.0}
       teach:                  # the waypoints' frame is the goal frame unless a waypoint says otherwise
         waypoints:
-          - {position: [-0.10, 0.0, 0.08], rpy_deg: [0, 115, 0], hand: preshape, duration: 5.0, dwell: 1.0}    # above the grasp
-          - {position: [-0.10, 0.0, -0.032], duration: 3.5, dwell: 0.5}                                        # palm on its back
-          - {position: [-0.10, 0.0, -0.032], hand: wrap, duration: 2.0, dwell: 1.0}                            # close the hand
+          - {position: [-0.06, 0.0, 0.08], rpy_deg: [0, 115, 0], hand: preshape, duration: 5.0, dwell: 1.0}    # above the grasp
+          - {position: [-0.06, 0.0, -0.032], duration: 3.5, dwell: 0.5}                                        # palm on its back
+          - {position: [-0.06, 0.0, -0.032], hand: wrap, duration: 2.0, dwell: 1.0}                            # close the hand
 
     # (b) lift it, carry it over the board and set it down; then hold it there. The hand keeps
     # its orientation (rpy [0, 115, -90] in the board's frame is the grasp's at the eggplant's
     # start pose), so the eggplant lies across the board along the world y, its cut end toward
-    # the knife; its centre 2 cm left of the board's centre.
+    # the knife.
     - name: place_on_board
       goal:
         frame: board
@@ -115,9 +124,9 @@ arms:
           fingers: {thumb: 0.0, index: 0.0, middle: 0.0, ring: 0.0, little: 0.0}
       teach:
         waypoints:
-          - {frame: eggplant, position: [-0.10, 0.0, 0.09], duration: 3.5, dwell: 0.5}     # lift straight up
-          - {position: [0.0, 0.12, 0.13], rpy_deg: [0, 115, -90], duration: 4.5, dwell: 0.5}  # over the board
-          - {position: [0.0, 0.12, 0.005], duration: 3.5, dwell: 1.0}                        # eggplant on the board
+          - {frame: eggplant, position: [-0.06, 0.0, 0.09], duration: 3.5, dwell: 0.5}     # lift straight up
+          - {position: [0.0, 0.08, 0.13], rpy_deg: [0, 115, -90], duration: 4.5, dwell: 0.5}  # over the board
+          - {position: [0.0, 0.08, 0.005], duration: 3.5, dwell: 1.0}                        # eggplant on the board
 
     # (e) after the cut, open the hand and move it up and away from the knife.
     - name: release
@@ -126,8 +135,8 @@ arms:
         frame: board
       teach:
         waypoints:
-          - {position: [0.0, 0.12, 0.005], hand: open, duration: 2.0, dwell: 0.5}
-          - {position: [0.0, 0.14, 0.15], duration: 5.0, dwell: 1.0}
+          - {position: [0.0, 0.08, 0.005], hand: open, duration: 2.0, dwell: 0.5}
+          - {position: [0.0, 0.10, 0.15], duration: 5.0, dwell: 1.0}
           - {position: [-0.02, 0.25, 0.20], duration: 3.0, dwell: 0.5}
 
     # (f) the final posture, in the world frame: it does not depend on where the objects are
@@ -160,14 +169,19 @@ arms:
     # are in the eggplant's frame, the blade in its cut plane x = 0.05, across it), down onto it,
     # then push, pull, push, pull along the blade (12 cm) while pressing down (the hand aims
     # about a centimetre below where the blade can go), until the edge presses on the board.
-    # The learned goal is relative to the board. A taught stroke alone does not cut through
+    # The goal is relative to the eggplant, and so is the whole stroke (path: frame): the knife
+    # meets the cut wherever and however turned the eggplant ended up on the board. (Relative to
+    # the board, a placement that turned the eggplant by 13-25 deg in the hand sent the blade
+    # beside the kerf; with only the goal following the eggplant, the stroke kept its taught world
+    # direction and sawed across the cut plane.) A taught stroke alone does not cut through
     # (section 5.4): it is repeated three times, and the goal offset makes the blade aim 3 cm
     # lower than taught, so that it presses.
     - name: cut
       wait_for: [place_on_board]      # the eggplant must lie on the board first
       repeat: 3
       goal:
-        frame: board
+        frame: eggplant
+        path: frame           # the stroke turns with the eggplant (along the blade, across the eggplant)
         offset: {position: [0.0, 0.0, -0.03]}   # -0.02 cut 31 mm of 40 in three strokes (measured)
       dmp:
         # Each repetition starts where the previous one ended, close to the goal: scaling the
@@ -175,11 +189,11 @@ arms:
         forcing_scaling: none
       teach:
         waypoints:
-          - {frame: eggplant, position: [0.036, -0.217, 0.081], quat: [0.1662, 0.7215, 0.1142, -0.6624], duration: 2.5, dwell: 0.5}  # edge 2 cm above it
-          - {frame: eggplant, position: [0.036, -0.097, 0.041], duration: 2.0}     # push, pressing down
-          - {frame: eggplant, position: [0.036, -0.217, 0.028], duration: 2.5}     # pull
-          - {frame: eggplant, position: [0.036, -0.097, 0.016], duration: 2.5}     # push
-          - {frame: eggplant, position: [0.036, -0.157, 0.008], duration: 2.0, dwell: 1.0}  # pull, the edge pressing on the board
+          - {frame: eggplant, position: [0.046, -0.217, 0.081], quat: [0.1662, 0.7215, 0.1142, -0.6624], duration: 2.5, dwell: 0.5}  # edge 2 cm above it
+          - {frame: eggplant, position: [0.046, -0.097, 0.041], duration: 2.0}     # push, pressing down
+          - {frame: eggplant, position: [0.046, -0.217, 0.028], duration: 2.5}     # pull
+          - {frame: eggplant, position: [0.046, -0.097, 0.016], duration: 2.5}     # push
+          - {frame: eggplant, position: [0.046, -0.157, 0.008], duration: 2.0, dwell: 1.0}  # pull, the edge pressing on the board
 
     # (f) lift the knife out of the cut and go to the final posture.
     - name: final
@@ -187,5 +201,5 @@ arms:
         frame: world
       teach:
         waypoints:
-          - {frame: eggplant, position: [0.036, -0.157, 0.136], duration: 4.0, dwell: 0.5}
+          - {frame: eggplant, position: [0.046, -0.157, 0.136], duration: 4.0, dwell: 0.5}
           - {position: [0.55, -0.25, 0.95], quat: [0.5, -0.5, 0.5, 0.5], duration: 6.0, dwell: 1.5}

@@ -367,6 +367,43 @@ class ArmReach:
         return ReachResult(position_error <= REACH_TOLERANCE_M and angle <= REACH_TOLERANCE_RAD, position_error, angle, q)
 
 
+#: m an object must move during a demonstration to count as carried by it.
+CARRIED = 0.03
+
+
+def poses_at_steps(task_file: TaskFile, learned: Mapping[tuple[str, str], LearnedStep],
+                   poses: Mapping[str, Pose]) -> dict[tuple[str, str], dict[str, Pose]]:
+    """The objects' poses expected when each step starts, for objects placed at ``poses``.
+
+    A step whose demonstration carried an object (it moved more than :data:`CARRIED`) leaves it
+    where the demonstration did relative to the step's goal frame (the place step puts the
+    eggplant on the board): so a later step whose goal is relative to that object (the cut) is
+    checked where the object will lie then, not where it lies now. Steps in teaching order;
+    a step without a recording carries nothing.
+    """
+    from dmpctl.task.frames import compose, frame_pose, inverse
+    from dmpctl.task.recording import load
+    from dmpctl.task.teaching import teaching_order
+
+    current = {name: as_pose(pose) for name, pose in poses.items()}
+    result: dict[tuple[str, str], dict[str, Pose]] = {}
+    for side, name in teaching_order(task_file.task):
+        result[(side, name)] = dict(current)
+        frame = learned[(side, name)].goal_frame
+        path = task_file.recording_path(side, name)
+        if frame == "world" or not path.exists():
+            continue
+        recording = load(path)
+        for k, obj in enumerate(recording.object_names):
+            start, end = recording.objects[0, k], recording.objects[-1, k]
+            if obj == frame or obj not in current or np.linalg.norm(end[:3] - start[:3]) < CARRIED:
+                continue
+            frame_at_end = frame_pose(frame, {frame: recording.objects[-1, recording.object_names.index(frame)]})
+            relative = compose(inverse(frame_at_end), as_pose(end))
+            current[obj] = compose(frame_pose(frame, current), relative)
+    return result
+
+
 def check_reach(task_file: TaskFile, learned: Mapping[tuple[str, str], LearnedStep], sim: Simulation,
                 poses: Mapping[str, Pose], placements: Mapping[str, ObjectPlacement], speed: float | None = None) -> None:
     """Refuse (naming the object, the step and why) when a step's goal at the placed poses is
@@ -376,13 +413,14 @@ def check_reach(task_file: TaskFile, learned: Mapping[tuple[str, str], LearnedSt
 
     task = task_file.task
     home_key = sim.model.key("home").id if "home" in [sim.model.key(k).name for k in range(sim.model.nkey)] else None
+    expected = poses_at_steps(task_file, learned, poses)
     for side in SIDES:
         reach = ArmReach(sim, side)
         home = sim.model.key_qpos[home_key][reach.qpos] if home_key is not None else sim.data.qpos[reach.qpos]
         previous = sim.data.qpos[reach.qpos].copy()
         for step in task.steps(side):
             learned_step = learned[(side, step.name)]
-            goal, _ = step_goal(learned_step, poses, ExecutionSettings.of_step(task, side, step.name, speed))
+            goal, _ = step_goal(learned_step, expected[(side, step.name)], ExecutionSettings.of_step(task, side, step.name, speed))
             result = reach.solve(goal, [previous, home, *reach.random_seeds(RANDOM_SEEDS)])
             if not result.reachable:
                 frame = learned_step.goal_frame

@@ -37,8 +37,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dmpctl.errors import DmpctlError
-from dmpctl.maths import quat_normalize
-from dmpctl.task.frames import Pose, as_pose, frame_pose, offset_fingers, place_goal
+from dmpctl.maths import matrix_from_quat
+from dmpctl.task.frames import IDENTITY, WORLD, Pose, as_pose, compose, frame_pose, inverse, offset_fingers, place_goal
 from dmpctl.task.learning import N_FINGERS, LearnedStep
 from dmpctl.task.schema import Task
 
@@ -86,10 +86,13 @@ class ExecutionSettings:
     finger_offset: NDArray[np.float64]
     speed: float | None = None
     duration: float | None = None
+    path: str = "world"  # "frame": the demonstrated path turns with the goal frame (Goal.path)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "position_offset", _vector(self.position_offset, 3, "position_offset"))
         object.__setattr__(self, "finger_offset", _vector(self.finger_offset, N_FINGERS, "finger_offset"))
+        if self.path not in ("world", "frame"):
+            raise ValueError(f"path must be 'world' or 'frame', got {self.path!r}")
         if (self.speed is None) == (self.duration is None):
             raise ValueError("give exactly one of speed and duration")
         for name in ("speed", "duration"):
@@ -107,7 +110,8 @@ class ExecutionSettings:
             speed = step.speed if speed is None else speed
         else:
             speed = None
-        return cls(np.array(step.goal.offset.position), task.finger_offset(arm, step_name), speed=speed, duration=duration)
+        return cls(np.array(step.goal.offset.position), task.finger_offset(arm, step_name), speed=speed, duration=duration,
+                   path=step.goal.path)
 
 
 @dataclass(frozen=True)
@@ -167,20 +171,31 @@ def plan_step(learned: LearnedStep, state: ArmState, objects: Mapping[str, Any],
     """
     goal, goal_fingers = step_goal(learned, objects, settings)
     duration = execution_duration(learned, settings)
-    start = np.concatenate((state.position, state.quaternion, state.fingers))
-    target = np.concatenate((goal.position, goal.quaternion, goal_fingers))
-    start_velocity = np.concatenate((state.velocity, state.finger_velocity))
+    # With ``path: frame`` the primitive runs where it was taught: start and goal are carried by
+    # the rigid motion ``to_demo`` that takes the goal frame's current pose to its pose at the
+    # demonstration, and the rollout is carried back, so the demonstrated path turns with the frame.
+    to_demo = IDENTITY
+    if settings.path == "frame" and learned.goal_frame != WORLD:
+        to_demo = compose(learned.frame_pose_at_demo, inverse(frame_pose(learned.goal_frame, objects)))
+    start_pose = compose(to_demo, Pose(state.position, state.quaternion))
+    goal_pose = compose(to_demo, goal)
+    turn = matrix_from_quat(to_demo.quaternion)
+    start = np.concatenate((start_pose.position, start_pose.quaternion, state.fingers))
+    target = np.concatenate((goal_pose.position, goal_pose.quaternion, goal_fingers))
+    start_velocity = np.concatenate((turn @ state.velocity[:3], turn @ state.velocity[3:], state.finger_velocity))
     rollout = learned.primitive.rollout(dt=CONTROL_PERIOD, duration=duration, start=start, goal=target, start_velocity=start_velocity)
     n = round(duration / CONTROL_PERIOD) + 1
     if len(rollout.t) != n:  # the engine samples 0..duration inclusive at dt; anything else is a bug
         raise RuntimeError(f"rollout of {duration} s gave {len(rollout.t)} samples, expected {n}")
     y, yd = rollout.y, rollout.yd
+    path = compose(inverse(to_demo), Pose(y[:, :3], y[:, 3:7]))  # renormalized (the paper, section 5.2)
+    velocity = np.concatenate((yd[:, :3] @ turn, yd[:, 3:6] @ turn), axis=1)  # rows times turn⁻¹ᵀ = turn
     return PlannedMotion(
         step=learned.name,
         t=np.arange(n) * CONTROL_PERIOD,
-        position=np.ascontiguousarray(y[:, :3]),
-        quaternion=quat_normalize(y[:, 3:7]),  # the paper: renormalize before applying (section 5.2)
-        velocity=np.ascontiguousarray(yd[:, :6]),
+        position=np.ascontiguousarray(path.position),
+        quaternion=np.ascontiguousarray(path.quaternion),
+        velocity=np.ascontiguousarray(velocity),
         fingers=np.ascontiguousarray(y[:, 7:]),
         finger_velocity=np.ascontiguousarray(yd[:, 6:]),
         goal=goal,

@@ -262,6 +262,12 @@ class Goal(StrictModel):
     rotate_with_frame: bool = Field(
         True, description="the goal orientation turns with the frame (false: only its position follows)"
     )
+    path: Literal["world", "frame"] = Field(
+        "world",
+        description="world: the demonstrated path keeps its world directions, only its goal follows the "
+        "frame (the paper); frame: the whole path turns with the frame's yaw, as if taught where the "
+        "object is now (a sawing stroke stays along the blade however the eggplant lies)",
+    )
     offset: GoalOffset = GoalOffset()
 
 

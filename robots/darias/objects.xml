@@ -7,8 +7,11 @@
     8  the floor: it meets only the loose objects (a dropped one still lands), not the robot
     2  the blade: it meets only the table and the board ...
     4  ... and the eggplant's kerf (contype 4, conaffinity 0): a block of the still uncut flesh
-       under the cut's floor, 40 mm wide along the eggplant, which dmpctl.sim.cutting shrinks as
-       the cut deepens; the blade slides through the rest of the eggplant and presses only on it.
+       under the cut's floor, 70 mm wide along the eggplant (x 0.015..0.085: the cut plane +-35 mm),
+       which dmpctl.sim.cutting shrinks as the cut deepens; the blade slides through the rest of the
+       eggplant and presses only on it. The halves still part at the cut plane: the width is how far
+       from it a blade may come down and still make that cut (40 mm let a blade 21 mm off the plane
+       come down beside the block, whose side then held it up: no cut at all).
   Inertias are explicit (<inertial>): darias.xml compiles with inertiafromgeom="false"; geom
   masses below only document the split.
   The blade is 50 mm high and hangs below the handle, so that its edge reaches the board before
@@ -72,7 +75,7 @@
            turns the body, never the geom inside it, so that the body's bounding volume, which the
            collision midphase uses, stays true; the block only ever shrinks inside it. -->
       <body name="eggplant_kerf" pos="0.05 0 0">
-        <geom name="eggplant_kerf" type="box" size="0.02 0.026 0.022" mass="0"
+        <geom name="eggplant_kerf" type="box" size="0.035 0.026 0.022" mass="0"
               contype="4" conaffinity="0" condim="3" friction="0.03 0.005 0.0001"
               solref="0.004 1" solimp="0.95 0.99 0.001" group="3" rgba="1 0.5 0 0.5"/>
       </body>
