@@ -102,7 +102,10 @@ def child(mode: str, task: str, out: str) -> None:
     else:
         code = 0
     rrd = Path(out) / "run.rrd"
-    summary = {"mode": mode, "exit": code, "loop": loop, "cpu": time.process_time(), "main_thread": time.thread_time(),
+    run = Path(out) / "run" / "run.json"
+    facts = json.loads(run.read_text()) if run.exists() else {}
+    physics = {key: facts.get(key) for key in ("executions", "outcome", "stop", "simulated_seconds")}  # no wall times
+    summary = {"mode": mode, "exit": code, "loop": loop, "physics": physics, "cpu": time.process_time(), "main_thread": time.thread_time(),
                "rrd_bytes": rrd.stat().st_size if rrd.exists() else 0}
     if parts is not None:
         summary["parts"] = {**parts, "tick_us": _tick_cost(Path(out) / "calibration.rrd") * 1e6}
@@ -200,12 +203,15 @@ def main_task(pairs: int, task: Path, parts: bool = True) -> None:
         print(f"{k:<5} {','.join(order):<9} {none['whole']:>7.2f} {rrd['whole']:>7.2f} {whole_ratios[-1]:>6.3f}   "
               f"{none['loop']['cpu']:>7.2f} {rrd['loop']['cpu']:>7.2f} {loop_ratios[-1]:>6.3f}   "
               f"{rerun_threads:>7.2f} {rrd['rrd_bytes'] / 1e6:>6.2f}")
+    same = all(r[1]["physics"] == r[2]["physics"] == rows[0][1]["physics"] for r in rows)
     print(f"{'median':<15} {'':>7} {'':>7} {statistics.median(whole_ratios):>6.3f}   {'':>7} {'':>7} "
           f"{statistics.median(loop_ratios):>6.3f}")
     # other processes only ever add CPU time (shared caches, cores): the least of each mode is the least disturbed
     best = {key: [min(r[m][key] if key == "whole" else r[m]["loop"]["cpu"] for r in rows) for m in (1, 2)] for key in ("whole", "loop")}
     print(f"{'least of each':<15} {best['whole'][0]:>7.2f} {best['whole'][1]:>7.2f} {best['whole'][1] / best['whole'][0]:>6.3f}   "
           f"{best['loop'][0]:>7.2f} {best['loop'][1]:>7.2f} {best['loop'][1] / best['loop'][0]:>6.3f}")
+    print(f"the runs' executions and outcome (run.json without wall times) are {'identical' if same else 'NOT identical'} "
+          "with and without --rrd")
     if parts:
         # the logger's own work, measured call by call in one more --rrd run: no other process adds to it much
         with tempfile.TemporaryDirectory() as directory:
