@@ -109,8 +109,9 @@ def test_masses_are_the_published_ones(robot):
         assert arm_mass - hand_mass == pytest.approx(spec.ARM_BASE_MASS + spec.ARM_LINK_MASSES.sum())
     # The hand compensates its fingers' weight (its firmware, passive gravcomp); the arm's gravity
     # (palm included) is left to the controller.
-    finger_body = np.array([any(f"_{finger}_" in m.body(b).name for finger in FINGERS) for b in range(m.nbody)])
-    assert finger_body.sum() == 40
+    finger_body = np.array([any(f"_{finger}_" in m.body(b).name for finger in FINGERS)
+                            and not m.body(b).name.endswith("_knuckle") for b in range(m.nbody)])
+    assert finger_body.sum() == 30
     np.testing.assert_array_equal(m.body_gravcomp, finger_body.astype(float))
     assert not m.jnt_actgravcomp.any()
 
@@ -123,10 +124,11 @@ def test_frames_jacobians_mass_and_bias_agree(robot):
     M = np.zeros((m.nv, m.nv))
     jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     worst = dict(pos=0.0, rot=0.0, jac=0.0, mass=0.0, bias=0.0, gravity=0.0, gravcomp=0.0)
-    # Pinocchio's gravity of the finger links alone: what MuJoCo's gravcomp must compensate.
+    # Pinocchio's gravity of the flexing finger links alone (knuckles out): what MuJoCo's gravcomp
+    # must compensate.
     fingers_only = pin.Model(pm)
     for j in range(1, pm.njoints):
-        if not any(f"_{finger}_" in pm.names[j] for finger in FINGERS):
+        if not any(f"_{finger}_" in pm.names[j] for finger in FINGERS) or pm.names[j].endswith("_j0"):
             fingers_only.inertias[j] = pin.Inertia.Zero()
     fingers_only_data = fingers_only.createData()
     for qpos, qvel in random_configurations(robot, 5):

@@ -13,8 +13,9 @@ the DLR-HIT II (its firmware): the model's finger actuators are position servos,
 their targets into ``ctrl``, and ``FingerGains`` sets the servos' gains.
 
 Kinematics and dynamics come from MuJoCo's own forward pass of the same tick (``mj_step1``
-computes positions, Jacobian inputs, the mass matrix and the bias forces anyway), so a tick does
-one kinematics update and no second model (Pinocchio agrees with it to ~1e-13, see the robot's
+computes positions, Jacobian inputs, the mass matrix and the bias forces anyway, and fills the
+model's state sensors: joints, TCP pose and velocity), so a tick does one kinematics update and
+no second model (Pinocchio agrees with it to ~1e-13, see the robot's
 consistency test). ``bias`` is ``qfrc_bias`` (gravity + Coriolis) minus what the model already
 compensates through ``gravcomp`` (the fingers' weight, by the hand): never both.
 """

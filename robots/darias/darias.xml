@@ -85,7 +85,7 @@
                         <geom name="left_thumb_base_collision" class="collision" type="box" pos="0.04 -0.04 0.072" size="0.024 0.014 0.012"/>
                         <site name="left_palm" pos="0.015 0 0.065"/>
                         <site name="left_tcp" pos="0.05 0 0.105" rgba="0.2 0.9 0.2 1" size="0.008"/>
-                        <body name="left_thumb_knuckle" pos="0.0626 -0.0445 0.08" quat="0 0.3420201433 0 0.9396926208" childclass="finger" gravcomp="1">
+                        <body name="left_thumb_knuckle" pos="0.0626 -0.0445 0.08" quat="0 0.3420201433 0 0.9396926208" childclass="finger">
                           <joint name="left_thumb_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="left_thumb_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
@@ -109,7 +109,7 @@
                             </body>
                           </body>
                         </body>
-                        <body name="left_index_knuckle" pos="-0.0025 -0.0368 0.1087" quat="1 0 0 0" childclass="finger" gravcomp="1">
+                        <body name="left_index_knuckle" pos="-0.0025 -0.0368 0.1087" quat="1 0 0 0" childclass="finger">
                           <joint name="left_index_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="left_index_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
@@ -133,7 +133,7 @@
                             </body>
                           </body>
                         </body>
-                        <body name="left_middle_knuckle" pos="-0.0037 -0.01 0.119" quat="1 0 0 0" childclass="finger" gravcomp="1">
+                        <body name="left_middle_knuckle" pos="-0.0037 -0.01 0.119" quat="1 0 0 0" childclass="finger">
                           <joint name="left_middle_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="left_middle_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
@@ -157,7 +157,7 @@
                             </body>
                           </body>
                         </body>
-                        <body name="left_ring_knuckle" pos="-0.0025 0.0168 0.114" quat="1 0 0 0" childclass="finger" gravcomp="1">
+                        <body name="left_ring_knuckle" pos="-0.0025 0.0168 0.114" quat="1 0 0 0" childclass="finger">
                           <joint name="left_ring_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="left_ring_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
@@ -181,7 +181,7 @@
                             </body>
                           </body>
                         </body>
-                        <body name="left_little_knuckle" pos="0.001 0.0434 0.095" quat="1 0 0 0" childclass="finger" gravcomp="1">
+                        <body name="left_little_knuckle" pos="0.001 0.0434 0.095" quat="1 0 0 0" childclass="finger">
                           <joint name="left_little_j0" axis="-1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="left_little_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
@@ -264,7 +264,7 @@
                         <geom name="right_thumb_base_collision" class="collision" type="box" pos="0.04 0.04 0.072" size="0.024 0.014 0.012"/>
                         <site name="right_palm" pos="0.015 0 0.065"/>
                         <site name="right_tcp" pos="0.05 0 0.105" rgba="0.2 0.9 0.2 1" size="0.008"/>
-                        <body name="right_thumb_knuckle" pos="0.0626 0.0445 0.08" quat="0 0.3420201433 0 0.9396926208" childclass="finger" gravcomp="1">
+                        <body name="right_thumb_knuckle" pos="0.0626 0.0445 0.08" quat="0 0.3420201433 0 0.9396926208" childclass="finger">
                           <joint name="right_thumb_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="right_thumb_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
@@ -288,7 +288,7 @@
                             </body>
                           </body>
                         </body>
-                        <body name="right_index_knuckle" pos="-0.0025 0.0368 0.1087" quat="1 0 0 0" childclass="finger" gravcomp="1">
+                        <body name="right_index_knuckle" pos="-0.0025 0.0368 0.1087" quat="1 0 0 0" childclass="finger">
                           <joint name="right_index_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="right_index_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
@@ -312,7 +312,7 @@
                             </body>
                           </body>
                         </body>
-                        <body name="right_middle_knuckle" pos="-0.0037 0.01 0.119" quat="1 0 0 0" childclass="finger" gravcomp="1">
+                        <body name="right_middle_knuckle" pos="-0.0037 0.01 0.119" quat="1 0 0 0" childclass="finger">
                           <joint name="right_middle_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="right_middle_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
@@ -336,7 +336,7 @@
                             </body>
                           </body>
                         </body>
-                        <body name="right_ring_knuckle" pos="-0.0025 -0.0168 0.114" quat="1 0 0 0" childclass="finger" gravcomp="1">
+                        <body name="right_ring_knuckle" pos="-0.0025 -0.0168 0.114" quat="1 0 0 0" childclass="finger">
                           <joint name="right_ring_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="right_ring_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>
@@ -360,7 +360,7 @@
                             </body>
                           </body>
                         </body>
-                        <body name="right_little_knuckle" pos="0.001 -0.0434 0.095" quat="1 0 0 0" childclass="finger" gravcomp="1">
+                        <body name="right_little_knuckle" pos="0.001 -0.0434 0.095" quat="1 0 0 0" childclass="finger">
                           <joint name="right_little_j0" axis="1 0 0" range="-0.2617993878 0.2617993878" actuatorfrcrange="-1.15 1.15"/>
                           <inertial pos="0 0 0" mass="0.02" diaginertia="9.68e-07 9.68e-07 9.68e-07"/>
                           <geom name="right_little_knuckle_visual" class="visual" type="sphere" size="0.011" rgba="0.25 0.25 0.28 1"/>

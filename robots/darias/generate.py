@@ -312,11 +312,12 @@ def write_finger(x: Xml, side: str, finger: str) -> None:
         x.leaf("joint", name=f"{name}_j{k}", axis=fmt(axis), range=fmt([lo[k], hi[k]]),
                actuatorfrcrange=fmt([-limit, limit]))
 
-    # The hand compensates its fingers' weight itself (body gravcomp, passive: a few 0.01 N m
-    # beside the servos' torque limits; routed through them, the saturated squeeze of the shipped
-    # task's grasp lost the eggplant).
+    # The hand compensates its fingers' weight itself (body gravcomp on the flexing links, passive:
+    # a few 0.01 N m beside the servos' torque limits; routed through them, the saturated squeeze
+    # of the shipped task's grasp lost the eggplant). The knuckle's centre of mass lies on the
+    # abduction axis: its weight loads only the arm, which the controller compensates.
     x.open("body", name=f"{name}_knuckle", pos=fmt(pos), quat=fmt(quat_from_matrix(R)),
-           childclass="finger", gravcomp="1")
+           childclass="finger")
     joint(0, abduction)
     r = radii[0]
     inertial(x, [0, 0, 0], masses[0], np.full(3, 0.4 * masses[0] * r**2))
