@@ -186,7 +186,7 @@ def _palm_capsules(spec: mujoco.MjSpec) -> None:
 
 D, E = mujoco.mjtDisableBit, mujoco.mjtEnableBit
 VARIANTS = {v.name: v for v in [
-    Variant("baseline", note="as committed: Newton, elliptic, impratio 10, noslip 2, sparse, midphase off"),
+    Variant("baseline", note="as committed (scene.xml: Newton, elliptic, impratio 100, no noslip, sleep, midphase)"),
     Variant("noslip=1", model_edits=[_opt(noslip_iterations=1)]),
     Variant("noslip=0", model_edits=[_opt(noslip_iterations=0)]),
     Variant("tolerance=1e-6", model_edits=[_opt(tolerance=1e-6)]),

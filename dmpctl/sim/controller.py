@@ -287,6 +287,7 @@ class ImpedanceController:
         self._jbar_T = np.zeros((n_arms, 6, 7))  # J̄ᵀ = Λ J M⁻¹
         self._jt_jbar_T = np.zeros((n_arms, 7, 7))
         self._regularization = np.eye(6) * 1e-6
+        self._inverse_inertia = np.zeros((n_arms, 6, 6))  # Λ⁻¹ = J M⁻¹ Jᵀ
         self._eye7 = np.eye(7)
         # Limits and the velocity barrier (arms: torque; fingers: a shift of the servo target).
         sl = self.config.safety
@@ -397,7 +398,10 @@ class ImpedanceController:
         mujoco.mj_solveM(m, d, self._minv_flat, self._jac_flat)
         J, minv_jt_T = self._jac_and_minv_arm
         np.copyto(self.jacobian, J)
-        lam = np.linalg.inv(J @ minv_jt_T.transpose(0, 2, 1) + self._regularization)
+        inverse_inertia = self._inverse_inertia
+        np.matmul(J, minv_jt_T.transpose(0, 2, 1), out=inverse_inertia)
+        inverse_inertia += self._regularization
+        lam = np.linalg.inv(inverse_inertia)
         self.operational_inertia = lam
         np.matmul(lam, minv_jt_T, out=self._jbar_T)
         np.multiply(self._jbar_T, self._wrench_filter, out=self._jbar_T_filter)
