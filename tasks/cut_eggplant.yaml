@@ -34,13 +34,20 @@ scene:
   workspace: {x: [0.30, 0.80], y: [-0.35, 0.35]}   # placements (given or random) stay inside
   objects:
     # name used in this file -> the MuJoCo body whose pose is tracked (its frame is the object's)
+    # Randomize bounds: where Darias can serve every step (run's inverse-kinematics check, on a
+    # grid, each object moved alone; the cut checked where the place step leaves the eggplant).
+    # The eggplant turned left (yaw > 0) turns the left hand's fingers toward the robot: the
+    # wrist runs out of range (+15 deg reachable only from x 0.55, +45 deg only from x 0.60-0.65);
+    # turned right (to -45 deg) it is reachable everywhere from x 0.45. The board nearer than
+    # x 0.58 leaves the place step's hand pose out of reach once it is turned (-15/+15 deg at
+    # x 0.55 refused); from x 0.60 to 0.70 every yaw in +-15 deg is reachable.
     eggplant:
       body: eggplant          # frame on the long axis (local x), the cut plane is at x = +0.05
       description: the part the left hand holds; the end piece beyond the cut plane is 'eggplant_end'
-      randomize: {x: [0.40, 0.60], y: [0.20, 0.33], yaw_deg: [-45, 45]}
+      randomize: {x: [0.50, 0.65], y: [0.18, 0.33], yaw_deg: [-45, 5]}
     board:
       body: cutting_board     # frame at the board's centre, 1 cm below its top surface
-      randomize: {x: [0.45, 0.65], y: [-0.15, 0.00], yaw_deg: [-15, 15]}
+      randomize: {x: [0.60, 0.70], y: [-0.18, 0.00], yaw_deg: [-15, 15]}
     knife:
       body: knife             # frame at the handle's centre, blade along +x, edge toward -z
       # never randomized: it starts in the right hand

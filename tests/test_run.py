@@ -16,7 +16,7 @@ from dmpctl.task.recording import load
 
 REPO = Path(__file__).resolve().parents[1]
 TASK = REPO / "tasks" / "cut_eggplant.yaml"
-#: A placement the IK accepts (eggplant turned -32°, board moved), drawn by --randomize --seed 1.
+#: A placement the IK accepts (eggplant turned -38°, board moved 15 cm), drawn by --randomize --seed 1.
 SEED = 1
 
 
@@ -38,6 +38,56 @@ def test_full_run_prints_steps_and_outcome_and_exit_code_follows_it(full_run) ->
                  "knife still in hand", "arms at the final posture", "no safety stop"):
         assert name in result.output
     assert summary["speed"] is None and summary["stop"] is None
+
+
+def test_the_task_succeeds_at_the_demonstrated_placement_at_2x(full_run) -> None:
+    result, directory = full_run
+    summary = json.loads((directory / "run.json").read_text())
+    assert summary["succeeded"] and result.exit_code == 0, result.output
+
+
+def test_the_task_succeeds_at_the_demonstrated_placement_at_1x(task_copy, tmp_path) -> None:
+    from dmpctl.task.execution import run_task
+
+    result = run_task(load_task(task_copy), speed=1.0, out=tmp_path / "run")
+    assert result.succeeded, result.outcome.table()
+    assert result.simulated_seconds > 80.0  # as slow as taught: about 87 s
+
+
+#: Eggplant and board moved by up to 10 cm, the eggplant turned by up to 45° (the issue's target:
+#: at least eight such placements succeed at 2x); the same ones as bench/bench_task.py's first eight.
+MOVED = [
+    ("eggplant=0.55,0.25,0deg",),
+    ("eggplant=0.45,0.25,-20deg",),
+    ("eggplant=0.50,0.30,-45deg",),
+    ("eggplant=0.55,0.22,20deg",),
+    ("board=0.60,-0.05,0deg",),
+    ("board=0.55,-0.12,10deg",),
+    ("eggplant=0.52,0.28,-30deg", "board=0.62,-0.08,-5deg"),
+    ("eggplant=0.60,0.26,-45deg", "board=0.65,-0.05,0deg"),
+]
+
+
+def _run_placed(task_path: str, place: tuple[str, ...], out: str) -> tuple[bool, str]:
+    from dmpctl.task.execution import run_task
+
+    result = run_task(load_task(task_path), place=list(place), out=out)
+    return result.succeeded, result.outcome.table()
+
+
+def test_the_task_succeeds_at_eight_moved_placements_at_2x(task_copy, tmp_path) -> None:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from dmpctl.task import learning
+
+    learning.load_learned(load_task(task_copy))  # learn once, before the workers read the primitives
+    # two processes (CI has two cores); spawned, so no worker inherits a GL context of earlier tests
+    with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        outcomes = list(pool.map(_run_placed, [str(task_copy)] * len(MOVED), MOVED,
+                                 [str(tmp_path / f"run{k}") for k in range(len(MOVED))]))
+    failed = [f"{' '.join(place)}:\n{table}" for place, (ok, table) in zip(MOVED, outcomes) if not ok]
+    assert not failed, "\n".join(failed)
 
 
 def test_every_execution_is_recorded_like_a_demonstration(full_run, task_copy) -> None:

@@ -39,7 +39,7 @@ from dmpctl.fileio import atomic_write_text
 from dmpctl.maths import quat_angle
 from dmpctl.task.learning import LearnedStep
 from dmpctl.task.loading import TaskFile
-from dmpctl.task.planning import ArmState, ExecutionSettings, PlannedMotion, plan_step
+from dmpctl.task.planning import ArmState, ExecutionSettings, PlannedMotion, execution_duration, plan_step
 from dmpctl.task.recording import Recording, save
 from dmpctl.task.schema import SIDES
 
@@ -137,57 +137,110 @@ class RunResult:
 # Recording an execution
 
 
-class ExecutionRecorder:
-    """Samples one arm and the tracked objects once a tick, like the teaching recorder: row k is
-    what tick k measured (the state before its integration); ``state_start`` / ``state_end`` are
-    the MuJoCo states the first and the last row describe."""
+def _columns(rows: np.ndarray, view: np.ndarray) -> slice:
+    """Which columns of ``rows`` (one row per arm) the per-arm ``view`` of the same memory is."""
+    itemsize = rows.itemsize
+    offset = (view.__array_interface__["data"][0] - rows.__array_interface__["data"][0]) // itemsize
+    if view.strides != (rows.strides[0], itemsize) or not 0 <= offset <= rows.shape[1] - view.shape[1]:
+        raise ValueError("the controller's measured quantities are not columns of its measured rows")
+    return slice(offset, offset + view.shape[1])
 
-    def __init__(self, sim: Simulation, side: str, bodies: dict[str, int], n_samples: int) -> None:
-        self.sim, self.side = sim, side
-        self.arm = sim.index.side_index(side)
+
+class RunSamples:
+    """Both arms and the tracked objects, sampled once a tick for the whole run: row k is what
+    tick k measured (the state before its integration), like the teaching recorder. A tick
+    copies the controller's measured rows (joints, fingers, TCP pose of both arms: one block of
+    MuJoCo's sensor data), the finger targets and the objects' poses: four copies, no per-arm or
+    per-execution Python. Each execution's recording is a slice (:class:`ExecutionRecorder`)."""
+
+    def __init__(self, sim: Simulation, bodies: dict[str, int], capacity: int = 30_000) -> None:
+        ctrl, d = sim.controller, sim.data
+        self.sim = sim
         self.object_names = tuple(bodies)
-        self._bodies = np.array(list(bodies.values()), dtype=int)
-        self._rows = np.empty((n_samples, 29 + 7 * len(self._bodies)))
-        self._targets = np.empty((n_samples, 15))  # the fingers' commanded joints (hand_target)
-        self.n_samples = n_samples
+        ids = np.array(list(bodies.values()), dtype=int)
+        # The objects' bodies are few and declared together: copy the (contiguous) range of body
+        # rows that holds them, a view of MuJoCo's arrays made once, and pick them out at the end.
+        span = slice(int(ids.min()), int(ids.max()) + 1) if len(ids) else slice(0, 0)
+        self._pick = ids - span.start
+        self._xpos, self._xquat = d.xpos[span], d.xquat[span]
+        self._measured, self._targets = ctrl.measured_rows, ctrl.finger_target
+        self.columns = {name: _columns(ctrl.measured_rows, getattr(ctrl, name))
+                        for name in ("q", "fingers", "tcp_position", "tcp_quaternion")}
         self.n = 0
-        self.state_start: np.ndarray | None = None
-        self.state_end: np.ndarray | None = None
-        self.time_start = float("nan")
+        self._allocate(capacity)
+
+    def _allocate(self, capacity: int) -> None:
+        shapes = {"measured": self._measured.shape, "targets": self._targets.shape,
+                  "body_position": self._xpos.shape, "body_quaternion": self._xquat.shape}
+        old = getattr(self, "measured", None)
+        for name, shape in shapes.items():
+            array = np.empty((capacity, *shape))
+            if old is not None:
+                array[: self.n] = getattr(self, name)[: self.n]
+            setattr(self, name, array)
+        self.capacity = capacity
+
+    def take(self) -> None:
+        """Sample this tick (call right after ``sim.step()``)."""
+        n = self.n
+        if n == self.capacity:
+            self._allocate(2 * self.capacity)
+        self.measured[n] = self._measured
+        self.targets[n] = self._targets
+        self.body_position[n] = self._xpos
+        self.body_quaternion[n] = self._xquat
+        self.n = n + 1
+
+    def objects(self, rows: slice) -> np.ndarray:
+        """The tracked objects' poses (n, objects, 7) over ``rows``."""
+        return np.concatenate((self.body_position[rows][:, self._pick], self.body_quaternion[rows][:, self._pick]), axis=2)
+
+    def arm(self, name: str, rows: slice, arm: int) -> np.ndarray:
+        """One measured quantity (``q``, ``fingers``, ``tcp_position``, ``tcp_quaternion``) of one arm, a copy."""
+        return self.measured[rows, arm, self.columns[name]].copy()
+
+
+class ExecutionRecorder:
+    """One execution of one arm: rows ``first .. first + n_samples - 1`` of the run's samples;
+    ``state_start`` / ``state_end`` are the MuJoCo states the first and the last row describe
+    (taken by the run loop before those ticks)."""
+
+    def __init__(self, samples: RunSamples, side: str, n_samples: int) -> None:
+        self.samples, self.side = samples, side
+        self.arm = samples.sim.index.side_index(side)
+        self.first = samples.n
+        self.n_samples = n_samples
+        self.state_start: np.ndarray | None = samples.sim.get_state()
+        self.state_end: np.ndarray | None = samples.sim.get_state() if n_samples == 1 else None
+        self.time_start = samples.sim.time
+        self.tick_start = samples.sim.tick
+
+    @property
+    def n(self) -> int:
+        """Rows sampled so far."""
+        return min(self.samples.n - self.first, self.n_samples)
+
+    @property
+    def last_tick(self) -> int:
+        """The simulation tick of the last row (the one ``state_end`` is taken before)."""
+        return self.tick_start + self.n_samples - 1
 
     @property
     def complete(self) -> bool:
         return self.n == self.n_samples
 
-    def before_tick(self) -> None:
-        if self.n == 0:
-            self.state_start = self.sim.get_state()
-            self.time_start = self.sim.time
-        if self.n == self.n_samples - 1:
-            self.state_end = self.sim.get_state()
-
-    def after_tick(self) -> None:
-        ctrl, d, arm = self.sim.controller, self.sim.data, self.arm
-        row = self._rows[self.n]
-        row[0:7] = ctrl.q[arm]
-        row[7:22] = ctrl.fingers[arm]
-        self._targets[self.n] = ctrl.finger_target[arm]
-        row[22:25] = ctrl.tcp_position[arm]
-        row[25:29] = ctrl.tcp_quaternion[arm]
-        poses = row[29:].reshape(-1, 7)
-        poses[:, :3] = d.xpos[self._bodies]
-        poses[:, 3:] = d.xquat[self._bodies]
-        self.n += 1
-
     def finish(self, task: str, step: str, extra: dict[str, Any]) -> Recording:
         import mujoco
 
-        rows = self._rows[: self.n]
+        s, arm, rows = self.samples, self.arm, slice(self.first, self.first + self.n)
+        n = self.n
+        objects = s.objects(rows)
         return Recording(
             task=task, step=step, arm=self.side,
-            t=np.arange(self.n) / RATE_HZ,
-            arm_q=rows[:, 0:7], hand_q=rows[:, 7:22], hand_target=self._targets[: self.n], tcp_pos=rows[:, 22:25], tcp_quat=rows[:, 25:29],
-            objects=rows[:, 29:].reshape(self.n, -1, 7), object_names=self.object_names,
+            t=np.arange(n) / RATE_HZ,
+            arm_q=s.arm("q", rows, arm), hand_q=s.arm("fingers", rows, arm), hand_target=s.targets[rows, arm].copy(),
+            tcp_pos=s.arm("tcp_position", rows, arm), tcp_quat=s.arm("tcp_quaternion", rows, arm),
+            objects=objects, object_names=s.object_names,
             rate_hz=RATE_HZ, source="executed", created_by=f"dmpctl {__version__} run",
             state_start=self.state_start, state_end=self.state_end,
             state_spec=int(mujoco.mjtState.mjSTATE_INTEGRATION), extra=extra,
@@ -326,6 +379,11 @@ def execute(
     if missing:
         raise DmpctlError(f"no learned primitives for {', '.join(missing)}: run dmpctl learn {task_file.path}")
     bodies = {name: sim.model.body(obj.body).id for name, obj in task.scene.objects.items()}
+    # At most every execution of both arms one after the other: one buffer, never grown.
+    ticks = sum(step.repeat * (round(execution_duration(learned[(side, step.name)],
+                                                         ExecutionSettings.of_step(task, side, step.name, speed=speed)) * RATE_HZ) + 1)
+                for side in SIDES for step in task.steps(side))
+    samples = RunSamples(sim, bodies, capacity=min(ticks, int(round(max_seconds * RATE_HZ))) + int(round(SETTLE_AFTER * RATE_HZ)) + 1)
     arms = {side: _ArmSequence(task_file, side) for side in SIDES}
     executions: list[ExecutionLog] = []
     recordings: list[Recording] = []
@@ -349,7 +407,7 @@ def execute(
             motion = plan_step(learned[(seq.side, name)], arm_state(sim, seq.side), tracked_poses(task_file, sim), settings)
             sim.submit(ExecuteReference(seq.side, motion.reference()))
             timing["planning"] += wallclock.perf_counter() - t0
-            recorder = ExecutionRecorder(sim, seq.side, bodies, len(motion))
+            recorder = ExecutionRecorder(samples, seq.side, len(motion))
             log = ExecutionLog(
                 arm=seq.side, step=name, repeat=k, repeats=repeats, start=sim.time,
                 end=float("nan"), waited_from=seq.waiting_since if k == 1 else None,
@@ -383,7 +441,7 @@ def execute(
         if directory is not None and recording.state_end is not None:
             t0 = wallclock.perf_counter()
             path = _execution_file(directory, seq.side, current.step, current.repeat)
-            save(recording, path)
+            save(recording, path, compress=1)  # the fastest deflate: run's CPU goes to the simulation
             log.path = path.name
             timing["saving"] += wallclock.perf_counter() - t0
         executions.append(log)
@@ -391,7 +449,9 @@ def execute(
         if progress is not None:
             progress(log)
 
-    step = sim.step
+    # The loop works at boundaries only (an execution's last tick, the settling's end, the
+    # deadline): in between, a tick is the physics step and one sample of both arms, nothing else.
+    step, take = sim.step, samples.take
     settle_end: int | None = None
     t_loop = wallclock.perf_counter()
     while True:
@@ -405,11 +465,24 @@ def execute(
         if sim.tick >= deadline:
             stop = RunStop(None, sim.time, f"the task did not finish within {max_seconds:g} s (an arm waits forever?)")
             break
-        active = [seq.current for seq in arms.values() if seq.current is not None]
-        for current in active:
-            current.recorder.before_tick()
+        currents = [seq.current for seq in arms.values() if seq.current is not None]
+        boundary = min([c.recorder.last_tick for c in currents] + [deadline if settle_end is None else settle_end])
         try:
-            step()
+            while sim.tick < boundary:  # the ticks before the boundary
+                step()
+                take()
+                if on_tick is not None:
+                    on_tick(sim)
+                if len(sim.events) > events_seen:
+                    break
+            if len(sim.events) == events_seen and currents and sim.tick == boundary:
+                for current in currents:  # the last tick of these: the state it starts from ends their recordings
+                    if current.recorder.last_tick == boundary:
+                        current.recorder.state_end = sim.get_state()
+                step()
+                take()
+                if on_tick is not None:
+                    on_tick(sim)
         except SimulationDiverged as error:
             stop = RunStop(None, sim.time, str(error))
             for seq in arms.values():
@@ -417,10 +490,6 @@ def execute(
                     seq.current.recorder.state_end = None  # nothing valid to continue from
                     finish(seq, complete=False)
             break
-        for current in active:
-            current.recorder.after_tick()
-        if on_tick is not None:
-            on_tick(sim)
         if len(sim.events) > events_seen:
             event = sim.events[events_seen]
             stop = RunStop(event.side, event.time, event.reason)

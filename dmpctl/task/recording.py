@@ -240,10 +240,13 @@ def stored(recording: Recording) -> Recording:
     return dataclasses.replace(recording, **rounded)
 
 
-def save(recording: Recording, path: str | Path, compress: bool = True) -> Path:
+def save(recording: Recording, path: str | Path, compress: bool | int = True) -> Path:
     """Write a recording atomically (temp file + rename): never a half-written file.
 
     Samples are stored as ``stored_dtypes(recording.source)`` says; the checks run on what is stored.
+    ``compress``: True deflates as ``numpy.savez_compressed`` does, False stores, a number 1-9 is
+    the deflate level (``run`` uses 1 for its executed recordings: about a third of the CPU time of
+    the default level, files a little larger; demonstrations keep the default).
     """
     path = Path(path)
     stored(recording).validate(str(path))
@@ -258,13 +261,27 @@ def save(recording: Recording, path: str | Path, compress: bool = True) -> Path:
             arrays[name] = getattr(recording, name)
     if path.is_dir():
         raise DmpctlError(f"{path}: is a directory: give a file name for the recording")
-    writer = np.savez_compressed if compress else np.savez
     try:
         with atomic_open(path, "wb") as handle:
-            writer(handle, **arrays)
+            if compress is True:
+                np.savez_compressed(handle, **arrays)
+            elif compress is False or compress == 0:
+                np.savez(handle, **arrays)
+            else:
+                _savez_deflated(handle, arrays, int(compress))
     except OSError as error:
         raise DmpctlError(f"{path}: cannot write the recording: {error.strerror or error}") from None
     return path
+
+
+def _savez_deflated(handle: Any, arrays: dict[str, np.ndarray], level: int) -> None:
+    """``numpy.savez_compressed``'s layout (one ``NAME.npy`` per array in a zip) at a chosen deflate level."""
+    if not 1 <= level <= 9:
+        raise ValueError(f"compress level must be 1..9, got {level}")
+    with zipfile.ZipFile(handle, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=level) as archive:
+        for name, array in arrays.items():
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(array), allow_pickle=False)
 
 
 def load(
