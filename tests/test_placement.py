@@ -179,3 +179,18 @@ def test_a_height_inside_the_table_is_refused(scene) -> None:
     task_file, learned, sim = scene
     with pytest.raises(DmpctlError, match=r"placement refused: board at x 0\.600, y -0\.100, z 0\.700.*would sink into it"):
         P.prepare(task_file, learned, sim, P.parse_placements(["board=0.6,-0.1,0.70,0deg"], task_file.task))
+
+
+def test_a_step_relative_to_a_carried_object_is_checked_where_it_will_lie(scene) -> None:
+    """The cut's goal is relative to the eggplant, which the place step carries onto the board:
+    its reach is checked at the eggplant's expected pose on the (moved) board, not on the table."""
+    task_file, learned, sim = scene
+    now = P.scene_poses(task_file.task, sim)
+    board = P.placed_pose(P.ObjectPlacement("board", 0.65, -0.10, None, 10.0), now["board"])
+    poses = {**now, "board": board}
+    expected = P.poses_at_steps(task_file, learned, poses)
+    grasp, cut = expected[("left", "grasp_eggplant")]["eggplant"], expected[("right", "cut")]["eggplant"]
+    np.testing.assert_allclose(grasp.position, now["eggplant"].position)  # before anything carried it
+    assert np.linalg.norm(cut.position[:2] - board.position[:2]) < 0.15  # on the board, wherever it is
+    assert abs(cut.position[2] - (board.position[2] + 0.032)) < 0.01  # resting on it (board top + radius)
+    np.testing.assert_allclose(expected[("right", "cut")]["board"].position, board.position)
