@@ -251,3 +251,32 @@ def test_sign_of_the_actual_quaternion_does_not_matter(tmp_path: Path, mode: str
     assert np.degrees(quat_angle(a.quaternion, b.quaternion)).max() < 1e-6
     np.testing.assert_allclose(a.velocity, b.velocity, atol=1e-9)
     assert np.linalg.norm(b.velocity[:, 3:], axis=1).max() < 2.0  # rad/s: no half-turn swing
+
+
+def test_path_frame_turns_the_whole_demonstrated_path_with_the_goal_frame(taught) -> None:
+    """``goal.path: frame`` (the cut): for an eggplant moved and turned, from a start carried by
+    the same rigid motion, the planned path is the demonstrated placement's plan carried along;
+    with ``path: world`` only the goal follows, and the stroke keeps its world direction."""
+    import dataclasses
+
+    task_file, learned = taught
+    item = learned["right.cut"]
+    settings = ExecutionSettings.of_step(task_file.task, "right", "cut")
+    assert settings.path == "frame"  # the shipped task's cut
+    demo_frame = gravity_aligned(as_pose(DEMO_OBJECTS["eggplant"]))
+    moved_frame = gravity_aligned(as_pose(MOVED["eggplant"]))
+    motion = compose(moved_frame, inverse(demo_frame))  # demonstrated placement -> moved placement
+    turn = matrix_from_quat(motion.quaternion)
+    at_demo = moving_state(item)
+    carried = compose(motion, Pose(at_demo.position, at_demo.quaternion))
+    velocity = np.concatenate((turn @ at_demo.velocity[:3], turn @ at_demo.velocity[3:]))
+    moved_state = ArmState(carried.position, carried.quaternion, at_demo.fingers, velocity, at_demo.finger_velocity)
+    reference = plan_step(item, at_demo, DEMO_OBJECTS, settings)
+    expected = compose(motion, Pose(reference.position, reference.quaternion))
+    turned = plan_step(item, moved_state, MOVED, settings)
+    np.testing.assert_allclose(turned.position, expected.position, atol=1e-9)
+    assert quat_angle(turned.quaternion, expected.quaternion).max() < 1e-7
+    np.testing.assert_allclose(turned.velocity[:, :3], reference.velocity[:, :3] @ turn.T, atol=1e-9)
+    world = plan_step(item, moved_state, MOVED, dataclasses.replace(settings, path="world"))
+    np.testing.assert_allclose(world.goal.position, turned.goal.position, atol=1e-12)  # the same goal ...
+    assert np.linalg.norm(world.position - expected.position, axis=1).max() > 0.01  # ... another path
