@@ -74,7 +74,7 @@ def test_validate_prints_a_summary() -> None:
     result = run("validate", EXAMPLE)
     assert result.exit_code == 0, result.output
     assert "task 'cut_eggplant' is valid" in result.stdout
-    assert "cut: goal in board; speed 2x; repeat 3; waits for left.place_on_board" in result.stdout
+    assert "cut: goal in eggplant (path too); speed 2x; repeat 3; waits for left.place_on_board" in result.stdout
     assert "release: goal in board; speed 2x; waits for right.cut" in result.stdout
 
 
@@ -187,7 +187,7 @@ def test_import_refuses_malformed_csv_by_line(tmp_path: Path, rows: list[str], h
     [
         (["--arm", "middle", "--step", "final"], "--arm 'middle': expected left or right"),
         (["--arm", "left", "--step", "cut"], "--step: no step 'cut' in arm left (known: grasp_eggplant, place_on_board, release, final)"),
-        (["--arm", "right", "--step", "cut"], "relative to 'board': give where it was during the demonstration with --object board="),
+        (["--arm", "right", "--step", "position_knife"], "relative to 'board': give where it was during the demonstration with --object board="),
         (["--arm", "right", "--step", "final", "--quat", "1,0,0"], "--quat '1,0,0': expected 4 numbers"),
         (["--arm", "right", "--step", "final", "--hand", "fist"], "--hand 'fist': unknown hand shape"),
         (["--arm", "right", "--step", "final", "--object", "plate=1,2,3"], "unknown object 'plate'"),

@@ -34,7 +34,7 @@ def test_learn_prints_the_fit_table_and_writes_every_step(taught) -> None:
     assert lines[0].split() == ["step", "frame", "demo", "s", "pos", "mm", "rot", "deg", "finger", "deg", "goal", "mm", "goal", "deg", "fit", "ms"]
     rows = {line.split()[0]: line.split() for line in lines[1:8]}
     assert set(rows) == {"left.grasp_eggplant", "left.place_on_board", "left.release", "left.final", "right.position_knife", "right.cut", "right.final"}
-    assert rows["right.cut"][1] == "board" and rows["left.final"][1] == "world"
+    assert rows["right.cut"][1] == "eggplant" and rows["right.position_knife"][1] == "board" and rows["left.final"][1] == "world"
     assert float(rows["left.grasp_eggplant"][3]) < 0.5  # position RMSE, mm
     assert "wrote 7 primitives file(s)" in lines[-1]
     for arm in ("left", "right"):

@@ -347,7 +347,8 @@ def summary(task_file: TaskFile) -> str:
         lines.append(f"  {side} arm, {len(steps)} step(s):")
         for step in steps:
             timing = f"{step.duration:g} s" if step.duration is not None else f"speed {step.speed:g}x"
-            extras = [f"goal in {step.goal.frame}", timing]
+            path = " (path too)" if step.goal.path == "frame" and step.goal.frame != "world" else ""
+            extras = [f"goal in {step.goal.frame}{path}", timing]
             if step.repeat > 1:
                 extras.append(f"repeat {step.repeat}")
             if step.wait_for:
