@@ -154,7 +154,7 @@ def test_ctrl_c_leaves_whole_files_only_and_the_next_command_works(tmp_path: Pat
     while not first.exists() and time.monotonic() < deadline and process.poll() is None:
         time.sleep(0.05)
     assert first.exists(), process.communicate()
-    time.sleep(1.0)  # in the middle of the second step
+    time.sleep(0.3)  # in the middle of the second step (it takes about 2.5 s of CPU)
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=60)
     assert process.returncode == 130, (out, err)
