@@ -4,10 +4,21 @@ Nothing is welded. Built deterministically from the ``home`` keyframe: the right
 grip pose with the hand open, the knife is put around the open hand and floated (an upward force
 equal to its weight, no other help) while the fingers close under the finger impedance
 controller, the float is removed and the grip settles under gravity. The settled state is what a
-task starts from (``Simulation.get_state`` / ``set_state``); it is cached per process.
+task starts from (``Simulation.get_state`` / ``set_state``).
+
+Building it simulates 3.7 s (about a second of CPU, a tenth of a whole ``dmpctl run``), so the
+result is cached: per process, and on disk (``$DMPCTL_CACHE_DIR``, else ``$XDG_CACHE_HOME/dmpctl``
+or ``~/.cache/dmpctl``), keyed by everything it depends on: the compiled model (all of it), the
+controller's settings, the source of ``dmpctl/sim`` and the MuJoCo version. Restoring the cached
+state is bit-identical to building it (a test checks); a cache that cannot be read or written is
+ignored.
 """
 
 from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
 
 import numpy as np
 import mujoco
@@ -68,21 +79,72 @@ def grip_knife(sim) -> None:
     sim.run(0.5)
 
 
-_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+_CACHE: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def cache_key(sim) -> str:
+    """What the knife-in-hand state depends on, hashed: the compiled model, the controller's
+    settings, the simulator's source files and MuJoCo's version."""
+    m = sim.model
+    digest = hashlib.sha256()
+    model = np.empty(mujoco.mj_sizeModel(m), dtype=np.uint8)
+    mujoco.mj_saveModel(m, None, model)
+    digest.update(model.tobytes())
+    digest.update(repr(sim.controller.config).encode())
+    digest.update(mujoco.__version__.encode())
+    for source in sorted(Path(__file__).parent.glob("*.py")):
+        digest.update(source.name.encode() + source.read_bytes())
+    return digest.hexdigest()[:32]
+
+
+def cache_directory() -> Path:
+    """Where the built start states are kept between processes."""
+    if os.environ.get("DMPCTL_CACHE_DIR"):
+        return Path(os.environ["DMPCTL_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "dmpctl"
+
+
+def _load_cached(path: Path, state_size: int, n_fingers: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray] | None:
+    try:
+        with np.load(path) as stored:
+            state, fingers = stored["state"], stored["finger_targets"]
+    except (OSError, KeyError, ValueError):
+        return None
+    return (state, fingers) if state.shape == (state_size,) and fingers.shape == n_fingers else None
+
+
+def _save_cached(path: Path, state: np.ndarray, fingers: np.ndarray) -> None:
+    from dmpctl.fileio import atomic_open
+
+    try:
+        with atomic_open(path, "wb") as handle:
+            np.savez(handle, state=state, finger_targets=fingers)
+    except OSError:
+        pass  # a read-only or full disk: the state is simply built again next time
 
 
 def start_with_knife_in_hand(sim) -> None:
-    """Put ``sim`` in the knife-in-hand state (computed once per process and scene).
+    """Put ``sim`` in the knife-in-hand state (built once, then cached: see the module docstring).
 
     The physics state and the finger targets are restored (the targets keep the squeeze); both
     arms hold their poses, time continues from the built state.
     """
     m = sim.model
-    key = (m.nq, m.nbody, m.ngeom, float(np.sum(m.body_mass)), float(np.sum(m.geom_size)))
+    key = cache_key(sim)
     if key not in _CACHE:
-        mujoco.mj_resetDataKeyframe(m, sim.data, m.key("home").id)
-        sim.set_state(sim.get_state())
-        grip_knife(sim)
-        _CACHE[key] = (sim.get_state(), sim.controller.finger_target.copy())
+        path = cache_directory() / f"knife-start-{key}.npz"
+        cached = _load_cached(path, mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION),
+                              sim.controller.finger_target.shape)
+        if cached is None:
+            # built on a simulation of its own, so that ``sim`` goes on from the restored state
+            # exactly as it does from a cached one (the controller counts its ticks)
+            builder = type(sim)(m, mujoco.MjData(m), config=sim.controller.config)
+            mujoco.mj_resetDataKeyframe(m, builder.data, m.key("home").id)
+            builder.set_state(builder.get_state())
+            grip_knife(builder)
+            cached = (builder.get_state(), builder.controller.finger_target.copy())
+            _save_cached(path, *cached)
+        _CACHE[key] = cached
     state, fingers = _CACHE[key]
     sim.set_state(state, finger_targets=fingers)
