@@ -222,7 +222,7 @@ def main_task(pairs: int, task: Path, parts: bool = True) -> None:
         tick_total = own.pop("tick_us") * 1e-6 * ticks
         total = sum(own.values()) + tick_total + threads
         in_loop = own["step starts"] + own["step ends"] + tick_total + threads
-        print(f"the logger's own CPU seconds (one more --rrd run, call by call): "
+        print("the logger's own CPU seconds (one more --rrd run, call by call): "
               + ", ".join(f"{kind} {value:.3f}" for kind, value in own.items())
               + f", ticks {tick_total:.3f} ({tick_total / ticks * 1e6:.2f} µs each), Rerun's threads {threads:.3f}; "
               f"total {total:.2f} s = {100 * total / best['whole'][0]:.1f} % of the least whole run without --rrd "

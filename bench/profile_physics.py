@@ -37,13 +37,12 @@ import numpy as np
 from dmpctl.sim import SCENE_PATH, ExecuteReference, SetFingers, Simulation
 from dmpctl.sim.cutting import CuttingModel
 from dmpctl.sim.scripted import (
-    EGGPLANT_PRESHAPE, EGGPLANT_SQUEEZE, concatenate, eggplant_grasp_pose, minimum_jerk_reference,
+    EGGPLANT_PRESHAPE, EGGPLANT_SQUEEZE, Cutter, concatenate, eggplant_grasp_pose, minimum_jerk_reference,
 )
 from dmpctl.sim.commands import Reference
 
 T = mujoco.mjtTimer
 TABLE_TOP = 0.75
-BLADE_POINT = np.array([0.15, 0.0, -0.05])  # mid-blade, knife frame (tests/test_cut.py)
 FINGERS = ("thumb", "index", "middle", "ring", "little")
 STAGES = [  # (label, timers summed)
     ("kin", [T.mjTIMER_POS_KINEMATICS, T.mjTIMER_POS_INERTIA]),
@@ -240,23 +239,6 @@ def _in_tcp_frame(sim: Simulation, side: str, body: str) -> np.ndarray:
     d = sim.data
     tcp = sim.index.tcp_site[sim.index.side_index(side)]
     return d.site_xmat[tcp].reshape(3, 3).T @ (d.body(body).xpos - d.site_xpos[tcp])
-
-
-class Cutter:
-    """The right hand's knife kept level, positioned by a point of its edge (tests/test_cut.py)."""
-
-    def __init__(self, sim: Simulation) -> None:
-        d, m = sim.data, sim.model
-        tcp = sim.index.tcp_site[1]
-        R_tcp = d.site_xmat[tcp].reshape(3, 3)
-        knife = m.body("knife").id
-        self.knife_in_tcp = R_tcp.T @ (d.xpos[knife] - d.site_xpos[tcp])
-        self.rotation = (R_tcp.T @ d.xmat[knife].reshape(3, 3)).T
-        self.quaternion = np.zeros(4)
-        mujoco.mju_mat2Quat(self.quaternion, self.rotation.ravel())
-
-    def tcp_for(self, edge_point: np.ndarray) -> np.ndarray:
-        return edge_point - BLADE_POINT - self.rotation @ self.knife_in_tcp
 
 
 class Recorder:

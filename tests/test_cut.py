@@ -11,29 +11,10 @@ mujoco = pytest.importorskip("mujoco")
 from dmpctl.sim import ExecuteReference, SetFingers, Simulation  # noqa: E402
 from dmpctl.sim.cutting import DEPTH_SLOT  # noqa: E402
 from dmpctl.sim.scripted import (  # noqa: E402
-    EGGPLANT_PRESHAPE, EGGPLANT_SQUEEZE, concatenate, eggplant_grasp_pose, minimum_jerk_reference, move_tcp,
+    EGGPLANT_PRESHAPE, EGGPLANT_SQUEEZE, Cutter, concatenate, eggplant_grasp_pose, minimum_jerk_reference, move_tcp,
 )
 
 TABLE_TOP = 0.75
-#: Where on the blade the cut is made, in the knife frame (mid-blade); strokes slide ±0.09 m
-BLADE_POINT = np.array([0.15, 0.0, -0.05])
-
-
-class Cutter:
-    """The right hand's knife, kept level along world x, positioned by a point of its edge."""
-
-    def __init__(self, sim: Simulation) -> None:
-        d, m = sim.data, sim.model
-        tcp = sim.index.tcp_site[1]
-        R_tcp = d.site_xmat[tcp].reshape(3, 3)
-        knife = m.body("knife").id
-        self.knife_in_tcp = R_tcp.T @ (d.xpos[knife] - d.site_xpos[tcp])
-        self.rotation = (R_tcp.T @ d.xmat[knife].reshape(3, 3)).T  # TCP rotation for a level knife
-        self.quaternion = np.zeros(4)
-        mujoco.mju_mat2Quat(self.quaternion, self.rotation.ravel())
-
-    def tcp_for(self, edge_point: np.ndarray) -> np.ndarray:
-        return edge_point - BLADE_POINT - self.rotation @ self.knife_in_tcp
 
 
 @pytest.fixture(scope="module")

@@ -154,3 +154,28 @@ def move_tcp(sim, side: str, position: np.ndarray, quaternion: np.ndarray | None
     sim.submit(ExecuteReference(side, reference, record=record, result=result))
     sim.run(duration + settle)
     return result.result() if record else None
+
+
+#: Where on the blade scripted strokes cut, knife frame (mid-blade: strokes slide ±0.09 m).
+BLADE_POINT = np.array([0.15, 0.0, -0.05])
+
+
+class Cutter:
+    """The right hand's knife, kept as it is now held (level along world x), positioned by a
+    point of its edge: scripted cutting strokes for tests and benchmarks."""
+
+    def __init__(self, sim) -> None:
+        import mujoco
+
+        d, m = sim.data, sim.model
+        tcp = sim.index.tcp_site[sim.index.side_index("right")]
+        R_tcp = d.site_xmat[tcp].reshape(3, 3)
+        knife = m.body("knife").id
+        self.knife_in_tcp = R_tcp.T @ (d.xpos[knife] - d.site_xpos[tcp])
+        self.rotation = (R_tcp.T @ d.xmat[knife].reshape(3, 3)).T  # TCP rotation for a level knife
+        self.quaternion = np.zeros(4)
+        mujoco.mju_mat2Quat(self.quaternion, self.rotation.ravel())
+
+    def tcp_for(self, edge_point: np.ndarray) -> np.ndarray:
+        """The TCP position that puts ``BLADE_POINT`` at ``edge_point`` (world)."""
+        return edge_point - BLADE_POINT - self.rotation @ self.knife_in_tcp
