@@ -137,15 +137,6 @@ class RunResult:
 # Recording an execution
 
 
-def _columns(rows: np.ndarray, view: np.ndarray) -> slice:
-    """Which columns of ``rows`` (one row per arm) the per-arm ``view`` of the same memory is."""
-    itemsize = rows.itemsize
-    offset = (view.__array_interface__["data"][0] - rows.__array_interface__["data"][0]) // itemsize
-    if view.strides != (rows.strides[0], itemsize) or not 0 <= offset <= rows.shape[1] - view.shape[1]:
-        raise ValueError("the controller's measured quantities are not columns of its measured rows")
-    return slice(offset, offset + view.shape[1])
-
-
 class RunSamples:
     """Both arms and the tracked objects, sampled once a tick for the whole run: row k is what
     tick k measured (the state before its integration), like the teaching recorder. A tick
@@ -164,8 +155,10 @@ class RunSamples:
         self._pick = ids - span.start
         self._xpos, self._xquat = d.xpos[span], d.xquat[span]
         self._measured, self._targets = ctrl.measured_rows, ctrl.finger_target
-        self.columns = {name: _columns(ctrl.measured_rows, getattr(ctrl, name))
-                        for name in ("q", "fingers", "tcp_position", "tcp_quaternion")}
+        from dmpctl.sim.controller import MEASURED_COLUMNS
+
+        self.columns = {"q": MEASURED_COLUMNS["joint_position"],
+                        **{name: MEASURED_COLUMNS[name] for name in ("fingers", "tcp_position", "tcp_quaternion")}}
         self.n = 0
         self._allocate(capacity)
 
