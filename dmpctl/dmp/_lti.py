@@ -8,17 +8,52 @@ the paper's eq. 1 is the linear time-invariant system
 with a known input f (the forcing term depends only on the phase, which is closed form). With
 f linearly interpolated over each sample (first-order hold), one sample of length h maps the
 state exactly: ``state' = Phi state + G0 f_k + G1 (f_{k+1} - f_k)``. That linear recurrence
-is evaluated for all samples and dimensions at once by ``scipy.signal.lfilter``.
+is evaluated for all samples and dimensions at once by ``scipy.signal.lfilter``'s kernel.
+
+Why the kernel is loaded by hand: ``import scipy.signal`` runs the package's ``__init__``, which
+imports scipy.stats, the windows, the LTI classes and more (0.7 s, half of ``dmpctl run``'s
+start-up) for the one IIR filter used here. ``lfilter`` itself only checks its arguments and
+calls ``scipy.signal._sigtools._linear_filter`` when the denominator has more than one
+coefficient, so the rollouts load that extension module directly (same code, same results to
+the bit) and fall back to ``scipy.signal.lfilter`` if it cannot be found.
 """
 
 from __future__ import annotations
 
 from functools import lru_cache
 
+import importlib.machinery
+import importlib.util
+import sys
+from pathlib import Path
+
 import numpy as np
-import scipy.linalg
-import scipy.signal
 from numpy.typing import NDArray
+
+
+@lru_cache(maxsize=1)
+def _linear_filter_kernel():
+    """``scipy.signal._sigtools._linear_filter`` without importing ``scipy.signal`` (see the
+    module's docstring); ``scipy.signal.lfilter`` when the kernel is not where scipy keeps it."""
+    name = "scipy.signal._sigtools"
+    module = sys.modules.get(name)
+    if module is None and "scipy.signal" not in sys.modules:
+        import scipy
+
+        folder = Path(scipy.__file__).parent / "signal"
+        for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+            path = folder / f"_sigtools{suffix}"
+            if path.is_file():
+                spec = importlib.util.spec_from_file_location(name, path)
+                module = importlib.util.module_from_spec(spec)
+                spec.loader.exec_module(module)
+                break
+    kernel = getattr(module, "_linear_filter", None)
+    if kernel is not None:
+        return kernel
+    import scipy.signal
+
+    return lambda b, a, x, axis, zi: scipy.signal.lfilter(b, a, x, axis=axis, zi=zi)
 
 
 @lru_cache(maxsize=256)
@@ -28,6 +63,8 @@ def discretize(alpha_z: float, beta_z: float, h: float) -> tuple[NDArray, NDArra
     aug[:2, :2] = h * np.array([[0.0, 1.0], [-alpha_z * beta_z, -alpha_z]])
     aug[1, 2] = h
     aug[2, 3] = 1.0
+    import scipy.linalg
+
     big = scipy.linalg.expm(aug)
     return big[:2, :2].copy(), big[:2, 2].copy(), big[:2, 3].copy()
 
@@ -67,9 +104,11 @@ def simulate(
     inv = np.linalg.inv(phi)
     past1 = inv @ c  # state at k = -1 of the free motion
     past2 = inv @ past1
+    linear_filter = _linear_filter_kernel()
     outputs = []
     for row, b in ((0, b_e), (1, b_z)):
+        # zi has lfilter's expected shape (2, *f.shape[1:]): lfilter would pass it on as it is.
         zi = np.stack((-a1 * past1[row] - a2 * past2[row], -a2 * past1[row])).reshape((2,) + f.shape[1:])
-        y, _ = scipy.signal.lfilter(b, denominator, f, axis=0, zi=zi)
+        y, _ = linear_filter(b, denominator, f, 0, zi)
         outputs.append(y)
     return outputs[0], outputs[1]

@@ -20,8 +20,6 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-import scipy.signal
-import scipy.sparse
 from numpy.typing import ArrayLike, NDArray
 
 from dmpctl.dmp import _lti
@@ -320,6 +318,8 @@ class DMP(Storable):
                 mixed[:-1] += off[:, None] * response[1:]
                 mixed[1:] += off[:, None] * response[:-1]
                 gram = np.dot(response.T, mixed)
+                import scipy.sparse  # here: learning only, not at a run's start-up
+
                 interp = scipy.sparse.csr_matrix(
                     (np.stack((1 - weight, weight), 1).ravel(), np.stack((index, index + 1), 1).ravel(), np.arange(0, 2 * len(u) + 1, 2)),
                     shape=(len(u), n_grid),
@@ -567,6 +567,8 @@ def smooth_derivatives(t: NDArray, Y: NDArray, window: float | None = None) -> t
     length = int(round(window / h)) | 1
     length = min(max(length, 5), n if n % 2 else n - 1)
     order = min(3, length - 1)
+    import scipy.signal  # here: learning only (rollouts use the filter kernel of _lti)
+
     y = scipy.signal.savgol_filter(Y, length, order, deriv=0, axis=0, mode="interp")
     yd = scipy.signal.savgol_filter(Y, length, order, deriv=1, delta=h, axis=0, mode="interp")
     ydd = scipy.signal.savgol_filter(Y, length, order, deriv=2, delta=h, axis=0, mode="interp")
