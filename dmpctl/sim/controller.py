@@ -225,6 +225,12 @@ class ImpedanceController:
         self._quat_outer16 = self._quat_outer.reshape(n_arms, 16)
         self._quat_error = np.zeros((n_arms, 4))
         self._quat_sign = np.zeros((n_arms, 1))
+        # The tick's operands as views made once (a slice costs as much as a small ufunc call).
+        self._target_tail, self._measured_tail = t[:, _T_PD:], ms[:, _M_P:]
+        self._quat_target_column = self.quaternion_target[:, :, None]
+        self._tcp_quat_row = self.tcp_quaternion[:, None, :]
+        self._quat_error_w, self._quat_error_vector = self._quat_error[:, :1], self._quat_error[:, 1:]
+        self._twos = np.full((n_arms, 1), 2.0)
         self._wrench_filter = model.opt.timestep / 0.010  # 10 ms low-pass
         # [a J̄ᵀ, (1 − a) I]: the filtered wrench from τ_c and itself.
         self._wrench_law = np.zeros((n_arms, 6, 13))
@@ -413,7 +419,7 @@ class ImpedanceController:
         """G's blocks from e_rot on: [Jᵀ K_r, Jᵀ K_t, Jᵀ D, N K_n, N D_n] = [Jᵀ N] S with the
         damping D = 2ζ √(K Λ_ii) (zero for an arm in another mode), plus the joint blocks."""
         work = self._damping_work
-        np.multiply(self._stiffness, np.diagonal(self.operational_inertia, axis1=1, axis2=2), out=work)
+        np.multiply(self._stiffness, self.operational_inertia.diagonal(axis1=1, axis2=2), work)
         np.sqrt(work, out=work)
         np.multiply(work, self._two_zeta, out=self._gains_damping)
         np.matmul(self._jt_and_nullspace, self._gains, out=self._law_blocks)
@@ -426,22 +432,24 @@ class ImpedanceController:
         # External wrench at the TCP from last step's constraint forces (contacts, limits),
         # low-pass filtered (10 ms) so that the one-tick impulse of a stiff impact does not read
         # as a sustained force.
+        # (Outputs passed positionally, operands as views made once: at this size the calls'
+        # overhead is the cost.)
         np.copyto(self._constraint, self._mj_constraint)
-        np.matvec(self._wrench_law, self._wrench_input, out=self.external_wrench)  # (reads it, then writes it)
+        np.matvec(self._wrench_law, self._wrench_input, self.external_wrench)  # (reads it, then writes it)
         # e_p, v_d − v, q_t − q, q̇_t − q̇, and the speeds (negated) in one subtraction.
-        np.subtract(self.target_rows[:, _T_PD:], self.measured_rows[:, _M_P:], out=self._differences)
+        np.subtract(self._target_tail, self._measured_tail, self._differences)
         # q_err = q_d ⊗ q⁻¹ (world frame); error = 2 sign(w) vec(q_err) = 2 sin(θ/2) · axis.
-        np.multiply(self.quaternion_target[:, :, None], self.tcp_quaternion[:, None, :], out=self._quat_outer)
-        np.matmul(self._quat_outer16, _QUAT_ERROR_TENSOR, out=self._quat_error)
-        np.copysign(2.0, self._quat_error[:, :1], out=self._quat_sign)
-        np.multiply(self._quat_error[:, 1:], self._quat_sign, out=self.orientation_error)
-        np.vecdot(self._vectors, self._vectors, out=self._norms)
+        np.multiply(self._quat_target_column, self._tcp_quat_row, self._quat_outer)
+        np.matmul(self._quat_outer16, _QUAT_ERROR_TENSOR, self._quat_error)
+        np.copysign(self._twos, self._quat_error_w, self._quat_sign)
+        np.multiply(self._quat_error_vector, self._quat_sign, self.orientation_error)
+        np.vecdot(self._vectors, self._vectors, self._norms)
         # Gravity and Coriolis, minus what the model compensates itself (the fingers' weight).
-        np.subtract(self._mj_bias, self._mj_gravcomp, out=self._bias)
-        np.matvec(self._law, self._z, out=self._ctrl_arm)
+        np.subtract(self._mj_bias, self._mj_gravcomp, self._bias)
+        np.matvec(self._law, self._z, self._ctrl_arm)
         np.copyto(self._ctrl_fingers, self.finger_target)
-        np.abs(self._monitor, out=self._monitor_abs)
-        np.greater(self._monitor_abs, self._monitor_bound, out=self._monitor_flags)
+        np.absolute(self._monitor, self._monitor_abs)
+        np.greater(self._monitor_abs, self._monitor_bound, self._monitor_flags)
         if not np.count_nonzero(self._monitor_flags) and math.isfinite(np.dot(self._ctrl_robot, self._ones)):
             return []
         return self._check_safety()

@@ -59,6 +59,8 @@ class CuttingModel:
         sensor = model.sensor("blade_on_kerf")
         self._sensor = slice(sensor.adr[0], sensor.adr[0] + sensor.dim[0])
         self._found = int(sensor.adr[0])
+        # MuJoCo's arrays as views made once (an attribute of MjData builds a new view each time).
+        self._userdata, self._sensordata = data.userdata, data.sensordata
         self._ticks = 0
         self._edge_site = model.site("knife_edge").id
         self._knife_body = model.body("knife").id
@@ -107,17 +109,18 @@ class CuttingModel:
             self.data.userdata[DIRECTION_SLOT] = roll
 
     def update(self) -> None:
-        d = self.data
-        userdata = d.userdata
+        userdata = self._userdata
         self._ticks += 1
         if userdata[DEPTH_SLOT] == 0.0 and self._ticks % ROLL_CHECK_PERIOD == 0:
             self._roll_to_top()
-        if (userdata[DEPTH_SLOT], userdata[DIRECTION_SLOT]) != self._synced:
+        synced = self._synced
+        if userdata[DEPTH_SLOT] != synced[0] or userdata[DIRECTION_SLOT] != synced[1]:
             self.sync()  # the cut advanced, turned, or the state was restored
-        if d.sensordata[self._found] == 0.0:  # no blade on the floor (none at all once through)
+        if self._sensordata[self._found] == 0.0:  # no blade on the floor (none at all once through)
             self.last_normal_force = 0.0
             self.last_slide_speed = 0.0
             return
+        d = self.data
         reading = d.sensordata[self._sensor]
         m = self.model
         normal = d.geom_xmat[self.kerf_geom].reshape(3, 3)[:, 2]  # the floor's up, world frame

@@ -53,17 +53,19 @@ class _Recorder:
 
     WIDTH = 1 + _layout.MEASURED_WIDTH
 
-    def __init__(self, side: str, result: Future | None, capacity: int = 20000) -> None:
-        self.side, self.result = side, result
+    def __init__(self, side: str, arm: int, ctrl: ImpedanceController, result: Future | None,
+                 capacity: int = 20000) -> None:
+        self.side, self.arm, self.result = side, arm, result
+        self._measured = ctrl.measured_rows[arm, : self.WIDTH - 1]
         self.buffer = np.empty((capacity, self.WIDTH))
         self.n = 0
 
-    def append(self, t: float, ctrl: ImpedanceController, arm: int) -> None:
+    def append(self, t: float) -> None:
         if self.n == len(self.buffer):
             self.buffer = np.concatenate([self.buffer, np.empty_like(self.buffer)])
         row = self.buffer[self.n]
         row[0] = t
-        row[1:] = ctrl.measured_rows[arm, : self.WIDTH - 1]
+        row[1:] = self._measured
         self.n += 1
 
     def finish(self) -> Recording:
@@ -79,8 +81,10 @@ class _ReferencePlayer:
     """Writes a reference's samples into the controller's target row, one copy a tick: the
     samples are packed once in the row's layout ([fingers] quaternion, position, velocity)."""
 
-    def __init__(self, reference: Reference, start_tick: int) -> None:
-        self.reference, self.start_tick = reference, start_tick
+    fingers = False  # it drives the arm (and the fingers too when the reference has them)
+
+    def __init__(self, reference: Reference, start_tick: int, ctrl: ImpedanceController, arm: int) -> None:
+        self.reference, self.start_tick, self.arm = reference, start_tick, arm
         self.last = len(reference) - 1
         parts = [reference.quaternion, reference.position, reference.velocity]
         if reference.fingers is not None:
@@ -88,26 +92,31 @@ class _ReferencePlayer:
         self.samples = np.concatenate(parts, axis=1)
         end = _layout.REFERENCE_COLUMNS.stop
         self.columns = slice(end - self.samples.shape[1], end)
+        self._target = ctrl.target_rows[arm, self.columns]  # the view a tick copies into
+        self._velocity_target = ctrl.velocity_target[arm]
 
-    def write(self, ctrl: ImpedanceController, arm: int, tick: int) -> bool:
+    def write(self, tick: int) -> bool:
         """Targets of this tick; False once the reference is over (the last pose is held)."""
         k = tick - self.start_tick
         if k > self.last:  # over: hold the last pose at rest
-            ctrl.velocity_target[arm] = 0.0
+            self._velocity_target[:] = 0.0
             return False
-        ctrl.target_rows[arm, self.columns] = self.samples[k]
+        self._target[:] = self.samples[k]
         return True
 
 
 class _Interpolation:
     """Minimum-jerk move of a joint vector (arm posture or finger targets)."""
 
-    def __init__(self, start: np.ndarray, goal: np.ndarray, duration: float, start_tick: int, fingers: bool) -> None:
+    def __init__(self, start: np.ndarray, goal: np.ndarray, duration: float, start_tick: int, fingers: bool,
+                 ctrl: ImpedanceController, arm: int) -> None:
         self.start, self.goal = start.copy(), np.asarray(goal, float).copy()
         self.ticks = max(int(round(duration / CONTROL_PERIOD)), 1)
-        self.start_tick, self.fingers = start_tick, fingers
+        self.start_tick, self.fingers, self.arm = start_tick, fingers, arm
+        self.ctrl = ctrl
 
-    def write(self, ctrl: ImpedanceController, arm: int, tick: int) -> bool:
+    def write(self, tick: int) -> bool:
+        ctrl, arm = self.ctrl, self.arm
         s = (tick - self.start_tick) / self.ticks
         phase, rate = minimum_jerk(s)
         value = self.start + (self.goal - self.start) * phase
@@ -139,8 +148,14 @@ class Simulation:
         self._arm_source: list[_ReferencePlayer | _Interpolation | None] = [None, None]
         self._finger_source: list[_Interpolation | None] = [None, None]
         self._recorders: list[_Recorder | None] = [None, None]
+        # What a tick runs, in arm order (arm 0's source, its fingers', then arm 1's), rebuilt
+        # whenever a source or recorder starts or ends (``_update_active``): the tick does not
+        # look at idle slots.
+        self._active_sources: tuple[_ReferencePlayer | _Interpolation, ...] = ()
+        self._active_recorders: tuple[_Recorder, ...] = ()
         self.recordings: dict[str, Recording] = {}
         self._qvel = data.qvel
+        self._ones_nv = np.ones(model.nv)
         self._initialise_targets()
 
     @classmethod
@@ -175,7 +190,14 @@ class Simulation:
             ctrl.hold(arm)
             self._arm_source[arm] = None
             self._finger_source[arm] = None
+        self._update_active()
         self.tick = int(round(self.data.time / CONTROL_PERIOD))
+
+    def _update_active(self) -> None:
+        """The sources and recorders a tick runs (after any change of the slots)."""
+        self._active_sources = tuple(source for pair in zip(self._arm_source, self._finger_source)
+                                     for source in pair if source is not None)
+        self._active_recorders = tuple(r for r in self._recorders if r is not None)
 
     def get_state(self) -> np.ndarray:
         """The full integration state (incl. cut depth in userdata and the weld's eq_active)."""
@@ -216,6 +238,12 @@ class Simulation:
         self.commands.put(command)
 
     def _apply(self, command: Command) -> None:
+        try:
+            self._apply_command(command)
+        finally:
+            self._update_active()
+
+    def _apply_command(self, command: Command) -> None:
         ctrl = self.controller
         sides = self.index.sides if isinstance(command, Stop) and command.side is None else (command.side,)
         arms = [self.index.side_index(s) for s in sides]
@@ -228,7 +256,7 @@ class Simulation:
             self._arm_source[arm] = None
             ctrl.set_mode(arm, ArmMode.GRAVITY_COMPENSATION)
             if command.record:
-                self._recorders[arm] = _Recorder(sides[0], command.result)
+                self._recorders[arm] = _Recorder(sides[0], arm, ctrl, command.result)
         elif isinstance(command, ExecuteReference):
             self._finish_recording(arm)
             ctrl.set_mode(arm, ArmMode.CARTESIAN)
@@ -236,17 +264,17 @@ class Simulation:
                 ctrl.set_cartesian_gains(arm, command.gains)
             posture = ctrl.q[arm] if command.nullspace_posture is None else command.nullspace_posture
             ctrl.nullspace_posture[arm] = posture
-            self._arm_source[arm] = _ReferencePlayer(command.reference, self.tick)
+            self._arm_source[arm] = _ReferencePlayer(command.reference, self.tick, ctrl, arm)
             if command.reference.fingers is not None:
                 self._finger_source[arm] = None
             if command.record:
-                self._recorders[arm] = _Recorder(sides[0], command.result, len(command.reference) + 1000)
+                self._recorders[arm] = _Recorder(sides[0], arm, ctrl, command.result, len(command.reference) + 1000)
         elif isinstance(command, GoToPosture):
             goal = np.asarray(command.arm, float)
             if goal.shape != (7,):
                 raise ValueError(f"a posture needs 7 arm joint positions, got shape {goal.shape}")
             ctrl.set_mode(arm, ArmMode.JOINT)
-            self._arm_source[arm] = _Interpolation(ctrl.q[arm], goal, command.duration, self.tick, fingers=False)
+            self._arm_source[arm] = _Interpolation(ctrl.q[arm], goal, command.duration, self.tick, False, ctrl, arm)
             if command.fingers is not None:
                 self._set_fingers(arm, command.fingers, command.duration)
         elif isinstance(command, SetFingers):
@@ -262,18 +290,20 @@ class Simulation:
         # (the paper's goal offsets), the joint limit stops the finger itself.
         goal = np.clip(goal, *_FINGER_TARGET_RANGE)
         self._finger_source[arm] = _Interpolation(
-            self.controller.finger_target[arm], goal, duration, self.tick, fingers=True)
+            self.controller.finger_target[arm], goal, duration, self.tick, True, self.controller, arm)
 
     def _stop_arm(self, arm: int) -> None:
         self._arm_source[arm] = None
         self.controller.hold(arm)
         self._finish_recording(arm)
+        self._update_active()
 
     def _finish_recording(self, arm: int) -> None:
         recorder = self._recorders[arm]
         if recorder is not None:
             self.recordings[recorder.side] = recorder.finish()
             self._recorders[arm] = None
+            self._update_active()
 
     def _end_recordings(self) -> None:
         for arm in range(len(self._recorders)):
@@ -293,15 +323,9 @@ class Simulation:
         mujoco.mj_step1(m, d)
         ctrl.measure()
         tick = self.tick
-        for arm in (0, 1):
-            source = self._arm_source[arm]
-            if source is not None and not source.write(ctrl, arm, tick):
-                self._arm_source[arm] = None
-                if isinstance(source, _ReferencePlayer):
-                    self._finish_recording(arm)  # a reference's recording ends with it
-            fingers = self._finger_source[arm]
-            if fingers is not None and not fingers.write(ctrl, arm, tick):
-                self._finger_source[arm] = None
+        for source in self._active_sources:
+            if not source.write(tick):
+                self._source_over(source)
         events = ctrl.compute()
         if events:
             for event in events:
@@ -311,22 +335,38 @@ class Simulation:
                 self._finish_recording(arm)
                 self.events.append(event)
                 log.warning("%s", event)
-        for arm in (0, 1):
-            recorder = self._recorders[arm]
-            if recorder is not None:
-                recorder.append(d.time, ctrl, arm)
+            self._update_active()
+        if self._active_recorders:
+            t = d.time
+            for recorder in self._active_recorders:
+                recorder.append(t)
         mujoco.mj_step2(m, d)
         self.tick = tick + 1
-        if not math.isfinite(self._qvel.sum()):  # a NaN anywhere reaches the velocities within a step
+        # A NaN anywhere reaches the velocities within a step (a dot product: no Python wrapper).
+        if not math.isfinite(np.dot(self._qvel, self._ones_nv)):
             for arm in (0, 1):
                 self._arm_source[arm] = None
+            self._update_active()
             self._end_recordings()
             raise SimulationDiverged(
                 f"the physics diverged at t = {d.time:.3f} s (NaN/inf in qpos or qvel); "
                 "the state is left as it is, nothing was reset")
         self.cutting.update()
-        if d.time + 1e-9 >= self.mocap.next_capture:  # (what capture() checks first, without the call)
-            self.mocap.capture()
+        mocap = self.mocap
+        if d.time + 1e-9 >= mocap.next_capture:  # (what capture() checks first, without the call)
+            mocap.capture()
+
+    def _source_over(self, source: _ReferencePlayer | _Interpolation) -> None:
+        """A source wrote its last sample: clear its slot (a reference's recording ends with it)."""
+        arm = source.arm
+        if source.fingers:
+            if self._finger_source[arm] is source:
+                self._finger_source[arm] = None
+        elif self._arm_source[arm] is source:
+            self._arm_source[arm] = None
+            if isinstance(source, _ReferencePlayer):
+                self._finish_recording(arm)
+        self._update_active()
 
     def run(self, seconds: float) -> None:
         """Step for a span of simulated time."""

@@ -43,6 +43,7 @@ class MotionCapture:
             raise ValueError("motion capture needs a positive rate and a non-negative latency")
         self.bodies = tuple(bodies)
         self._ids = np.array([model.body(name).id for name in self.bodies])
+        self._xpos, self._xquat = data.xpos, data.xquat  # views made once
         self._rng = np.random.default_rng(self.settings.seed)
         self._period = 1.0 / self.settings.rate
         self.next_capture = -np.inf  #: simulated time of the next frame, s
@@ -58,8 +59,8 @@ class MotionCapture:
         if t + 1e-9 < self.next_capture:
             return
         self.next_capture = t + self._period
-        positions = self.data.xpos[self._ids].copy()
-        quaternions = self.data.xquat[self._ids].copy()
+        positions = self._xpos.take(self._ids, 0)  # copies
+        quaternions = self._xquat.take(self._ids, 0)
         s = self.settings
         if s.position_noise > 0:
             positions += self._rng.normal(0.0, s.position_noise, positions.shape)
