@@ -434,7 +434,7 @@ def execute(
         if directory is not None and recording.state_end is not None:
             t0 = wallclock.perf_counter()
             path = _execution_file(directory, seq.side, current.step, current.repeat)
-            save(recording, path, compress=1)  # the fastest deflate: run's CPU goes to the simulation
+            save(recording, path, compress=False)  # stored: 15 MB a run instead of 7.7, 0.3-0.5 s less CPU than deflate level 1
             log.path = path.name
             timing["saving"] += wallclock.perf_counter() - t0
         executions.append(log)
