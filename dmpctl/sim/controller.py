@@ -127,8 +127,8 @@ class ControllerConfig:
 #   measured: [quat 4 | fingers 15 | p 3 | v 6 | q 7 | q̇ 7 | arm motor speeds 7 | finger servo speeds 15]
 #             (MuJoCo's state sensors, darias.state_sensors)
 #   law input z, then the rest of the monitor:
-#             [bias 7 | τ_c 7 | F 3 | M 3 | e_rot 3 | e_p 3 | v_d−v 6 | q_t−q 7 | q̇_t−q̇ 7 | −speeds 7
-#              | −finger speeds 15 | |F|² |M|² |e_rot|² |e_p|²]   (τ_c: the arm's constraint torques)
+#             [bias 7 | 0 7 | F 3 | M 3 | e_rot 3 | e_p 3 | v_d−v 6 | q_t−q 7 | q̇_t−q̇ 7 | −speeds 7
+#              | −finger speeds 15 | |F|² |M|² |e_rot|² |e_p|²]   (0: a zero block where τ_c was, see __init__)
 # q_t is the null-space posture in Cartesian mode and the joint target in joint mode; q̇_t is 0
 # outside joint mode.
 _T_FINGERS, _T_QUAT, _T_PD, _T_VD, _T_Q, _T_QD, _T_END = 0, 15, 19, 22, 28, 35, 64
@@ -156,14 +156,14 @@ class ImpedanceController:
     Why the layout: at this size numpy's per-call overhead, not the arithmetic, sets the cost of
     a tick, so both arms are computed together and every mode is one law τ = G z:
 
-        z = [bias, τ_c, wrench, e_rot, e_p, v_d − v, q_t − q, q̇_t − q̇]
+        z = [bias, 0, wrench, e_rot, e_p, v_d − v, q_t − q, q̇_t − q̇]   (0: 7 zeros, see __init__)
         Cartesian: G = [I, 0, 0, Jᵀ K_r, Jᵀ K_t, Jᵀ D, N K_n, N D_n]   (q_t = q_n, q̇_t = 0)
         joint:     G = [I, 0, 0, 0, 0, 0, K_j, D_j]                     (q_t = q_d, q̇_t = q̇_d)
         gravity compensation: G = [I, 0, 0, 0, 0, 0, 0, D_g]            (q̇_t = 0)
 
     The Cartesian blocks are one product [Jᵀ N] S (S holds the gains) every ``dynamics_period``
     ticks, the joint blocks are set on a mode change; the wrench's low-pass is one product
-    [a J̄ᵀ, (1 − a) I] [τ_c, wrench] too. The measured state is the model's state
+    [a J̄ᵀ, (1 − a) I] [τ_c, last wrench] too. The measured state is the model's state
     sensors (``darias.state_sensors``, filled by ``mj_step1``), read in place; the targets sit in
     rows laid out like them, so that all the differences in z (and the speeds the monitor
     watches) are one subtraction; the safety monitor is one comparison of a slice of z's row
@@ -207,8 +207,12 @@ class ImpedanceController:
         b = self._row
         self._z = b[:, :_Z_END]
         self._bias = b[:, _B_BIAS:_B_TAUC]
-        self._constraint = b[:, _B_TAUC:_B_WRENCH]
-        self._wrench_input = b[:, _B_TAUC:_B_EROT]  # [τ_c, wrench]
+        # The wrench filter's input [τ_c, last wrench] in a contiguous array of its own: a
+        # product reading a slice of the row (strided across arms, overlapping its output) costs
+        # two temporaries. The row's τ_c block stays zero (G's τ_c columns are zero; removing
+        # the block would reorder the law's sums).
+        self._wrench_input = np.zeros((n_arms, 13))
+        self._constraint, self._last_wrench = self._wrench_input[:, :7], self._wrench_input[:, 7:]
         self.external_wrench = b[:, _B_WRENCH:_B_EROT]  # contact wrench on arm + hand at the TCP, filtered
         self.orientation_error = b[:, _B_EROT:_B_EP]
         self.position_error = b[:, _B_EP:_B_VERR]
@@ -435,7 +439,8 @@ class ImpedanceController:
         # (Outputs passed positionally, operands as views made once: at this size the calls'
         # overhead is the cost.)
         np.copyto(self._constraint, self._mj_constraint)
-        np.matvec(self._wrench_law, self._wrench_input, self.external_wrench)  # (reads it, then writes it)
+        np.matvec(self._wrench_law, self._wrench_input, self.external_wrench)
+        np.copyto(self._last_wrench, self.external_wrench)
         # e_p, v_d − v, q_t − q, q̇_t − q̇, and the speeds (negated) in one subtraction.
         np.subtract(self._target_tail, self._measured_tail, self._differences)
         # q_err = q_d ⊗ q⁻¹ (world frame); error = 2 sign(w) vec(q_err) = 2 sin(θ/2) · axis.
