@@ -291,6 +291,8 @@ class ImpedanceController:
         s = self._jac_and_minv.strides
         self._jac_and_minv_arm = np.lib.stride_tricks.as_strided(
             self._jac_and_minv[..., dof0:], shape=(2, n_arms, 6, 7), strides=(s[0], s[1] + step * s[3], s[2], s[3]))
+        self._arm_jacobian, self._arm_minv_jt_T = self._jac_and_minv_arm
+        self._arm_minv_jt = self._arm_minv_jt_T.transpose(0, 2, 1)
         # Configuration-dependent matrices.
         self.jacobian = self._jacobian_T.transpose(0, 2, 1)  # (arms, 6, 7)
         self.operational_inertia = np.tile(np.eye(6), (n_arms, 1, 1))  # Λ
@@ -406,17 +408,17 @@ class ImpedanceController:
         for jac_pos, jac_rot, site in self._jac_rows:
             mujoco.mj_jacSite(m, d, jac_pos, jac_rot, site)
         mujoco.mj_solveM(m, d, self._minv_flat, self._jac_flat)
-        J, minv_jt_T = self._jac_and_minv_arm
+        J, minv_jt_T = self._arm_jacobian, self._arm_minv_jt_T  # views made once
         np.copyto(self.jacobian, J)
         inverse_inertia = self._inverse_inertia
-        np.matmul(J, minv_jt_T.transpose(0, 2, 1), out=inverse_inertia)
+        np.matmul(J, self._arm_minv_jt, inverse_inertia)
         inverse_inertia += self._regularization
         lam = np.linalg.inv(inverse_inertia)
         self.operational_inertia = lam
-        np.matmul(lam, minv_jt_T, out=self._jbar_T)
-        np.multiply(self._jbar_T, self._wrench_filter, out=self._jbar_T_filter)
-        np.matmul(self._jacobian_T, self._jbar_T, out=self._jt_jbar_T)
-        np.subtract(self._eye7, self._jt_jbar_T, out=self._nullspace_projector)
+        np.matmul(lam, minv_jt_T, self._jbar_T)
+        np.multiply(self._jbar_T, self._wrench_filter, self._jbar_T_filter)
+        np.matmul(self._jacobian_T, self._jbar_T, self._jt_jbar_T)
+        np.subtract(self._eye7, self._jt_jbar_T, self._nullspace_projector)
         self._build_law()
 
     def _build_law(self) -> None:
@@ -424,9 +426,9 @@ class ImpedanceController:
         damping D = 2ζ √(K Λ_ii) (zero for an arm in another mode), plus the joint blocks."""
         work = self._damping_work
         np.multiply(self._stiffness, self.operational_inertia.diagonal(axis1=1, axis2=2), work)
-        np.sqrt(work, out=work)
-        np.multiply(work, self._two_zeta, out=self._gains_damping)
-        np.matmul(self._jt_and_nullspace, self._gains, out=self._law_blocks)
+        np.sqrt(work, work)
+        np.multiply(work, self._two_zeta, self._gains_damping)
+        np.matmul(self._jt_and_nullspace, self._gains, self._law_blocks)
         self._law_blocks += self._joint_law
 
     def compute(self) -> list[SafetyEvent]:

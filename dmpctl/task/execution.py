@@ -444,7 +444,7 @@ def execute(
 
     # The loop works at boundaries only (an execution's last tick, the settling's end, the
     # deadline): in between, a tick is the physics step and one sample of both arms, nothing else.
-    step, take = sim.step, samples.take
+    step, take, events = sim.step, samples.take, sim.events
     settle_end: int | None = None
     t_loop = wallclock.perf_counter()
     while True:
@@ -461,12 +461,12 @@ def execute(
         currents = [seq.current for seq in arms.values() if seq.current is not None]
         boundary = min([c.recorder.last_tick for c in currents] + [deadline if settle_end is None else settle_end])
         try:
-            while sim.tick < boundary:  # the ticks before the boundary
+            for _ in range(boundary - sim.tick):  # the ticks before the boundary
                 step()
                 take()
                 if on_tick is not None:
                     on_tick(sim)
-                if len(sim.events) > events_seen:
+                if len(events) > events_seen:
                     break
             if len(sim.events) == events_seen and currents and sim.tick == boundary:
                 for current in currents:  # the last tick of these: the state it starts from ends their recordings
