@@ -225,3 +225,30 @@ def test_finger_gains_of_the_config_set_the_hand_servos():
     np.testing.assert_allclose(d.actuator_force[actuators], expected, atol=1e-12)
     assert d.actuator_force[actuators[7]] > 0.15  # ~K · 0.1 rad
     assert np.allclose(sim.controller.finger_target[0, :7], target[:7])
+
+
+def test_the_refresh_inverse_is_numpys_to_the_bit():
+    from dmpctl.sim.controller import _inverse_into
+
+    rng = np.random.default_rng(7)
+    out = np.empty((2, 6, 6))
+    for _ in range(200):
+        a = rng.normal(size=(2, 6, 6))
+        a = a @ a.transpose(0, 2, 1) + 1e-6 * np.eye(6)
+        _inverse_into(a, out)
+        assert np.array_equal(out, np.linalg.inv(a))
+
+
+def test_a_source_ending_on_one_arm_leaves_the_other_running(sim):
+    """The tick runs only the active sources: the left reference ends (its recording with it),
+    the right one goes on to its own end."""
+    left, right = Future(), Future()
+    for side, future, seconds in (("left", left, 0.3), ("right", right, 0.6)):
+        p, q = sim.tcp_pose(side)
+        sim.submit(ExecuteReference(side, minimum_jerk_reference(p, q, p + [0.0, 0.0, 0.03], q, seconds),
+                                    record=True, result=future))
+    sim.run(0.45)
+    assert left.done() and not right.done() and not sim.busy("left") and sim.busy("right")
+    sim.run(0.3)
+    assert right.done() and not sim.busy("right")
+    assert len(left.result().time) == 301 and len(right.result().time) == 601

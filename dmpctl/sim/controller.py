@@ -49,6 +49,25 @@ def _quaternion_error_tensor() -> np.ndarray:
 _QUAT_ERROR_TENSOR = _quaternion_error_tensor()
 
 
+try:
+    from numpy.linalg._umath_linalg import inv as _lapack_inverse
+except ImportError:  # a numpy that moved it: the public function below
+    _lapack_inverse = None
+
+
+def _inverse_into(a: np.ndarray, out: np.ndarray) -> None:
+    """``out[:] = np.linalg.inv(a)`` for a stack of float matrices, through the same LAPACK call.
+
+    ``np.linalg.inv`` wraps numpy's gufunc in argument checks and an error-state context that
+    cost more than the 6×6 inverses themselves at the controller's rate (about 20 µs of a
+    refresh in place); Λ⁻¹ is regularized and positive definite, so none of its checks can fire.
+    """
+    if _lapack_inverse is None:
+        np.copyto(out, np.linalg.inv(a))
+    else:
+        _lapack_inverse(a, out, signature="d->d")
+
+
 def _rows_view(array: np.ndarray, index: np.ndarray) -> np.ndarray:
     """A view of ``array`` (flattened) equal to ``array.ravel()[index]`` for an (n, k) index whose
     rows are consecutive and equally spaced (the robot's layout in MuJoCo's arrays), so that a
@@ -295,7 +314,8 @@ class ImpedanceController:
         self._arm_minv_jt = self._arm_minv_jt_T.transpose(0, 2, 1)
         # Configuration-dependent matrices.
         self.jacobian = self._jacobian_T.transpose(0, 2, 1)  # (arms, 6, 7)
-        self.operational_inertia = np.tile(np.eye(6), (n_arms, 1, 1))  # Λ
+        self.operational_inertia = np.tile(np.eye(6), (n_arms, 1, 1))  # Λ, refreshed in place
+        self._operational_inertia_diagonal = self.operational_inertia.diagonal(axis1=1, axis2=2)
         self._jbar_T = np.zeros((n_arms, 6, 7))  # J̄ᵀ = Λ J M⁻¹
         self._jt_jbar_T = np.zeros((n_arms, 7, 7))
         self._regularization = np.eye(6) * 1e-6
@@ -413,8 +433,8 @@ class ImpedanceController:
         inverse_inertia = self._inverse_inertia
         np.matmul(J, self._arm_minv_jt, inverse_inertia)
         inverse_inertia += self._regularization
-        lam = np.linalg.inv(inverse_inertia)
-        self.operational_inertia = lam
+        lam = self.operational_inertia
+        _inverse_into(inverse_inertia, lam)
         np.matmul(lam, minv_jt_T, self._jbar_T)
         np.multiply(self._jbar_T, self._wrench_filter, self._jbar_T_filter)
         np.matmul(self._jacobian_T, self._jbar_T, self._jt_jbar_T)
@@ -425,7 +445,7 @@ class ImpedanceController:
         """G's blocks from e_rot on: [Jᵀ K_r, Jᵀ K_t, Jᵀ D, N K_n, N D_n] = [Jᵀ N] S with the
         damping D = 2ζ √(K Λ_ii) (zero for an arm in another mode), plus the joint blocks."""
         work = self._damping_work
-        np.multiply(self._stiffness, self.operational_inertia.diagonal(axis1=1, axis2=2), work)
+        np.multiply(self._stiffness, self._operational_inertia_diagonal, work)
         np.sqrt(work, work)
         np.multiply(work, self._two_zeta, self._gains_damping)
         np.matmul(self._jt_and_nullspace, self._gains, self._law_blocks)
