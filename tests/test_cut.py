@@ -153,3 +153,12 @@ def test_cut_depth_and_weld_survive_a_state_restore():
     sim.set_state(state0)
     sim.set_state(through)
     assert sim.cutting.cut_through and sim.model.geom_contype[kerf] == 0
+
+
+def test_the_cutting_cross_product_is_numpys_to_the_bit():
+    from dmpctl.sim.cutting import _cross
+
+    rng = np.random.default_rng(11)
+    for _ in range(2000):
+        a, b = rng.normal(size=(2, 3)) * 10.0 ** rng.uniform(-4, 4, size=(2, 1))
+        assert np.array_equal(_cross(a, b), np.cross(a, b))

@@ -131,7 +131,7 @@ class CuttingModel:
         # Velocity of the eggplant's material point under the edge (rigid-body transport).
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self.kept_body, self._kerf_velocity, 0)
         omega, v_body = self._kerf_velocity[:3], self._kerf_velocity[3:]
-        v_point = v_body + np.cross(omega, point - d.xpos[self.kept_body])
+        v_point = v_body + _cross(omega, point - d.xpos[self.kept_body])
         relative = self._velocity[3:] - v_point
         slide = relative - (relative @ normal) * normal
         slide_speed = float(np.sqrt(slide @ slide))
@@ -145,3 +145,11 @@ class CuttingModel:
             if depth >= self.full_depth:
                 d.eq_active[self.weld] = 0
             self.sync()
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two 3-vectors with np.cross's products and differences (the same result to the
+    bit), without its generic axis handling: about 50 µs a call, at every tick of a stroke."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])

@@ -154,11 +154,13 @@ class RunSamples:
         span = slice(int(ids.min()), int(ids.max()) + 1) if len(ids) else slice(0, 0)
         self._pick = ids - span.start
         self._xpos, self._xquat = d.xpos[span], d.xquat[span]
-        self._measured, self._targets = ctrl.measured_rows, ctrl.finger_target
         from dmpctl.sim.controller import MEASURED_COLUMNS
 
         self.columns = {"q": MEASURED_COLUMNS["joint_position"],
                         **{name: MEASURED_COLUMNS[name] for name in ("fingers", "tcp_position", "tcp_quaternion")}}
+        # Only the measured columns up to the last one kept (the speeds after it are not recorded).
+        width = max(c.stop for c in self.columns.values())
+        self._measured, self._targets = ctrl.measured_rows[:, :width], ctrl.finger_target
         self.n = 0
         self._allocate(capacity)
 
