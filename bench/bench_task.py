@@ -90,7 +90,7 @@ def summary(rows: list[dict], what: str) -> None:
     print(f"{what}: {ok}/{len(ran)} succeeded ({100 * ok / max(len(ran), 1):.0f} %), {refused} refused before moving")
 
 
-def profile_run() -> None:
+def profile_run(rows: int = 18) -> None:
     from dmpctl.task import learning
     from dmpctl.task.execution import execute
     from dmpctl.task.loading import load_task
@@ -108,7 +108,7 @@ def profile_run() -> None:
     print(f"2x run: {result.simulated_seconds:.1f} s simulated in {wall:.1f} s ({result.simulated_seconds / wall:.1f}x real time, "
           f"{wall / result.simulated_seconds * 1e3:.0f} us per 1 ms tick, under the profiler)")
     stream = io.StringIO()
-    pstats.Stats(profiler, stream=stream).sort_stats("tottime").print_stats(18)
+    pstats.Stats(profiler, stream=stream).sort_stats("tottime").print_stats(rows)
     print(stream.getvalue())
 
 
@@ -119,10 +119,11 @@ def main() -> None:
     parser.add_argument("--no-fixed", action="store_true", help="skip the demonstrated and moved placements")
     parser.add_argument("--jobs", type=int, default=1, help="runs in parallel (processes)")
     parser.add_argument("--profile", action="store_true", help="profile one 2x run and stop")
+    parser.add_argument("--profile-rows", type=int, default=18, help="functions the profile lists")
     parser.add_argument("--verbose", action="store_true", help="every check's detail")
     args = parser.parse_args()
     if args.profile:
-        profile_run()
+        profile_run(args.profile_rows)
         return
     from dmpctl.task import learning
     from dmpctl.task.loading import load_task
