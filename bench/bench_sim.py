@@ -16,8 +16,11 @@ of ``--repeats`` runs of each configuration.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the CLI runs (dmpctl.cli.single_threaded_blas)
 
 import mujoco
 import numpy as np

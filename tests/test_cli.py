@@ -32,3 +32,16 @@ def test_help_runs_as_a_module() -> None:
     # what keeps --help fast.
     out = subprocess.run([sys.executable, "-m", "dmpctl.cli", "--help"], capture_output=True, text=True, check=True)
     assert "validate" in out.stdout and "import" in out.stdout
+
+
+def test_commands_run_openblas_single_threaded_unless_the_user_says_otherwise(monkeypatch):
+    import os
+
+    from dmpctl.cli import single_threaded_blas
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    single_threaded_blas()
+    assert os.environ["OPENBLAS_NUM_THREADS"] == "1"
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "4")
+    single_threaded_blas()
+    assert os.environ["OPENBLAS_NUM_THREADS"] == "4"

@@ -20,11 +20,10 @@ the bit) and fall back to ``scipy.signal.lfilter`` if it cannot be found.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import importlib.machinery
 import importlib.util
 import sys
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
