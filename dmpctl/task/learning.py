@@ -490,8 +490,9 @@ def _read_archive(path: Path) -> dict[str, np.ndarray]:
 # Staleness: does run have to learn again?
 
 
-def staleness(task_file: TaskFile, arm: str, step_name: str) -> str | None:
-    """Why a step's primitives must be learned again (None: they are up to date).
+def _load_if_current(task_file: TaskFile, arm: str, step_name: str) -> tuple[LearnedStep | None, str | None]:
+    """The step's primitives when they are up to date, else None and why they must be learned
+    again (one read of the file serves both the check and ``run``).
 
     Stale when the file is missing or unreadable, of another format version, learned from
     another recording than the step's current one (content hash), or with other DMP settings,
@@ -500,28 +501,34 @@ def staleness(task_file: TaskFile, arm: str, step_name: str) -> str | None:
     """
     path = primitives_path(task_file, arm, step_name)
     if not path.exists():
-        return f"{path}: no primitives yet"
+        return None, f"{path}: no primitives yet"
     try:
         learned = load(path, expect_task=task_file.task.name, expect_arm=arm, expect_step=step_name)
     except DmpctlError as error:
-        return str(error)
+        return None, str(error)
     recording = task_file.recording_path(arm, step_name)
     if not recording.exists():
-        return f"{recording}: the recording the primitives came from is gone"
+        return None, f"{recording}: the recording the primitives came from is gone"
     stored = (path.parent / learned.recording.path).resolve()
     if stored != recording.resolve():
-        return f"{path}: learned from {stored}, the step's recording is {recording}"
+        return None, f"{path}: learned from {stored}, the step's recording is {recording}"
     if file_sha256(recording) != learned.recording.sha256:
-        return f"{path}: the recording {recording} changed since it was learned"
+        return None, f"{path}: the recording {recording} changed since it was learned"
     step = task_file.task.step(arm, step_name)
     if learned.settings != dmp_settings(step):
-        return f"{path}: learned with DMP settings {learned.settings}, the task now says {dmp_settings(step)}"
+        return None, f"{path}: learned with DMP settings {learned.settings}, the task now says {dmp_settings(step)}"
     if (learned.goal_frame, learned.rotate_with_frame) != (step.goal.frame, step.goal.rotate_with_frame):
-        return (
+        return None, (
             f"{path}: learned with goal frame {learned.goal_frame!r} (rotate_with_frame {learned.rotate_with_frame}), "
             f"the task now says {step.goal.frame!r} ({step.goal.rotate_with_frame})"
         )
-    return None
+    return learned, None
+
+
+def staleness(task_file: TaskFile, arm: str, step_name: str) -> str | None:
+    """Why a step's primitives must be learned again (None: they are up to date); see
+    :func:`_load_if_current` for what makes them stale."""
+    return _load_if_current(task_file, arm, step_name)[1]
 
 
 def load_learned(task_file: TaskFile, relearn: bool = True) -> tuple[dict[tuple[str, str], LearnedStep], list[str]]:
@@ -531,9 +538,9 @@ def load_learned(task_file: TaskFile, relearn: bool = True) -> tuple[dict[tuple[
     stale: list[tuple[str, str]] = []
     reasons: list[str] = []
     for arm, name in select_steps(task_file):
-        reason = staleness(task_file, arm, name)
-        if reason is None:
-            learned[(arm, name)] = load(primitives_path(task_file, arm, name))
+        current, reason = _load_if_current(task_file, arm, name)
+        if current is not None:
+            learned[(arm, name)] = current
         elif not relearn:
             raise DmpctlError(f"{reason} (run dmpctl learn {task_file.path})")
         else:
