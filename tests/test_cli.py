@@ -20,7 +20,7 @@ def test_help_does_not_import_heavy_libraries() -> None:
     code = (
         "import sys; from typer.testing import CliRunner; from dmpctl.cli import app; "
         "CliRunner().invoke(app, ['--help']); "
-        "heavy = [m for m in ('mujoco', 'pinocchio', 'rerun', 'matplotlib') if m in sys.modules]; "
+        "heavy = [m for m in ('mujoco', 'pinocchio', 'rerun', 'matplotlib', 'numba') if m in sys.modules]; "
         "print(','.join(heavy))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass, field
 
 import mujoco
+import numba
 import numpy as np
 
 from dmpctl.robot.index import RobotIndex
@@ -165,6 +166,68 @@ MEASURED_WIDTH = _M_SPEED
 REFERENCE_COLUMNS = slice(_T_FINGERS, _T_Q)
 
 
+@numba.njit(cache=True, nogil=True)
+def _impedance_tick(target, measured, row, wrench_input, wrench_law, constraint, bias, gravcomp, law,
+                    quat_error_tensor, ctrl_arm, ctrl_fingers, monitor_bound, monitor_flags, ctrl_robot) -> bool:
+    """One tick of the law for every arm, compiled: the same operations as the layout comment
+    above describes (wrench low-pass, differences, orientation error, squared norms, bias,
+    τ = G z, finger targets, monitor). Why compiled: the numpy version was sixteen calls on
+    arrays of 6 to 70 numbers, ~1 µs each with the caches cold after ``mj_step``, 15 % of a tick.
+    Returns True when the monitor or the finite check tripped (the diagnosis stays in Python)."""
+    tripped = False
+    for a in range(row.shape[0]):
+        r = row[a]
+        # Wrench at the TCP from last step's constraint forces, low-pass: [a J̄ᵀ, (1 − a) I] [τ_c, w].
+        w_in = wrench_input[a]
+        for j in range(7):
+            w_in[j] = constraint[a, j]
+        for i in range(6):
+            total = 0.0
+            for j in range(13):
+                total += wrench_law[a, i, j] * w_in[j]
+            r[_B_WRENCH + i] = total
+        for i in range(6):
+            w_in[7 + i] = r[_B_WRENCH + i]
+        # e_p, v_d − v, q_t − q, q̇_t − q̇, −speeds: target tail − measured tail.
+        for k in range(_B_NORMS - _B_EP):
+            r[_B_EP + k] = target[a, _T_PD + k] - measured[a, _M_P + k]
+        # e_rot = 2 sign(w) vec(q_d ⊗ q⁻¹).
+        error = np.zeros(4)
+        for i in range(4):
+            for j in range(4):
+                product = target[a, _T_QUAT + i] * measured[a, _M_QUAT + j]
+                for k in range(4):
+                    error[k] += product * quat_error_tensor[4 * i + j, k]
+        sign = math.copysign(2.0, error[0])
+        for k in range(3):
+            r[_B_EROT + k] = error[1 + k] * sign
+        # |F|², |M|², |e_rot|², |e_p|².
+        for v in range(4):
+            total = 0.0
+            for k in range(3):
+                x = r[_B_WRENCH + 3 * v + k]
+                total += x * x
+            r[_B_NORMS + v] = total
+        # Gravity and Coriolis, minus what the model compensates itself (the fingers' weight).
+        for j in range(7):
+            r[_B_BIAS + j] = bias[a, j] - gravcomp[a, j]
+        for i in range(7):
+            total = 0.0
+            for j in range(_Z_END):
+                total += law[a, i, j] * r[j]
+            ctrl_arm[a, i] = total
+        for k in range(15):
+            ctrl_fingers[a, k] = target[a, _T_FINGERS + k]
+        for k in range(_B_END - _B_WRENCH):
+            flag = abs(r[_B_WRENCH + k]) > monitor_bound[a, k]
+            monitor_flags[a, k] = flag
+            tripped = tripped or flag
+    total = 0.0
+    for k in range(ctrl_robot.shape[0]):
+        total += ctrl_robot[k]
+    return tripped or not math.isfinite(total)
+
+
 class ImpedanceController:
     """Torques for both arms, finger targets for both hands, once a tick between ``mj_step1`` and
     ``mj_step2``.
@@ -172,8 +235,9 @@ class ImpedanceController:
     The targets (``position_target`` ...) are plain arrays indexed by arm (0 left, 1 right);
     the simulation's command handling writes them. Work arrays are preallocated once.
 
-    Why the layout: at this size numpy's per-call overhead, not the arithmetic, sets the cost of
-    a tick, so both arms are computed together and every mode is one law τ = G z:
+    Why the layout: at this size the per-call overhead, not the arithmetic, sets the cost of a
+    tick, so both arms are computed together, every mode is one law τ = G z, and the tick is one
+    compiled call (``_impedance_tick``, numba):
 
         z = [bias, 0, wrench, e_rot, e_p, v_d − v, q_t − q, q̇_t − q̇]   (0: 7 zeros, see __init__)
         Cartesian: G = [I, 0, 0, Jᵀ K_r, Jᵀ K_t, Jᵀ D, N K_n, N D_n]   (q_t = q_n, q̇_t = 0)
@@ -235,25 +299,11 @@ class ImpedanceController:
         self.external_wrench = b[:, _B_WRENCH:_B_EROT]  # contact wrench on arm + hand at the TCP, filtered
         self.orientation_error = b[:, _B_EROT:_B_EP]
         self.position_error = b[:, _B_EP:_B_VERR]
-        self._differences = b[:, _B_EP:_B_NORMS]
         self._joint_error = b[:, _B_QERR:_B_QDERR]
-        self._vectors = b[:, _B_WRENCH:_B_VERR].reshape(n_arms, 4, 3)  # F, M, e_rot, e_p
-        self._norms = b[:, _B_NORMS:_B_END]  # their squared norms
         self._external_force2 = b[:, _B_NORMS]
         self._monitor = b[:, _MONITOR]
-        self._monitor_abs = np.zeros_like(self._monitor)
         self._monitor_flags = np.zeros(self._monitor.shape, bool)
         self._monitor_bound = np.full(self._monitor.shape, np.inf)
-        self._quat_outer = np.zeros((n_arms, 4, 4))
-        self._quat_outer16 = self._quat_outer.reshape(n_arms, 16)
-        self._quat_error = np.zeros((n_arms, 4))
-        self._quat_sign = np.zeros((n_arms, 1))
-        # The tick's operands as views made once (a slice costs as much as a small ufunc call).
-        self._target_tail, self._measured_tail = t[:, _T_PD:], ms[:, _M_P:]
-        self._quat_target_column = self.quaternion_target[:, :, None]
-        self._tcp_quat_row = self.tcp_quaternion[:, None, :]
-        self._quat_error_w, self._quat_error_vector = self._quat_error[:, :1], self._quat_error[:, 1:]
-        self._twos = np.full((n_arms, 1), 2.0)
         self._wrench_filter = model.opt.timestep / 0.010  # 10 ms low-pass
         # [a J̄ᵀ, (1 − a) I]: the filtered wrench from τ_c and itself.
         self._wrench_law = np.zeros((n_arms, 6, 13))
@@ -270,7 +320,6 @@ class ImpedanceController:
         if not np.array_equal(robot_actuators, np.arange(robot_actuators[0], robot_actuators[0] + len(robot_actuators))):
             raise ValueError("the robot's actuators are not consecutive")
         self._ctrl_robot = d.ctrl[robot_actuators[0]:robot_actuators[-1] + 1]
-        self._ones = np.ones(len(self._ctrl_robot))
         # Gains, per arm.
         self.stiffness = np.tile(self.config.cartesian.stiffness_vector(), (n_arms, 1))
         self.damping_ratio = np.full(n_arms, self.config.cartesian.damping_ratio)
@@ -455,31 +504,14 @@ class ImpedanceController:
         """Arm torques and finger targets for this tick into ``data.ctrl``; returns the safety
         stops it decided."""
         self._ticks += 1
-        # External wrench at the TCP from last step's constraint forces (contacts, limits),
-        # low-pass filtered (10 ms) so that the one-tick impulse of a stiff impact does not read
-        # as a sustained force.
-        # (Outputs passed positionally, operands as views made once: at this size the calls'
-        # overhead is the cost.)
-        np.copyto(self._constraint, self._mj_constraint)
-        np.matvec(self._wrench_law, self._wrench_input, self.external_wrench)
-        np.copyto(self._last_wrench, self.external_wrench)
-        # e_p, v_d − v, q_t − q, q̇_t − q̇, and the speeds (negated) in one subtraction.
-        np.subtract(self._target_tail, self._measured_tail, self._differences)
-        # q_err = q_d ⊗ q⁻¹ (world frame); error = 2 sign(w) vec(q_err) = 2 sin(θ/2) · axis.
-        np.multiply(self._quat_target_column, self._tcp_quat_row, self._quat_outer)
-        np.matmul(self._quat_outer16, _QUAT_ERROR_TENSOR, self._quat_error)
-        np.copysign(self._twos, self._quat_error_w, self._quat_sign)
-        np.multiply(self._quat_error_vector, self._quat_sign, self.orientation_error)
-        np.vecdot(self._vectors, self._vectors, self._norms)
-        # Gravity and Coriolis, minus what the model compensates itself (the fingers' weight).
-        np.subtract(self._mj_bias, self._mj_gravcomp, self._bias)
-        np.matvec(self._law, self._z, self._ctrl_arm)
-        np.copyto(self._ctrl_fingers, self.finger_target)
-        np.absolute(self._monitor, self._monitor_abs)
-        np.greater(self._monitor_abs, self._monitor_bound, self._monitor_flags)
-        if not np.count_nonzero(self._monitor_flags) and math.isfinite(np.dot(self._ctrl_robot, self._ones)):
-            return []
-        return self._check_safety()
+        # The external wrench at the TCP is last step's constraint forces low-pass filtered
+        # (10 ms), so that the one-tick impulse of a stiff impact does not read as a sustained force.
+        if _impedance_tick(self.target_rows, self.measured_rows, self._row, self._wrench_input, self._wrench_law,
+                           self._mj_constraint, self._mj_bias, self._mj_gravcomp, self._law, _QUAT_ERROR_TENSOR,
+                           self._ctrl_arm, self._ctrl_fingers, self._monitor_bound, self._monitor_flags,
+                           self._ctrl_robot):
+            return self._check_safety()
+        return []
 
     @property
     def joint_error(self) -> np.ndarray:
