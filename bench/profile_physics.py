@@ -185,7 +185,8 @@ def _palm_capsules(spec: mujoco.MjSpec) -> None:
 
 D, E = mujoco.mjtDisableBit, mujoco.mjtEnableBit
 VARIANTS = {v.name: v for v in [
-    Variant("baseline", note="as committed (scene.xml: Newton, elliptic, impratio 100, no noslip, sleep, midphase)"),
+    Variant("baseline", note="as committed (scene.xml: Newton, elliptic, impratio 10, no noslip, sleep, midphase)"),
+    Variant("impratio=100", model_edits=[_opt(impratio=100.0)], note="the previous setting (with the grip of this start)"),
     Variant("noslip=1", model_edits=[_opt(noslip_iterations=1)]),
     Variant("noslip=0", model_edits=[_opt(noslip_iterations=0)]),
     Variant("tolerance=1e-6", model_edits=[_opt(tolerance=1e-6)]),
@@ -249,6 +250,7 @@ class Recorder:
         self.ctrl: list[np.ndarray] = []
         self.ncon: list[int] = []
         self.nefc: list[int] = []
+        self.iterations = 0  # Newton iterations, summed over the islands
         self.pairs: Counter = Counter()
         self.ticks = 0
         self.wall = 0.0  # CPU time of sim.step
@@ -265,6 +267,7 @@ class Recorder:
             self.real += time.perf_counter() - begin_wall
             self.physics += sum(d.timer[t].duration for t in PHYSICS_TIMERS) - before
             self.ticks += 1
+            self.iterations += int(d.solver_niter[: max(d.nisland, 1)].sum())
             if self.ctrl is not None:
                 self.ctrl.append(d.ctrl.copy())
             if self.ticks % 20 == 0:
@@ -329,6 +332,7 @@ class Outcome:
     physics_per_tick: float = np.nan
     ncon: float = np.nan
     nefc: float = np.nan
+    iterations: float = np.nan  # Newton iterations a tick (all islands)
     pairs: Counter = field(default_factory=Counter)
 
     def ok(self) -> bool:
@@ -385,6 +389,7 @@ def run_sequence(model: mujoco.MjModel, start: tuple[np.ndarray, np.ndarray]) ->
     out.physics_per_tick = rec.physics / max(rec.ticks, 1) * rec.wall / max(rec.real, 1e-9)
     out.ncon = float(np.mean(rec.ncon)) if rec.ncon else np.nan
     out.nefc = float(np.mean(rec.nefc)) if rec.nefc else np.nan
+    out.iterations = rec.iterations / max(rec.ticks, 1)
     out.pairs = rec.pairs
     return out
 
@@ -641,7 +646,7 @@ def main() -> None:
           "task: the whole 17.6 s sequence under the controller (one run)")
     head = (f"{'variant':46s} {'knife':>6s} {'/base':>5s} {'stroke':>6s} {'/base':>5s} {'xRT':>5s} {'step12':>6s} "
             f"{'task':>6s} {'phys':>5s} "
-            f"{'ncon':>5s} {'nefc':>5s} | " + " ".join(f"{label:>7s}" for label, _ in STAGES)
+            f"{'ncon':>5s} {'nefc':>5s} {'iter':>4s} | " + " ".join(f"{label:>7s}" for label, _ in STAGES)
             + " | drift mv  drift st  cut  lift  slip  ok")
     print(f"{'':46s} {'CPU µs/tick, bare mj_step':>32s} {'':>6s} {'closed loop':>12s}   "
           "stage timers, stroke window, µs/tick  | mm")
@@ -673,7 +678,7 @@ def main() -> None:
                                       args.repeats, cutting=True, split=True)[0]
         print(f"{name:46s} {knife * 1e6:6.1f} {knife_ratio:5.2f} {stroke * 1e6:6.1f} {stroke_ratio:5.2f} "
               f"{1e-3 / stroke:5.1f} {split * 1e6:6.1f} "
-              f"{out.wall_per_tick * 1e6:6.1f} {out.physics_per_tick * 1e6:5.0f} {out.ncon:5.1f} {out.nefc:5.0f} | "
+              f"{out.wall_per_tick * 1e6:6.1f} {out.physics_per_tick * 1e6:5.0f} {out.ncon:5.1f} {out.nefc:5.0f} {out.iterations:4.1f} | "
               + " ".join(f"{stages[label]:7.1f}" for label, _ in STAGES)
               + f" | {out.knife_drift_moves * 1e3:8.2f} {out.knife_drift_stroke * 1e3:8.2f} "
               f"{'yes' if out.cut_through else 'no':>4s} {out.lifted * 1e3:5.0f} {out.slip * 1e3:5.1f} "
@@ -687,7 +692,8 @@ def main() -> None:
     print("\ncolumns: knife/stroke = bare mj_step, CPU µs/tick of the two windows (median); /base = median "
           "ratio to the baseline replayed alternately in 20-tick chunks; xRT = real-time factor of the stroke "
           "window; step12 = the stroke window with mj_step1 + mj_step2 (baseline only); task = CPU µs/tick of "
-          "Simulation.step over the whole sequence (one run), phys = its physics share (MuJoCo's timers); "
+          "Simulation.step over the whole sequence (one run), phys = its physics share (MuJoCo's timers), "
+          "iter = its Newton iterations a tick (all islands); "
           "stage timers of the stroke window (solve = solver + noslip, project = A R for noslip); "
           "drift mv/st = knife drift in the hand through the fast moves / the stroke (bound 5 mm); "
           "lift = eggplant lifted (> 50 mm); slip = eggplant slip in the hand while shaken (< 12 mm)")

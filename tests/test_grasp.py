@@ -74,6 +74,14 @@ def test_right_hand_holds_the_knife_at_the_task_start_and_through_fast_moves():
     m, d = sim.model, sim.data
     knife = m.body("knife").id
     assert d.xpos[knife][2] > 0.85  # in the air, in the hand
+    # Held, not wedged: no flexion servo sits at its torque limit (saturated, a servo is a force
+    # source without stiffness; the earlier grip had 8 of 10 there and cost MuJoCo's solver twice
+    # the iterations), and the fingers do squeeze (the thumb's medial joint touches nothing).
+    servos = sim.index.hand_actuator[sim.index.side_index("right")]
+    flexion = np.arange(15) % 3 != 0
+    share = d.actuator_force[servos][flexion] / m.actuator_forcerange[servos, 1][flexion]
+    assert np.all(np.abs(share) < 0.999), np.round(share, 3)
+    assert np.sum(share > 0.5) >= 8, np.round(share, 3)
     start = _in_tcp_frame(sim, "right", "knife")
     sim.run(1.0)
     assert np.linalg.norm(_in_tcp_frame(sim, "right", "knife") - start) < 0.002

@@ -3,10 +3,12 @@
 Nothing is welded. Built deterministically from the ``home`` keyframe: the right arm moves to a
 grip pose with the hand open, the knife is put around the open hand and floated (an upward force
 equal to its weight, no other help) while the fingers close under the finger impedance
-controller, the float is removed and the grip settles under gravity. The settled state is what a
-task starts from (``Simulation.get_state`` / ``set_state``).
+controller until the handle stops them, then hold it with their targets a set squeeze beyond
+where they stopped (below the servos' torque limits); the float is removed and the grip settles
+under gravity. The settled state is what a task starts from (``Simulation.get_state`` /
+``set_state``).
 
-Building it simulates 3.7 s (about a second of CPU, a tenth of a whole ``dmpctl run``), so the
+Building it simulates 4.0 s (about a second of CPU, a tenth of a whole ``dmpctl run``), so the
 result is cached: per process, and on disk (``$DMPCTL_CACHE_DIR``, else ``$XDG_CACHE_HOME/dmpctl``
 or ``~/.cache/dmpctl``), keyed by everything it depends on: the compiled model (all of it), the
 controller's settings, the source of ``dmpctl/sim`` and the MuJoCo version. Restoring the cached
@@ -32,17 +34,33 @@ GRIP_TCP_POSITION = np.array([0.45, -0.22, 0.95])
 GRIP_TCP_ROTATION = np.column_stack([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 #: Handle centre in the TCP frame before closing: under the palm, inside the closed fingers.
 HANDLE_IN_TCP = np.array([-0.020, 0.0, -0.005])
-#: Finger targets: the four fingers first (hook around the handle), then the thumb from below.
-#: Targets beyond the range keep squeezing (the paper's goal offsets on non-deformable objects).
+#: Closing targets: the four fingers first (hook around the handle), then the thumb from below;
+#: beyond the range, so that every finger closes until the handle (or a neighbour) stops it.
 FINGERS_CLOSED = np.tile([0.0, 1.8, 1.5], 5)
 THUMB_CLOSED = np.array([0.0, 1.5, 1.0])
+#: The hold, once closed: each flexion joint's target this far beyond where the handle stopped it
+#: (rad; j0, the abduction, keeps its target). With the servos' 3 N·m/rad: 1.05 N·m proximal and
+#: 0.57 N·m medial, just below the torque limits (1.15, 0.6), so the servos keep their stiffness
+#: and damping. Left at the closing targets, every servo sat at its limit (the handle wedged with
+#: up to 94 N): a force source without stiffness, and MuJoCo's Newton solver needed ~6 iterations
+#: a tick for the hand where this hold needs 2-3 (bench/profile_physics.py: 0.77-0.84 of the
+#: bare mj_step time, knife drift through the fast moves 4.2 mm).
+GRIP_SQUEEZE = np.array([0.0, 0.35, 0.19])
 
 
 def knife_grip_fingers() -> np.ndarray:
-    """The 15 right finger targets that hold the knife."""
+    """The 15 right finger targets that close the hand around the knife."""
     fingers = FINGERS_CLOSED.copy()
     fingers[0:3] = THUMB_CLOSED
     return fingers
+
+
+def holding_fingers(closing: np.ndarray, stopped: np.ndarray) -> np.ndarray:
+    """Targets that hold what the fingers closed on: flexion ``GRIP_SQUEEZE`` beyond where each
+    joint stopped (never beyond its closing target), abduction as it was commanded."""
+    hold = np.minimum(np.asarray(stopped, float) + np.tile(GRIP_SQUEEZE, 5), closing)
+    hold[0::3] = closing[0::3]
+    return hold
 
 
 def grip_knife(sim) -> None:
@@ -70,9 +88,12 @@ def grip_knife(sim) -> None:
     four_fingers = knife_grip_fingers()
     four_fingers[0:3] = 0.0
     sim.submit(SetFingers(side, four_fingers, 0.5))
-    for tick in range(1200):
+    for tick in range(1500):
         if tick == 600:
             sim.submit(SetFingers(side, knife_grip_fingers(), 0.4))
+        if tick == 1200:  # closed: from now on hold with a set squeeze
+            hold = holding_fingers(knife_grip_fingers(), sim.controller.fingers[arm])
+            sim.submit(SetFingers(side, hold, 0.2))
         d.xfrc_applied[body] = [0.0, 0.0, weight, 0.0, 0.0, 0.0]
         sim.step()
     d.xfrc_applied[body] = 0.0
