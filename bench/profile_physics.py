@@ -157,8 +157,7 @@ def _floor_only_objects(model: mujoco.MjModel) -> None:
     floor = model.geom("floor").id
     model.geom_contype[floor] = 8
     model.geom_conaffinity[floor] = 8
-    for name in ("cutting_board", "eggplant_body", "eggplant_neck", "eggplant_end_neck", "eggplant_end_cap",
-                 "knife_handle"):
+    for name in ("cutting_board", "eggplant_body", "eggplant_end_neck", "knife_handle"):
         model.geom_conaffinity[model.geom(name).id] |= 8
 
 

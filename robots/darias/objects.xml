@@ -63,18 +63,22 @@
     </body>
 
     <!-- The eggplant lies along its local x; both halves share one frame (the weld's reference
-         pose is the identity), the cut plane is x = 0.05. All its geoms are capsules (and the end's
-         sphere): their union is the same rounded rod as with cylinder necks, but a capsule's
-         contacts are analytic where a cylinder's go through the general convex collider (17 % of
-         mj_step over the whole task, measured). The necks' round ends reach 22 mm past the cut
-         plane into the other half; the halves never collide with each other (exclude below). -->
+         pose is the identity), the cut plane is x = 0.05. Each half collides as one capsule: their
+         union is the same rounded rod as with cylinder necks, but a capsule's contacts are analytic
+         where a cylinder's go through the general convex collider (17 % of mj_step over the whole
+         task, measured). One capsule a half, not two collinear ones (body + neck) and a sphere on
+         the end's round tip: those gave coincident, redundant contacts at the joint and the tip
+         (2.5 contacts a tick fewer over the task, physics 0.93 of before, measured). The neck and
+         the cap stay as geoms without contacts (the cutting model reads the neck's radius). The
+         capsules' round ends reach 22 mm past the cut plane into the other half; the halves never
+         collide with each other (exclude below). -->
     <body name="eggplant" pos="0.50 0.20 0.772" quat="0.70710678 0 0 -0.70710678">
       <freejoint name="eggplant"/>
       <inertial pos="-0.03 0 0" mass="0.235" diaginertia="0.000057 0.00046 0.00046"/>
-      <geom name="eggplant_body" class="object" type="capsule" fromto="-0.078 0 0 0 0 0"
-            size="0.022" mass="0.19" material="eggplant"/>
-      <geom name="eggplant_neck" class="object" type="capsule" fromto="0 0 0 0.05 0 0"
-            size="0.022" mass="0.045" material="eggplant"/>
+      <geom name="eggplant_body" class="object" type="capsule" fromto="-0.078 0 0 0.05 0 0"
+            size="0.022" mass="0.235" material="eggplant"/>
+      <geom name="eggplant_neck" type="capsule" fromto="0 0 0 0.05 0 0" size="0.022" mass="0"
+            contype="0" conaffinity="0" group="3" rgba="0.30 0.10 0.35 0.3"/>
       <!-- The kerf is a body of its own (rigidly attached, no joint): dmpctl.sim.cutting moves and
            turns the body, never the geom inside it, so that the body's bounding volume, which the
            collision midphase uses, stays true; the block only ever shrinks inside it. -->
@@ -89,9 +93,9 @@
       <freejoint name="eggplant_end"/>
       <inertial pos="0.07 0 0" mass="0.065" diaginertia="0.000016 0.000015 0.000015"/>
       <geom name="eggplant_end_neck" class="object" type="capsule" fromto="0.05 0 0 0.08 0 0"
-            size="0.022" mass="0.04" material="flesh"/>
-      <geom name="eggplant_end_cap" class="object" type="sphere" pos="0.08 0 0" size="0.022"
-            mass="0.025" material="eggplant"/>
+            size="0.022" mass="0.065" material="flesh"/>
+      <geom name="eggplant_end_cap" type="sphere" pos="0.08 0 0" size="0.0221" mass="0"
+            contype="0" conaffinity="0" material="eggplant"/>
     </body>
 
     <!-- Knife frame: handle centre, handle and blade along +x, blade edge down (-z). It lies flat
