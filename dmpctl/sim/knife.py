@@ -44,7 +44,7 @@ THUMB_CLOSED = np.array([0.0, 1.5, 1.0])
 #: and damping. Left at the closing targets, every servo sat at its limit (the handle wedged with
 #: up to 94 N): a force source without stiffness, and MuJoCo's Newton solver needed ~6 iterations
 #: a tick for the hand where this hold needs 2-3 (bench/profile_physics.py: 0.77-0.84 of the
-#: bare mj_step time, knife drift through the fast moves 4.2 mm).
+#: bare mj_step time; knife drift through the fast moves 2.4 mm).
 GRIP_SQUEEZE = np.array([0.0, 0.35, 0.19])
 
 

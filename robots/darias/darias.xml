@@ -80,9 +80,9 @@
                         <geom name="left_wrist_visual" class="visual" type="cylinder" fromto="0 0 0 0 0 0.03" size="0.045" rgba="0.3 0.3 0.3 1"/>
                         <geom name="left_wrist_collision" class="collision" type="cylinder" fromto="0 0 0 0 0 0.03" size="0.045"/>
                         <geom name="left_palm_visual" class="visual" type="box" pos="-0.005 0 0.06" size="0.02 0.052 0.03" rgba="0.35 0.35 0.38 1"/>
-                        <geom name="left_thumb_base_visual" class="visual" type="box" pos="0.04 -0.04 0.072" size="0.024 0.014 0.012" rgba="0.35 0.35 0.38 1"/>
                         <geom name="left_palm_collision" class="collision" type="box" pos="-0.005 0 0.06" size="0.02 0.052 0.03"/>
-                        <geom name="left_thumb_base_collision" class="collision" type="box" pos="0.04 -0.04 0.072" size="0.024 0.014 0.012"/>
+                        <geom name="left_thumb_base_visual" class="visual" type="box" pos="0.04 -0.04 0.072" size="0.024 0.014 0.012" rgba="0.35 0.35 0.38 1"/>
+                        <geom name="left_thumb_base_collision" class="collision" type="capsule" fromto="0.029 -0.04 0.072 0.051 -0.04 0.072" size="0.013"/>
                         <site name="left_palm" pos="0.015 0 0.065"/>
                         <site name="left_tcp" pos="0.05 0 0.105" rgba="0.2 0.9 0.2 1" size="0.008"/>
                         <body name="left_thumb_knuckle" pos="0.0626 -0.0445 0.08" quat="0 0.3420201433 0 0.9396926208" childclass="finger">
@@ -259,9 +259,9 @@
                         <geom name="right_wrist_visual" class="visual" type="cylinder" fromto="0 0 0 0 0 0.03" size="0.045" rgba="0.3 0.3 0.3 1"/>
                         <geom name="right_wrist_collision" class="collision" type="cylinder" fromto="0 0 0 0 0 0.03" size="0.045"/>
                         <geom name="right_palm_visual" class="visual" type="box" pos="-0.005 0 0.06" size="0.02 0.052 0.03" rgba="0.35 0.35 0.38 1"/>
-                        <geom name="right_thumb_base_visual" class="visual" type="box" pos="0.04 0.04 0.072" size="0.024 0.014 0.012" rgba="0.35 0.35 0.38 1"/>
                         <geom name="right_palm_collision" class="collision" type="box" pos="-0.005 0 0.06" size="0.02 0.052 0.03"/>
-                        <geom name="right_thumb_base_collision" class="collision" type="box" pos="0.04 0.04 0.072" size="0.024 0.014 0.012"/>
+                        <geom name="right_thumb_base_visual" class="visual" type="box" pos="0.04 0.04 0.072" size="0.024 0.014 0.012" rgba="0.35 0.35 0.38 1"/>
+                        <geom name="right_thumb_base_collision" class="collision" type="capsule" fromto="0.029 0.04 0.072 0.051 0.04 0.072" size="0.013"/>
                         <site name="right_palm" pos="0.015 0 0.065"/>
                         <site name="right_tcp" pos="0.05 0 0.105" rgba="0.2 0.9 0.2 1" size="0.008"/>
                         <body name="right_thumb_knuckle" pos="0.0626 0.0445 0.08" quat="0 0.3420201433 0 0.9396926208" childclass="finger">
