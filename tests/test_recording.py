@@ -303,3 +303,14 @@ def test_continuity_check_finds_jumps() -> None:
     rec.tcp_pos[1000:] += [0.05, 0.0, 0.0]
     with pytest.raises(DmpctlError, match=r"r\.npz: discontinuous: the TCP jumps 50\.\d mm between samples 999 and 1000"):
         check_continuity(rec, "r.npz")
+
+
+def test_object_poses_read_alone_equal_the_full_load(tmp_path: Path) -> None:
+    path = save(make_recording(), tmp_path / "r.npz")
+    names, objects = recording_module.load_object_poses(path)
+    full = load(path)
+    assert names == full.object_names and len(names) > 0
+    np.testing.assert_array_equal(objects, full.objects)
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    with pytest.raises(DmpctlError, match=r"r\.npz: the recording is truncated or corrupt"):
+        recording_module.load_object_poses(path)

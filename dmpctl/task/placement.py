@@ -382,7 +382,7 @@ def poses_at_steps(task_file: TaskFile, learned: Mapping[tuple[str, str], Learne
     a step without a recording carries nothing.
     """
     from dmpctl.task.frames import compose, frame_pose, inverse
-    from dmpctl.task.recording import load
+    from dmpctl.task.recording import load_object_poses
     from dmpctl.task.teaching import teaching_order
 
     current = {name: as_pose(pose) for name, pose in poses.items()}
@@ -393,12 +393,12 @@ def poses_at_steps(task_file: TaskFile, learned: Mapping[tuple[str, str], Learne
         path = task_file.recording_path(side, name)
         if frame == "world" or not path.exists():
             continue
-        recording = load(path)
-        for k, obj in enumerate(recording.object_names):
-            start, end = recording.objects[0, k], recording.objects[-1, k]
+        names, objects = load_object_poses(path)
+        for k, obj in enumerate(names):
+            start, end = objects[0, k], objects[-1, k]
             if obj == frame or obj not in current or np.linalg.norm(end[:3] - start[:3]) < CARRIED:
                 continue
-            frame_at_end = frame_pose(frame, {frame: recording.objects[-1, recording.object_names.index(frame)]})
+            frame_at_end = frame_pose(frame, {frame: objects[-1, names.index(frame)]})
             relative = compose(inverse(frame_at_end), as_pose(end))
             current[obj] = compose(frame_pose(frame, current), relative)
     return result

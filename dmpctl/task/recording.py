@@ -334,6 +334,28 @@ def load(
     return recording
 
 
+def load_object_poses(path: str | Path) -> tuple[tuple[str, ...], np.ndarray]:
+    """The tracked objects' names and poses (n, k, 7) of a recording, read alone.
+
+    For ``run``'s reach check, which needs where each demonstration left the objects: a full
+    :func:`load` decodes and checks every array (~35 ms a file), and the recordings a run uses
+    were already checked against the primitives learned from them (content hash). Anything
+    unreadable is a :class:`DmpctlError` naming the file."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            header = _read_header(path, {"header": archive["header"]})
+            objects = np.asarray(archive["objects"], dtype=np.float64)
+    except DmpctlError:
+        raise
+    except (KeyError, zipfile.BadZipFile, EOFError, OSError, ValueError, zlib.error) as error:
+        raise DmpctlError(f"{path}: the recording is truncated or corrupt ({error})") from None
+    names = tuple(str(name) for name in header.get("object_names", ()))
+    if objects.ndim != 3 or objects.shape[1:] != (len(names), 7):
+        raise DmpctlError(f"{path}: objects of shape {objects.shape} for {len(names)} named objects: the file is corrupt")
+    return names, objects
+
+
 def _read_members(path: Path) -> dict[str, np.ndarray]:
     """Every array of the archive, CRC-checked, so a damaged file fails here and by name."""
     try:
