@@ -39,9 +39,9 @@ MOVED = [
     ("board=0.60,-0.05,0deg",),
     ("board=0.55,-0.12,10deg",),
     ("eggplant=0.52,0.28,-30deg", "board=0.62,-0.08,-5deg"),
+    ("eggplant=0.60,0.26,-45deg", "board=0.65,-0.05,0deg"),  # the first eight are tests/test_run.py's
     ("eggplant=0.58,0.24,10deg", "board=0.58,-0.02,5deg"),
     ("eggplant=0.48,0.30,-10deg", "board=0.60,-0.10,0deg"),
-    ("eggplant=0.60,0.26,-45deg", "board=0.65,-0.05,0deg"),
 ]
 
 

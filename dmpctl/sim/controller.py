@@ -288,14 +288,9 @@ class ImpedanceController:
         # Law input and monitor.
         self._row = np.zeros((n_arms, _B_END))
         b = self._row
-        self._z = b[:, :_Z_END]
-        self._bias = b[:, _B_BIAS:_B_TAUC]
-        # The wrench filter's input [τ_c, last wrench] in a contiguous array of its own: a
-        # product reading a slice of the row (strided across arms, overlapping its output) costs
-        # two temporaries. The row's τ_c block stays zero (G's τ_c columns are zero; removing
-        # the block would reorder the law's sums).
+        # The wrench filter's input [τ_c, last wrench] (its state between ticks) in an array of
+        # its own; the row's τ_c block stays zero (G's τ_c columns are zero).
         self._wrench_input = np.zeros((n_arms, 13))
-        self._constraint, self._last_wrench = self._wrench_input[:, :7], self._wrench_input[:, 7:]
         self.external_wrench = b[:, _B_WRENCH:_B_EROT]  # contact wrench on arm + hand at the TCP, filtered
         self.orientation_error = b[:, _B_EROT:_B_EP]
         self.position_error = b[:, _B_EP:_B_VERR]
