@@ -155,11 +155,17 @@ def import_command(
     """Turn a CSV of a real robot's demonstration into a recording of one step of one arm."""
     from dmpctl.task.importing import import_csv
     from dmpctl.task.loading import load_task
+    from dmpctl.task.outputs import check_replaceable_npz
+    from dmpctl.task.recording import FORMAT as RECORDING_FORMAT
     from dmpctl.task.recording import save
     from dmpctl.task.schema import SIDES
 
     task_file = load_task(task)
     spec = task_file.task
+    if output is not None:
+        if output.suffix != ".npz":
+            raise DmpctlError(f"--output {output}: a recording is saved as .npz")
+        check_replaceable_npz(output, RECORDING_FORMAT, "dmpctl recording", option="--output")
     if arm not in SIDES:
         raise DmpctlError(f"--arm {arm!r}: expected left or right")
     try:
@@ -194,6 +200,7 @@ def import_command(
     target = output if output is not None else task_file.recording_path(arm, step)
     if target.exists() and not force:
         raise DmpctlError(f"{target}: a recording exists already (pass --force to replace it)")
+    check_replaceable_npz(target, RECORDING_FORMAT, "dmpctl recording", option="--output" if output is not None else None)
     save(recording, target)
     found = recording.extra["gaps"]["found"]
     gap_note = f"; {found} gap(s) handled by '{gaps.value}'" if found else ""
@@ -295,6 +302,10 @@ def learn(
                 problems.append(str(error))
     if problems:
         raise DmpctlError("\n".join(problems))
+    from dmpctl.task.outputs import check_replaceable_npz
+
+    for item in learned:  # replace only primitives files, never another file at their place
+        check_replaceable_npz(learning.primitives_path(task_file, item.arm, item.step), learning.FORMAT, "dmpctl primitives file")
     for item in learned:
         learning.save(item, learning.primitives_path(task_file, item.arm, item.step))
     if sys.stdout.isatty():
@@ -381,6 +392,8 @@ def run(
 
     if seed is not None and not randomize:
         raise DmpctlError("--seed goes with --randomize")
+    if seed is not None and not 0 <= seed < 2**63:
+        raise DmpctlError(f"--seed {seed}: expected a whole number from 0 to 2^63 - 1")
     task_file = load_task(task)
     from dmpctl.viz.hooks import RunVisualizer
 

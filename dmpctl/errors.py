@@ -1,5 +1,26 @@
-"""Errors that are the user's to fix: the CLI prints them without a traceback."""
+"""Errors that are the user's to fix: the CLI prints them as one line, without a traceback.
+
+One base class, :class:`DmpctlError`, so a caller can catch all of them; a subclass per kind so a
+caller can catch one kind (a script that sweeps placements keeps going on a :class:`ReachError`
+but not on a :class:`TaskFileError`).
+"""
 
 
 class DmpctlError(Exception):
     """A mistake in the user's input (a file, an option, a recording): shown as a one-line message."""
+
+
+class TaskFileError(DmpctlError):
+    """A task file (or the scene it names) is malformed: ``file:line: key.path: message``."""
+
+
+class DataFileError(DmpctlError):
+    """A recording, primitives or run file is missing, not a regular file, too large or malformed."""
+
+
+class UsageError(DmpctlError):
+    """A command-line option is wrong or two options contradict each other."""
+
+
+class OutputError(DmpctlError):
+    """An output path that dmpctl refuses to write: it would delete or overwrite what it did not write."""

@@ -4,6 +4,8 @@ makes it, and figures are written as PNG/SVG/PDF by suffix."""
 
 from __future__ import annotations
 
+import json
+
 import shutil
 from pathlib import Path
 
@@ -54,12 +56,21 @@ def every_step(task_file: TaskFile) -> list[tuple[str, str]]:
     return [(arm, spec.name) for arm in ("left", "right") for spec in task_file.task.steps(arm)]
 
 
+def mark_run(folder: Path) -> None:
+    """A run.json as ``dmpctl run`` writes it, listing the folder's executions (plot reads only
+    folders that a run wrote)."""
+    executions = [{"path": p.name} for p in sorted(folder.glob("*.npz"))]
+    (folder / "run.json").write_text(json.dumps({"format": "dmpctl-run", "version": 1, "executions": executions}))
+
+
 def record_all(task_file: TaskFile, executed: bool) -> None:
     for arm, step in every_step(task_file):
         save(synthetic(task_file, arm, step), task_file.recording_path(arm, step), compress=False)
         if executed:
             save(synthetic(task_file, arm, step, duration=1.0, source="executed", shift=0.01),
                  figures.execution_path(task_file, arm, step), compress=False)
+    if executed:
+        mark_run(figures.runs_directory(task_file))
 
 
 @pytest.fixture(scope="module")
@@ -141,6 +152,7 @@ def test_repeated_executions_are_all_plotted(taught: TaskFile, tmp_path: Path) -
     record_all(task_file, executed=True)
     second = synthetic(task_file, "right", "cut", duration=1.0, source="executed", shift=0.02)
     save(second, figures.execution_path(task_file, "right", "cut", repeat=2), compress=False)
+    mark_run(figures.runs_directory(task_file))
     line = lines_by_gid(figures.task_figure(task_file))["executed:right:cut:2"]
     np.testing.assert_array_equal(line.get_ydata(), stored(second).tcp_pos[:, 0])
 
@@ -252,6 +264,9 @@ def test_executions_of_another_run_directory(taught: TaskFile, tmp_path: Path) -
     other = tmp_path / "elsewhere"
     moved = synthetic(taught, "left", "release", duration=1.0, source="executed", shift=0.05)
     save(moved, other / "left-release.npz", compress=False)
+    with pytest.raises(DmpctlError, match="is not the folder of a dmpctl run"):
+        figures.task_figure(taught, run=str(other))
+    mark_run(other)
     assert figures.execution_path(taught, "left", "release", run=other) == other / "left-release.npz"
     assert figures.runs_directory(taught, "seed3") == taught.directory / "runs" / "seed3"
     lines = lines_by_gid(figures.task_figure(taught, run=str(other)))

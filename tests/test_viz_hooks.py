@@ -177,10 +177,10 @@ def test_snapshots_refuse_a_folder_that_holds_pictures(tmp_path) -> None:
 
 def test_a_refused_placement_writes_no_rrd_and_keeps_a_previous_one(task_copy: Path, tmp_path) -> None:
     rrd = tmp_path / "run.rrd"
-    rrd.write_bytes(b"a previous recording")
+    rrd.write_bytes(b"RRF2 a previous recording")
     result = CliRunner().invoke(app, ["run", str(task_copy), "--place", "eggplant=5,5,0deg", "--rrd", str(rrd)])
     assert result.exit_code == 2 and "placement refused" in result.output, result.output
-    assert rrd.read_bytes() == b"a previous recording"
+    assert rrd.read_bytes() == b"RRF2 a previous recording"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]  # no temporary file left
 
 

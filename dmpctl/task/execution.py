@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import shutil
 import tempfile
 import time as wallclock
@@ -34,8 +35,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dmpctl import __version__
-from dmpctl.errors import DmpctlError
-from dmpctl.fileio import atomic_write_text
+from dmpctl.errors import DmpctlError, OutputError
+from dmpctl.fileio import _umask, atomic_write_text
 from dmpctl.maths import quat_angle
 from dmpctl.task.learning import LearnedStep
 from dmpctl.task.loading import TaskFile
@@ -323,17 +324,31 @@ def _execution_file(directory: Path, arm: str, step: str, repeat: int) -> Path:
 
 
 @contextlib.contextmanager
-def staged_directory(target: Path):
+def staged_directory(target: Path, check: Callable[[Path], Any] | None = None):
     """A fresh folder next to ``target`` that replaces it when the block succeeds; on any
-    exception (Ctrl-C included) it is removed and ``target`` stays as it was."""
+    exception (Ctrl-C included) it is removed and ``target`` stays as it was. ``check(target)``
+    runs again just before the replacement (the folder may have changed while the run ran): it
+    raises to keep ``target`` as it is."""
     target = Path(target)
     if target.exists() and not target.is_dir():
-        raise DmpctlError(f"{target}: exists and is not a directory (--out needs a directory)")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".staging", dir=target.parent))
+        raise OutputError(f"{target}: exists and is not a directory (--out needs a directory)")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".staging", dir=target.parent))
+        os.chmod(staging, 0o777 & ~_umask())  # mkdtemp makes 0700; the run folder follows the umask like every file
+    except OSError as error:
+        raise OutputError(f"{target}: cannot write the run folder: {error.strerror or error}") from None
     old: Path | None = None
     try:
         yield staging
+        if check is not None:
+            try:
+                check(target)
+            except OutputError as error:  # keep this run's files beside the folder, under a new name
+                kept = Path(tempfile.mkdtemp(prefix=f"{target.name}-", dir=target.parent))
+                kept.rmdir()
+                staging.rename(kept)
+                raise OutputError(f"{error} (this run's files are in {kept})") from None
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
             old.rmdir()
@@ -459,6 +474,10 @@ def execute(
                 break
         if sim.tick >= deadline:
             stop = RunStop(None, sim.time, f"the task did not finish within {max_seconds:g} s (an arm waits forever?)")
+            for seq in arms.values():  # keep what the running executions did so far
+                if seq.current is not None:
+                    seq.current.recorder.state_end = sim.get_state()
+                    finish(seq, complete=False)
             break
         currents = [seq.current for seq in arms.values() if seq.current is not None]
         boundary = min([c.recorder.last_tick for c in currents] + [deadline if settle_end is None else settle_end])
@@ -536,6 +555,7 @@ def run_task(
     say = notify or (lambda message: None)
     if speed is not None and not (0.05 < speed <= 5.0):
         raise DmpctlError(f"--speed {speed:g}: expected a factor in (0.05, 5] (2: twice as fast as taught)")
+    target = check_run_output(task_file, run_directory(task_file, out))
     placements = placement.parse_placements(place, task_file.task)
     if learned is None:
         learned, reasons = learning.load_learned(task_file)
@@ -549,17 +569,36 @@ def run_task(
     for p in placements.values():
         say(f"placing {p}")
     placement.prepare(task_file, learned, sim, placements, speed)
-    target = run_directory(task_file, out)
     if on_start is not None:
         on_start(sim)
-    with staged_directory(target) as staging:
+    failure: DmpctlError | None = None
+    with staged_directory(target, check=lambda folder: check_run_output(task_file, folder)) as staging:
         result = execute(task_file, learned, sim, speed=speed, directory=staging, progress=progress, on_tick=on_tick,
                          on_step_start=on_step_start)
         result.placements = {name: p.to_json() for name, p in placements.items()}
-        result.outcome = evaluate_run(task_file, result, sim)
-        atomic_write_text(staging / "run.json", json.dumps(_finite(result.summary()), indent=1, default=_json_default, allow_nan=False))
+        try:
+            result.outcome = evaluate_run(task_file, result, sim)
+        except DmpctlError as error:  # keep what was executed, for plot and debugging, marked failed
+            failure = error
+        summary = result.summary()
+        if failure is not None:
+            summary["error"] = str(failure)
+        atomic_write_text(staging / "run.json", json.dumps(_finite(summary), indent=1, default=_json_default, allow_nan=False))
     result.directory = target
+    if failure is not None:
+        raise DmpctlError(f"{failure} (the executed recordings are kept in {target})")
     return result
+
+
+def check_run_output(task_file: TaskFile, target: str | Path) -> Path:
+    """Refuse a run folder that would replace what dmpctl did not write
+    (:func:`dmpctl.task.outputs.check_run_folder`), or the task's own files."""
+    from dmpctl.task.outputs import check_run_folder
+
+    holds = [(task_file.path.parent, "the folder holding the task file"), (task_file.directory, "the task's data folder")]
+    keep_out = [(task_file.directory / "recordings", "the task's recordings"),
+                (task_file.directory / "primitives", "the task's primitives")]
+    return check_run_folder(target, holds=holds, keep_out=keep_out)
 
 
 def _finite(value: Any) -> Any:

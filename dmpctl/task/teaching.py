@@ -530,6 +530,11 @@ def record_steps(
         existing = [str(task_file.recording_path(*s)) for s in steps if task_file.recording_path(*s).exists()]
         if existing:
             raise DmpctlError(f"recordings exist already: {', '.join(existing)} (pass --force to replace them)")
+    from dmpctl.task.outputs import check_replaceable_npz
+    from dmpctl.task.recording import FORMAT as RECORDING_FORMAT
+
+    for s in steps:  # even --force replaces only recordings, never another file at their place
+        check_replaceable_npz(task_file.recording_path(*s), RECORDING_FORMAT, "dmpctl recording")
     results = []
     for side, name in steps:
         result = record_step(task_file, side, name, seed=seed, teacher=teacher)

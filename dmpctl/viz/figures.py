@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dmpctl.errors import DmpctlError
+from dmpctl.errors import DataFileError, DmpctlError
 from dmpctl.fileio import atomic_open
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.recording import Recording
@@ -62,6 +62,27 @@ def runs_directory(task_file: TaskFile, run: str | Path = "latest") -> Path:
     if isinstance(run, Path) or "/" in run or os.sep in run:
         return Path(run)
     return task_file.directory / "runs" / run
+
+
+def check_run(task_file: TaskFile, run: str | Path = "latest") -> Path:
+    """The folder of ``run`` if it is a dmpctl run's folder (its run.json says so), else a
+    :class:`DataFileError`; the default ``latest`` may be missing (no run yet: nothing executed
+    to draw)."""
+    from dmpctl.task.outputs import run_files
+
+    folder = runs_directory(task_file, run)
+    if run == "latest" and not folder.exists():
+        return folder
+    if not folder.is_dir():
+        raise DataFileError(f"--run {run}: no run folder {folder} (runs so far: {', '.join(_run_names(task_file)) or 'none'})")
+    if run_files(folder) is None:
+        raise DataFileError(f"--run {run}: {folder} is not the folder of a dmpctl run (it has no dmpctl run.json)")
+    return folder
+
+
+def _run_names(task_file: TaskFile) -> list[str]:
+    runs = task_file.directory / "runs"
+    return sorted(p.name for p in runs.iterdir() if p.is_dir() and not p.name.startswith(".")) if runs.is_dir() else []
 
 
 def execution_path(task_file: TaskFile, arm: str, step: str, repeat: int = 1, run: str | Path = "latest") -> Path:
@@ -176,6 +197,7 @@ def task_figure(task_file: TaskFile, run: str | Path = "latest") -> Figure:
 
     Each line's ``gid`` is ``demonstrated:ARM:STEP`` or ``executed:ARM:STEP[:REPEAT]``.
     """
+    check_run(task_file, run)
     letters = step_letters(task_file)
     demos = {key: load_demonstration(task_file, *key) for key in letters}  # refuse early: nothing drawn
     executions = {key: load_execution(task_file, *key, run=run) for key in letters}
@@ -239,6 +261,7 @@ def step_figure(task_file: TaskFile, step: str, arm: str | None = None, run: str
     Each line's ``gid`` is ``KIND:COLUMN`` (KIND demonstrated, reproduced or executed[:REPEAT];
     COLUMN x, y, z, qw, qx, qy, qz or a finger joint's name without the arm).
     """
+    check_run(task_file, run)
     arm = _resolve_arm(task_file, step, arm)
     demo = load_demonstration(task_file, arm, step)
     learned = load_primitive(task_file, arm, step)

@@ -89,18 +89,12 @@ class RunVisualizer:
                  video_fps: float = 30.0, video_size: tuple[int, int] = (640, 480)) -> None:
         self.task_file = task_file
         self.video_fps, self.video_size = video_fps, video_size
-        self.snapshot_directory = Path(snapshots) if snapshots is not None else None
-        self.video_path = Path(video) if video is not None else None
-        if self.video_path is not None and self.video_path.suffix.lower() != ".mp4":
-            raise DmpctlError(f"--video {self.video_path}: a video is saved as .mp4")
+        from dmpctl.task.outputs import check_snapshot_folder, check_video_file
+
+        self.snapshot_directory = check_snapshot_folder(snapshots) if snapshots is not None else None
+        self.video_path = check_video_file(video) if video is not None else None
         if self.video_path is not None and (video_size[0] % 16 or video_size[1] % 16):
             raise DmpctlError(f"video size {video_size[0]}x{video_size[1]}: width and height must be multiples of 16 (H.264 blocks)")
-        if self.snapshot_directory is not None:
-            folder = self.snapshot_directory
-            if folder.exists() and not folder.is_dir():
-                raise DmpctlError(f"--snapshots {folder}: exists and is not a directory")
-            if folder.is_dir() and any(folder.glob("*.png")):
-                raise DmpctlError(f"--snapshots {folder}: already holds pictures (choose an empty or new directory)")
         if self.snapshot_directory is not None or self.video_path is not None:
             from dmpctl.viz.render import configure_gl
 

@@ -35,6 +35,7 @@ import numpy as np
 
 from dmpctl.errors import DmpctlError
 from dmpctl.fileio import atomic_open
+from dmpctl.task.outputs import VIDEO_TAG
 
 if TYPE_CHECKING:
     import mujoco
@@ -213,7 +214,8 @@ class VideoWriter:
         self._temporary = Path(temporary)
         try:
             self._writer = iio.get_writer(temporary, format="FFMPEG", mode="I", fps=self.fps, codec="libx264",
-                                          quality=7, pixelformat="yuv420p", macro_block_size=16, ffmpeg_log_level="error")
+                                          quality=7, pixelformat="yuv420p", macro_block_size=16, ffmpeg_log_level="error",
+                                          output_params=["-metadata", f"comment={VIDEO_TAG}"])
         except Exception:
             self.renderer.close()
             self._temporary.unlink(missing_ok=True)

@@ -165,6 +165,7 @@ class RerunLogger:
             path = Path(save)
             if path.suffix != ".rrd":
                 raise DmpctlError(f"{path}: a Rerun recording file ends in .rrd")
+            check_rrd_file(path)
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
                 fd, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -180,7 +181,10 @@ class RerunLogger:
                 raise DmpctlError(f"--rerun: cannot start the Rerun viewer: {error}") from None
             return cls(recording, sink="spawn", **options)
         _check_listening(connect)
-        recording.connect_grpc(connect, default_blueprint=blueprint)
+        try:
+            recording.connect_grpc(connect, default_blueprint=blueprint)
+        except (RuntimeError, ValueError) as error:
+            raise DmpctlError(f"--connect {connect}: {error}") from None
         return cls(recording, sink="connect", **options)
 
     def __enter__(self) -> RerunLogger:
@@ -477,15 +481,36 @@ class RerunLogger:
             self._temporary.unlink(missing_ok=True)
 
 
+RRD_MAGIC = b"RRF2"
+
+
+def check_rrd_file(path: Path) -> None:
+    """An existing file is replaced only when it is a Rerun recording (dmpctl or Rerun wrote it)."""
+    if path.exists() or path.is_symlink():
+        if path.is_symlink() or not path.is_file():
+            raise DmpctlError(f"--rrd {path}: exists and is not a regular file")
+        try:
+            with open(path, "rb") as handle:
+                magic = handle.read(len(RRD_MAGIC))
+        except OSError as error:
+            raise DmpctlError(f"--rrd {path}: cannot read the existing file: {error.strerror}") from None
+        if magic != RRD_MAGIC:
+            raise DmpctlError(f"--rrd {path}: exists and is not a Rerun recording: remove it or name another file")
+
+
 def _check_listening(url: str, timeout: float = 2.0) -> None:
     """Refuse a viewer URL nothing listens at (streaming would otherwise block until the end)."""
     import socket
     from urllib.parse import urlsplit
 
-    parts = urlsplit(url.replace("rerun+", "", 1))
-    if not parts.hostname or parts.scheme not in ("http", "https"):
-        raise DmpctlError(f"--connect {url!r}: expected a Rerun gRPC URL like rerun+http://127.0.0.1:9876/proxy")
-    port = parts.port or (443 if parts.scheme == "https" else 9876)
+    expected = f"--connect {url!r}: expected a Rerun gRPC URL like rerun+http://127.0.0.1:9876/proxy"
+    try:
+        parts = urlsplit(url.replace("rerun+", "", 1))
+        if not parts.hostname or parts.scheme not in ("http", "https"):
+            raise DmpctlError(expected)
+        port = parts.port or (443 if parts.scheme == "https" else 9876)
+    except ValueError as error:  # a malformed IPv6 address, a port out of range
+        raise DmpctlError(f"{expected} ({error})") from None
     try:
         socket.create_connection((parts.hostname, port), timeout=timeout).close()
     except OSError as error:
