@@ -92,7 +92,7 @@ def validate(
     problems = []
     for path in tasks:
         try:
-            typer.echo(summary(load_task(path)))
+            typer.echo(summary(load_task(path, check_scene=True)))
         except DmpctlError as error:
             problems.append(str(error))
     if problems:
@@ -388,7 +388,7 @@ def run(
         configure_gl()  # MuJoCo reads MUJOCO_GL when first imported
     from dmpctl.task.execution import run_task
     from dmpctl.task.loading import load_task
-    from dmpctl.task.outcome import format_executions
+    from dmpctl.task.runlog import format_executions
 
     if seed is not None and not randomize:
         raise DmpctlError("--seed goes with --randomize")

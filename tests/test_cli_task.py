@@ -92,13 +92,20 @@ def test_validate_reports_mistakes_without_traceback(tmp_path: Path) -> None:
 
 
 def test_validate_needs_no_simulator() -> None:
+    # validate compiles the scene with MuJoCo (to check the names the task uses), nothing more
     code = (
         "import sys; from typer.testing import CliRunner; from dmpctl.cli import app; "
         f"result = CliRunner().invoke(app, ['validate', {str(EXAMPLE)!r}]); assert result.exit_code == 0; "
-        "print(','.join(m for m in ('mujoco', 'pinocchio', 'rerun', 'matplotlib') if m in sys.modules))"
+        "print(','.join(m for m in ('dmpctl.sim', 'pinocchio', 'rerun', 'matplotlib', 'numba') if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO_ROOT)
     assert out.stdout.strip() == ""
+
+
+def test_importing_the_task_loader_does_not_import_mujoco() -> None:
+    code = "import sys, dmpctl.task.loading, dmpctl.task.schema; print('mujoco' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO_ROOT)
+    assert out.stdout.strip() == "False"
 
 
 def test_validate_missing_file() -> None:

@@ -3,25 +3,49 @@
 PyYAML's composer keeps each node's position; we validate the constructed data with pydantic and
 walk each error's ``loc`` down the node tree to find its line. PyYAML accepts duplicate keys
 (the last one wins), which hides typos: we refuse them.
+
+What is not a task file fails early with one line naming it: a directory, a FIFO, a device or a
+file over :data:`~dmpctl.fileio.MAX_TASK_FILE_BYTES` is not read; YAML nested deeper than
+:data:`MAX_NESTING` (PyYAML composes recursively) or whose aliases expand to more than
+:data:`MAX_VALUES` values is refused before it is constructed. Then the scene is compiled with
+MuJoCo (imported only then) and every name the task file uses is looked up in it
+(:meth:`TaskFile.scene_model`): a task that validates is one that ``run`` can load.
 """
 
 from __future__ import annotations
 
 import difflib
+import os
+import re
 import types
 import typing
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 from pydantic import BaseModel, ValidationError
 
-from dmpctl.errors import DmpctlError
+from dmpctl.errors import DataFileError, TaskFileError
+from dmpctl.fileio import MAX_SCENE_FILE_BYTES, MAX_TASK_FILE_BYTES, read_bytes, regular_file
+from dmpctl.task.paths import TaskPaths
 from dmpctl.task.schema import SIDES, Task, TaskConsistencyError
+
+if TYPE_CHECKING:
+    import mujoco
 
 Loc = tuple[str | int, ...]
 MAX_REPORTED = 12
+#: Deepest nesting of mappings and lists a task file may have (the shipped one: 8).
+MAX_NESTING = 64
+#: Most values (scalars, lists, mappings) a task file may hold once its aliases are expanded
+#: (the shipped one: about 1,500); more is an alias bomb, not a task.
+MAX_VALUES = 200_000
+#: The Darias scene dmpctl ships, used when ``scene.model`` is absent (= ``dmpctl.sim.SCENE_PATH``,
+#: not imported from there: that would import the simulator; a test keeps them equal).
+DEFAULT_SCENE = Path(__file__).resolve().parents[2] / "robots" / "darias" / "scene.xml"
+#: The scene's timestep that the 1 kHz controller needs (= ``dmpctl.sim.commands.CONTROL_PERIOD``).
+CONTROL_PERIOD = 0.001
 _STR_TAG = "tag:yaml.org,2002:str"
 
 
@@ -32,19 +56,38 @@ class TaskFile:
     path: Path
     task: Task
     root: yaml.Node
+    _scene_model: Any = field(default=None, init=False, repr=False, compare=False)
+
+    @property
+    def paths(self) -> TaskPaths:
+        """Where this task's recordings, primitives and runs live (:mod:`dmpctl.task.paths`)."""
+        return TaskPaths(self.path, self.task.name)
 
     @property
     def directory(self) -> Path:
         """Where recordings and primitives of this task live: ``<task dir>/<task name>/``."""
-        return self.path.parent / self.task.name
+        return self.paths.data
 
     def recording_path(self, arm: str, step: str) -> Path:
-        return self.directory / "recordings" / f"{arm}-{step}.npz"
+        return self.paths.recording(arm, step)
 
     def scene_model_path(self) -> Path | None:
         """The task's MuJoCo scene, or None for the Darias scene that dmpctl ships."""
         model = self.task.scene.model
         return None if model is None else (self.path.parent / model).resolve()
+
+    def scene_path(self) -> Path:
+        """The scene file that runs load: the task's ``scene.model`` or the shipped Darias scene."""
+        return self.scene_model_path() or DEFAULT_SCENE
+
+    @property
+    def scene_model(self) -> mujoco.MjModel:
+        """The scene compiled by MuJoCo, once per load; checked against every name the task uses
+        (objects' bodies, the keyframe, the robot's joints, actuators, sites and sensors).
+        Problems raise a :class:`TaskFileError` at ``scene.model`` or at the name's key."""
+        if self._scene_model is None:
+            self._scene_model = _load_scene(self)
+        return self._scene_model
 
     def line_of(self, loc: Loc) -> int:
         """The line (1-based) of a key path, so later stages can point at the task file too."""
@@ -55,8 +98,12 @@ class TaskFile:
         return f"{self.path}:{self.line_of(loc)}: {format_loc(loc)}"
 
 
-def load_task(path: str | Path) -> TaskFile:
-    """Parse and validate a task file; any mistake raises a :class:`DmpctlError` naming its line."""
+def load_task(path: str | Path, check_scene: bool = False) -> TaskFile:
+    """Parse and validate a task file; any mistake raises a :class:`TaskFileError` naming its line.
+
+    With ``check_scene`` the scene is compiled and the task's names are looked up in it
+    (:attr:`TaskFile.scene_model`, kept for reuse); without, that happens on first use (``run``
+    and ``record`` check it before anything moves; ``learn`` and ``plot`` need no scene)."""
     path = Path(path)
     root = _compose(path)
     data = _construct(root, path)
@@ -64,14 +111,29 @@ def load_task(path: str | Path) -> TaskFile:
         task = Task.model_validate(data)
     except ValidationError as error:
         problems = list(dict.fromkeys(_problem(e) for e in error.errors(include_url=False)))
-        raise DmpctlError(_report(path, root, problems)) from None
+        raise TaskFileError(_report(path, root, problems)) from None
     except TaskConsistencyError as error:
-        raise DmpctlError(_report(path, root, error.problems)) from None
+        raise TaskFileError(_report(path, root, error.problems)) from None
     task_file = TaskFile(path=path, task=task, root=root)
-    model = task_file.scene_model_path()
-    if model is not None and not model.is_file():
-        raise DmpctlError(f"{task_file.where(('scene', 'model'))}: no such scene file {str(model)!r}")
+    if check_scene:
+        task_file.scene_model  # noqa: B018 (compiles and checks the scene)
+    else:
+        _check_scene_file(task_file)  # cheap: the file is there and readable
     return task_file
+
+
+def _check_scene_file(task_file: TaskFile) -> None:
+    """The scene file named by the task exists and is a regular file of bounded size."""
+    model = task_file.task.scene.model
+    if model is None:
+        return
+    where = task_file.where(("scene", "model"))
+    if not model.strip() or "\x00" in model:
+        raise TaskFileError(f"{where}: {_short(model)} is not a file name")
+    try:
+        regular_file(task_file.scene_path(), "scene file", MAX_SCENE_FILE_BYTES)
+    except DataFileError as error:
+        raise TaskFileError(f"{where}: {error}") from None
 
 
 def format_loc(loc: Loc) -> str:
@@ -89,36 +151,135 @@ def format_loc(loc: Loc) -> str:
 # YAML
 
 
-def _compose(path: Path) -> yaml.Node:
+class _TooDeep(Exception):
+    def __init__(self, mark: yaml.Mark) -> None:
+        self.mark = mark
+
+
+class _TaskLoader(yaml.SafeLoader):
+    """PyYAML's safe loader with three changes for task files.
+
+    - Nesting deeper than :data:`MAX_NESTING` is refused while composing: PyYAML composes and
+      constructs recursively, and thousands of levels end in a RecursionError.
+    - Floats in YAML 1.2's form without a dot or with an unsigned exponent (``5e-4``,
+      ``1.0e3``) are numbers, as for editors and JSON (PyYAML's YAML 1.1 reads them as text).
+    - An integer too long for Python (over 4300 digits) is an error at its line, not a crash.
+    """
+
+    _depth = 0
+
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node:
+        if self._depth >= MAX_NESTING:
+            raise _TooDeep(self.peek_event().start_mark)
+        self._depth += 1
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def construct_yaml_int(self, node: yaml.ScalarNode) -> int:
+        try:
+            return super().construct_yaml_int(node)
+        except ValueError as error:
+            raise yaml.constructor.ConstructorError(None, None, f"cannot read the number: {error}", node.start_mark) from None
+
+
+_TaskLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
+_TaskLoader.add_constructor("tag:yaml.org,2002:int", _TaskLoader.construct_yaml_int)
+
+
+def _read_text(path: Path) -> str:
+    """The task file's text: a regular UTF-8 file of bounded size (never blocks on a FIFO)."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise DmpctlError(f"{path}: no such task file") from None
-    except IsADirectoryError:
-        raise DmpctlError(f"{path}: is a directory, not a task file") from None
+        data = read_bytes(path, "task file", MAX_TASK_FILE_BYTES)
+    except DataFileError as error:
+        raise TaskFileError(str(error)) from None
+    try:
+        return data.decode("utf-8")
     except UnicodeDecodeError as error:
-        raise DmpctlError(f"{path}: not a text file (UTF-8): {error.reason} at byte {error.start}") from None
-    except OSError as error:
-        raise DmpctlError(f"{path}: cannot read: {error.strerror}") from None
+        raise TaskFileError(f"{path}: not a text file (UTF-8): {error.reason} at byte {error.start}") from None
+
+
+def _compose(path: Path) -> yaml.Node:
+    text = _read_text(path)
+    loader = None
     try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
+        loader = _TaskLoader(text)  # checks the characters
+        root = loader.get_single_node()
+    except _TooDeep as error:
+        raise TaskFileError(
+            f"{path}:{error.mark.line + 1}: nested deeper than {MAX_NESTING} levels of mappings and lists (a task needs about 8)"
+        ) from None
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark or error.context_mark
         line = f"{mark.line + 1}:" if mark is not None else ""
         detail = error.problem or "malformed YAML"
         if error.context and error.context_mark is not None:
             detail += f" ({error.context} at line {error.context_mark.line + 1})"
-        raise DmpctlError(f"{path}:{line} YAML syntax error: {detail}") from None
+        raise TaskFileError(f"{path}:{line} YAML syntax error: {_one_line(detail)}") from None
+    except yaml.reader.ReaderError as error:  # a character YAML does not allow (a NUL, a control character)
+        line = text[: error.position].count("\n") + 1
+        character = f"#x{error.character:04x}" if isinstance(error.character, int) else repr(error.character)
+        raise TaskFileError(f"{path}:{line}: YAML error: character {character} is not allowed in YAML ({error.reason})") from None
     except yaml.YAMLError as error:
-        raise DmpctlError(f"{path}: YAML error: {error}") from None
+        raise TaskFileError(f"{path}: YAML error: {_one_line(str(error))}") from None
+    except RecursionError:  # not expected below MAX_NESTING; never a traceback
+        raise TaskFileError(f"{path}: nested too deeply") from None
+    finally:
+        if loader is not None:
+            loader.dispose()
     if root is None:
-        raise DmpctlError(f"{path}:1: the file is empty (expected a task: version, name, scene, arms)")
+        raise TaskFileError(f"{path}:1: the file is empty (expected a task: version, name, scene, arms)")
     if not isinstance(root, yaml.MappingNode):
-        raise DmpctlError(f"{path}:{root.start_mark.line + 1}: expected a mapping of keys (version, name, scene, arms) at the top")
+        raise TaskFileError(f"{path}:{root.start_mark.line + 1}: expected a mapping of keys (version, name, scene, arms) at the top")
+    _check_expansion(root, path)
     problems = _key_problems(root, ())
     if problems:
-        raise DmpctlError(_report(path, root, problems))
+        raise TaskFileError(_report(path, root, problems))
     return root
+
+
+def _check_expansion(root: yaml.Node, path: Path) -> None:
+    """Refuse aliases that expand to more than :data:`MAX_VALUES` values (an alias bomb: a few
+    lines that pydantic would validate billions of times) or that contain themselves."""
+    size: dict[int, int] = {}
+    open_nodes: set[int] = set()
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    while stack:
+        node, finished = stack.pop()
+        children = _children(node)
+        if finished:
+            open_nodes.discard(id(node))
+            size[id(node)] = 1 + sum(size[id(child)] for child in children)
+            if size[id(node)] > MAX_VALUES:
+                raise TaskFileError(
+                    f"{path}:{node.start_mark.line + 1}: this value expands to more than {MAX_VALUES:,} values "
+                    "through its aliases (*name): a task file holds a few thousand"
+                )
+            continue
+        if id(node) in size:
+            continue
+        open_nodes.add(id(node))
+        stack.append((node, True))
+        for child in children:
+            if id(child) in open_nodes:
+                raise TaskFileError(
+                    f"{path}:{child.start_mark.line + 1}: the value anchored here contains itself through an alias (*name)"
+                )
+            if id(child) not in size:
+                stack.append((child, False))
+
+
+def _children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.MappingNode):
+        return [part for pair in node.value for part in pair]
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    return []
 
 
 def _key_problems(node: yaml.Node, loc: Loc, seen: set[int] | None = None) -> list[tuple[Loc, str]]:
@@ -136,12 +297,12 @@ def _key_problems(node: yaml.Node, loc: Loc, seen: set[int] | None = None) -> li
             if not isinstance(key, yaml.ScalarNode) or key.tag != _STR_TAG:
                 kind = key.tag.rsplit(":", 1)[-1] if isinstance(key, yaml.ScalarNode) else "complex key"
                 problems.append(
-                    (loc + (_KeyLine(key.start_mark.line + 1),), f"key {getattr(key, 'value', '?')!r} is read by YAML as a {kind}: quote it or rename it")
+                    (loc + (_KeyLine(key.start_mark.line + 1),), f"key {_short(getattr(key, 'value', '?'))} is read by YAML as a {kind}: quote it or rename it")
                 )
                 continue
             if key.value in first_line:
                 problems.append(
-                    (loc + (_KeyLine(key.start_mark.line + 1), key.value), f"duplicate key {key.value!r} (first given at line {first_line[key.value]})")
+                    (loc + (_KeyLine(key.start_mark.line + 1), key.value), f"duplicate key {_short(key.value)} (first given at line {first_line[key.value]})")
                 )
             else:
                 first_line[key.value] = key.start_mark.line + 1
@@ -157,13 +318,15 @@ class _KeyLine(int):
 
 
 def _construct(root: yaml.Node, path: Path) -> Any:
-    loader = yaml.SafeLoader("")
+    loader = _TaskLoader("")
     try:
         return loader.construct_document(root)
     except yaml.MarkedYAMLError as error:
         mark = error.problem_mark or error.context_mark
         line = f"{mark.line + 1}:" if mark is not None else ""
-        raise DmpctlError(f"{path}:{line} YAML error: {error.problem}") from None
+        raise TaskFileError(f"{path}:{line} YAML error: {_one_line(str(error.problem))}") from None
+    except (ValueError, TypeError, OverflowError) as error:  # a malformed scalar PyYAML does not mark
+        raise TaskFileError(f"{path}: YAML error: {_one_line(str(error))}") from None
     finally:
         loader.dispose()
 
@@ -206,6 +369,135 @@ def _find_key(node: yaml.MappingNode, name: str) -> tuple[yaml.Node, yaml.Node] 
 
 
 # --------------------------------------------------------------------------------------------
+# The scene
+
+#: MJCF attributes that name a file MuJoCo reads (include, mesh, texture, height field, skin, model).
+_FILE_ATTRIBUTES = ("file", "fileback", "filedown", "filefront", "fileleft", "fileright", "fileup")
+_NAMES_A_FILE = re.compile(rb"file\w*\s*=")
+MAX_SCENE_FILES = 1000
+#: A mesh or texture may be large; what must not be is endless (a device) or blocking (a FIFO).
+MAX_SCENE_ASSET_BYTES = 2**30
+
+
+def _load_scene(task_file: TaskFile) -> mujoco.MjModel:
+    """Compile the task's scene and look up in it every name the task uses (see ``scene_model``)."""
+    where = task_file.where(("scene", "model"))
+    model = task_file.task.scene.model
+    if model is not None and (not model.strip() or "\x00" in model):
+        raise TaskFileError(f"{where}: {_short(model)} is not a file name")
+    path = task_file.scene_path()
+    try:
+        _check_scene_inputs(path)  # the scene file first
+    except DataFileError as error:
+        raise TaskFileError(f"{where}: {error}") from None
+    import mujoco
+
+    try:
+        compiled = mujoco.MjModel.from_xml_path(str(path))
+    except (ValueError, mujoco.FatalError) as error:
+        message = _one_line(str(error))
+        hint = ": not an MJCF (XML) file?" if message.startswith("XML parse error") else ""
+        raise TaskFileError(f"{where}: the scene does not load: {message} ({path}{hint})") from None
+    problems = _scene_problems(task_file.task, compiled)
+    if problems:
+        raise TaskFileError(_report(task_file.path, task_file.root, problems))
+    return compiled
+
+
+def _check_scene_inputs(main: Path) -> None:
+    """Every file the scene includes or loads (meshes, textures, ...) that exists must be a regular
+    file of bounded size, or a :class:`DataFileError`: MuJoCo blocks forever on a FIFO. The MJCF
+    is parsed here only to find these files; what is wrong with them otherwise MuJoCo reports."""
+    import xml.etree.ElementTree as ElementTree
+
+    pending, seen = [main], set()
+    while pending and len(seen) < MAX_SCENE_FILES:
+        current = Path(os.path.realpath(pending.pop()))
+        if current in seen:
+            continue
+        seen.add(current)
+        data = read_bytes(current, "scene file", MAX_SCENE_FILE_BYTES)
+        try:
+            root = ElementTree.fromstring(data)
+        except ElementTree.ParseError as error:
+            if _NAMES_A_FILE.search(data):  # MuJoCo's parser may read it and follow what it names
+                raise DataFileError(f"{current}: not well-formed XML, so its files cannot be checked: {error}") from None
+            continue  # MuJoCo refuses it with its own message
+        folders = [main.parent, current.parent]
+        for element in root.iter("compiler"):
+            folders += [main.parent / element.get(key) for key in ("assetdir", "meshdir", "texturedir") if element.get(key)]
+        for element in root.iter():
+            for attribute in _FILE_ATTRIBUTES:
+                name = element.get(attribute)
+                if not name:
+                    continue
+                for candidate in dict.fromkeys(folder / name for folder in folders):
+                    if not os.path.exists(candidate):
+                        continue  # not there: MuJoCo says which file it misses
+                    if element.tag == "include" and attribute == "file":
+                        pending.append(candidate)  # read (and its includes followed) in turn
+                    else:
+                        regular_file(candidate, "file the scene loads", MAX_SCENE_ASSET_BYTES)
+
+
+def _scene_problems(task: Task, model: mujoco.MjModel) -> list[tuple[Loc, str]]:
+    """Names of the task file missing in the compiled scene, each at its key."""
+    import mujoco
+
+    problems: list[tuple[Loc, str]] = []
+    bodies = [model.body(b).name for b in range(model.nbody)]
+    for name, obj in task.scene.objects.items():
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, obj.body) < 0:
+            close = difflib.get_close_matches(obj.body, bodies, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            problems.append((("scene", "objects", name, "body"), f"the scene has no body {obj.body!r}{hint}"))
+    keyframe = task.initial_posture.keyframe
+    if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, keyframe) < 0:
+        known = ", ".join(model.key(k).name for k in range(model.nkey)) or "none"
+        problems.append((("initial_posture", "keyframe"), f"the scene has no keyframe {keyframe!r} (known: {known})"))
+    robot = _robot_problem(model)
+    if robot is not None:
+        problems.append((("scene", "model"), robot))
+    return problems
+
+
+def _robot_problem(model: mujoco.MjModel) -> str | None:
+    """What dmpctl's simulator needs of the scene's robot and does not find (None: all there)."""
+    import mujoco
+
+    from dmpctl.robot import darias
+    from dmpctl.robot.index import RobotIndex
+
+    kind = mujoco.mjtObj
+    arm = [n for s in SIDES for n in darias.arm_joint_names(s)]
+    fingers = [n for s in SIDES for n in darias.finger_joint_names(s)]
+    wanted = {
+        "joints": (kind.mjOBJ_JOINT, arm + [n for s in SIDES for n in darias.finger_joint_names(s, actuated_only=False)]),
+        "actuators": (kind.mjOBJ_ACTUATOR, arm + fingers),
+        "sites": (kind.mjOBJ_SITE, [f"{s}_{site}" for s in SIDES for site in ("tcp", "flange", "palm", *(f"{f}_tip" for f in darias.FINGERS))]),
+        "sensors": (kind.mjOBJ_SENSOR, [name for s in SIDES for _, name, _ in darias.state_sensors(s)]),
+    }
+    missing = []
+    for label, (obj, names) in wanted.items():
+        absent = [n for n in names if mujoco.mj_name2id(model, obj, n) < 0]
+        if absent:
+            shown = ", ".join(absent[:3]) + (f" and {len(absent) - 3} more" if len(absent) > 3 else "")
+            missing.append(f"{label} {shown}")
+    if missing:
+        return (f"the scene lacks what dmpctl drives Darias by: {'; '.join(missing)} "
+                "(names in robots/darias/README.md; the robot alone is not a scene)")
+    try:
+        RobotIndex.from_model(model)
+    except ValueError as error:
+        return f"the scene's robot does not fit dmpctl: {_one_line(str(error))}"
+    if not model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET:
+        return 'the scene must disable autoreset (<option><flag autoreset="disable"/></option>)'
+    if abs(model.opt.timestep - CONTROL_PERIOD) > 1e-12:
+        return f"the scene's timestep is {model.opt.timestep:g} s; the 1 kHz controller needs {CONTROL_PERIOD:g} s"
+    return None
+
+
+# --------------------------------------------------------------------------------------------
 # Messages
 
 
@@ -244,13 +536,13 @@ def _describe(error: dict) -> str:
         close = difflib.get_close_matches(str(loc[-1]), expected, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
         listing = f" (expected: {', '.join(expected)})" if expected else ""
-        return f"unknown key {loc[-1]!r}{listing}{hint}"
+        return f"unknown key {_short(loc[-1])}{listing}{hint}"
     if kind == "literal_error":
-        return f"expected {ctx.get('expected')}, got {got}"
+        return f"expected {ctx.get('expected')}, got {got}{_bool_hint(value)}"
     if kind in ("float_type", "float_parsing"):
-        return f"expected a number, got {got}{_bool_hint(value)}"
+        return f"expected a number, got {got}{_bool_hint(value)}{_quoted_hint(value)}"
     if kind in ("int_type", "int_parsing", "int_from_float"):
-        return f"expected a whole number, got {got}{_bool_hint(value)}"
+        return f"expected a whole number, got {got}{_bool_hint(value)}{_quoted_hint(value)}"
     if kind == "string_type":
         return f"expected text, got {got}{_bool_hint(value)}"
     if kind in ("bool_type", "bool_parsing"):
@@ -281,6 +573,24 @@ def _describe(error: dict) -> str:
     return message[:1].lower() + message[1:]
 
 
+def _one_line(text: str, limit: int = 300) -> str:
+    """A message of several lines (MuJoCo's, PyYAML's) as one line of at most ``limit`` characters."""
+    parts: list[str] = []
+    for part in (p.strip() for p in text.strip().splitlines()):
+        if parts and (not part.strip("'\"") or parts[-1].endswith(":")):
+            parts[-1] += ("" if not part.strip("'\"") else " ") + part  # a lone quote or a continued line
+        elif part:
+            parts.append(part)
+    text = "; ".join(parts)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _short(value: Any, limit: int = 40) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a key or value may be a megabyte long)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _got(value: Any) -> str:
     if isinstance(value, dict):
         return "a mapping"
@@ -294,6 +604,17 @@ def _got(value: Any) -> str:
 
 def _bool_hint(value: Any) -> str:
     return " (YAML reads yes/no/on/off/true/false as booleans: quote it)" if isinstance(value, bool) else ""
+
+
+def _quoted_hint(value: Any) -> str:
+    """For a number written as text (``"0.5"``): numbers are not quoted."""
+    if isinstance(value, str):
+        try:
+            float(value)
+        except ValueError:
+            return ""
+        return " (text, not a number: remove the quotes)"
+    return ""
 
 
 def _annotation_at(loc: Loc) -> Any:

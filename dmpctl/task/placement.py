@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from dmpctl.errors import DmpctlError
+from dmpctl.errors import DmpctlError, UsageError
 from dmpctl.maths import matrix_from_quat, quat_multiply, quat_normalize
 from dmpctl.task.frames import Pose, as_pose
 from dmpctl.task.schema import SIDES, Task
@@ -103,8 +103,13 @@ def parse_placement(text: str, known: Iterable[str]) -> ObjectPlacement:
 def parse_placements(texts: Iterable[str], task: Task) -> dict[str, ObjectPlacement]:
     """Every ``--place`` option, by object; an object placed twice is refused."""
     placements: dict[str, ObjectPlacement] = {}
+    held = task.held_at_start()
     for text in texts:
         placement = parse_placement(text, task.scene.objects)
+        if placement.name in held:
+            side = held[placement.name]
+            raise UsageError(f"--place {text!r}: {placement.name} starts in the {side} hand "
+                             f"(initial_posture.{side}.holding): a held object cannot be placed")
         if placement.name in placements:
             raise DmpctlError(f"--place {placement.name}: given twice")
         placements[placement.name] = placement
@@ -119,6 +124,11 @@ def random_placements(task: Task, seed: int, fixed: Mapping[str, ObjectPlacement
     rng = np.random.default_rng(seed)
     fixed = dict(fixed or {})
     names = [n for n, obj in task.scene.objects.items() if obj.randomize is not None and n not in fixed]
+    held = task.held_at_start()
+    for name in names:
+        if name in held:  # the task file's validation refuses this; a Task built otherwise may not
+            raise UsageError(f"--randomize: {name} starts in the {held[name]} hand "
+                             f"(initial_posture.{held[name]}.holding): a held object cannot be placed at random")
     if not names:
         raise DmpctlError(f"--randomize: no object of task {task.name} has randomize bounds")
     for _ in range(attempts):

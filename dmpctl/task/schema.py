@@ -30,11 +30,15 @@ from pydantic import (
     BeforeValidator,
     ConfigDict,
     Field,
+    StrictBool,
+    StrictFloat,
+    StrictInt,
     StringConstraints,
     WithJsonSchema,
     field_validator,
     model_validator,
 )
+from pydantic_core import PydanticCustomError
 
 TASK_FORMAT_VERSION = 1
 SIDES = ("left", "right")
@@ -79,9 +83,14 @@ Name = Annotated[
     Field(description="lower-case name: letters, digits and _, starting with a letter"),
 ]
 BodyName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z_][A-Za-z0-9_.\-]*$", max_length=100)]
-Vec3 = tuple[float, float, float]
+# Numbers are strict about type: a boolean (YAML's yes/no/on/off/true/false) is not a number,
+# whatever Python says (True == 1); an int is fine where a float is expected, a float is not a
+# whole number. Text that looks like a number is text (quoted in YAML): refused too.
+Number = StrictFloat
+Whole = StrictInt
+Vec3 = tuple[Number, Number, Number]
 Quat = Annotated[
-    tuple[float, float, float, float],
+    tuple[Number, Number, Number, Number],
     Field(description="unit quaternion (w, x, y, z); normalized when its norm is within 1 % of 1"),
 ]
 
@@ -92,7 +101,7 @@ def _ordered(bounds: tuple[float, float]) -> tuple[float, float]:
     return bounds
 
 
-Interval = Annotated[tuple[float, float], AfterValidator(_ordered), Field(description="[low, high]")]
+Interval = Annotated[tuple[Number, Number], AfterValidator(_ordered), Field(description="[low, high]")]
 
 
 def _finger_value(value: Any) -> float | tuple[float, float, float]:
@@ -100,16 +109,32 @@ def _finger_value(value: Any) -> float | tuple[float, float, float]:
     if isinstance(value, bool):
         raise ValueError(f"expected a number (rad) or [j0, j1, j2], got {value!r}")
     if isinstance(value, (int, float)):
-        number = float(value)
-        if not math.isfinite(number):
+        number = _finite_float(value)
+        if number is None:
             raise ValueError("must be a finite number")
         return number
     if isinstance(value, (list, tuple)) and len(value) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-        numbers = tuple(float(v) for v in value)
-        if not all(map(math.isfinite, numbers)):
+        numbers = tuple(_finite_float(v) for v in value)
+        if None in numbers:
             raise ValueError("must be finite numbers")
         return numbers  # type: ignore[return-value]
     raise ValueError(f"expected a number (rad) or three numbers [j0, j1, j2], got {value!r}")
+
+
+def _finite_float(value: int | float) -> float | None:
+    """``float(value)``, or None when it is not finite (an int too large for a float included)."""
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
+
+
+def _format_version(value: Any) -> Any:
+    """``version: 1`` exactly: pydantic's ``Literal[1]`` takes True (True == 1) and 1.0."""
+    if type(value) is not int:
+        raise PydanticCustomError("literal_error", "Input should be {expected}", {"expected": str(TASK_FORMAT_VERSION)})
+    return value
 
 
 def _finger_key(key: str) -> str:
@@ -204,7 +229,7 @@ class Scene(StrictModel):
     model: str | None = Field(
         None, description="MuJoCo scene file, relative to the task file; absent: the Darias scene dmpctl ships"
     )
-    table_height: float = Field(0.75, ge=0.0, le=2.0, description="world z of the table top (m)")
+    table_height: Number = Field(0.75, ge=0.0, le=2.0, description="world z of the table top (m)")
     workspace: Workspace = Workspace()
     objects: dict[Name, TrackedObject] = Field(min_length=1)
 
@@ -216,7 +241,7 @@ class Scene(StrictModel):
 class ArmPosture(StrictModel):
     """Overrides of the keyframe for one side: some arm joints (rad) and a hand shape."""
 
-    joints: dict[str, float] = Field(default_factory=dict, description="a1 … a7 (or left_a1 …) in rad")
+    joints: dict[str, Number] = Field(default_factory=dict, description="a1 … a7 (or left_a1 …) in rad")
     hand: Name | None = Field(None, description="a name of hand_shapes (or 'open')")
     holding: Name | None = Field(
         None, description="an object of scene.objects that starts in this hand (the knife), held by friction only"
@@ -236,7 +261,7 @@ class InitialPosture(StrictModel):
 class DmpSettings(StrictModel):
     """How a step's demonstration becomes DMPs (keys left out inherit from ``defaults.dmp``)."""
 
-    n_basis: int = Field(30, ge=3, le=300, description="Gaussian kernels per DMP")
+    n_basis: Whole = Field(30, ge=3, le=300, description="Gaussian kernels per DMP")
     orientation: Literal["so3", "components"] = Field(
         "so3",
         description="so3: one orientation DMP on the rotation group (Ude 2014); components: 4 DMPs "
@@ -259,7 +284,7 @@ class GoalOffset(StrictModel):
 
 class Goal(StrictModel):
     frame: str = Field(description="'world' or a tracked object: the goal moves with that object")
-    rotate_with_frame: bool = Field(
+    rotate_with_frame: StrictBool = Field(
         True, description="the goal orientation turns with the frame (false: only its position follows)"
     )
     path: Literal["world", "frame"] = Field(
@@ -284,8 +309,8 @@ class Waypoint(StrictModel):
     rpy_deg: Vec3 | None = Field(None, description="orientation, fixed-axis roll, pitch, yaw (deg)")
     quat: Quat | None = None
     hand: Name | None = Field(None, description="hand shape to close to on the way; absent: unchanged")
-    duration: float = Field(gt=0.0, le=18.0, description="s to get here from the previous pose")
-    dwell: float = Field(0.0, ge=0.0, le=10.0, description="s to stay here")
+    duration: Number = Field(gt=0.0, le=18.0, description="s to get here from the previous pose")
+    dwell: Number = Field(0.0, ge=0.0, le=10.0, description="s to stay here")
 
     @field_validator("quat")
     @classmethod
@@ -331,11 +356,11 @@ class Step(StrictModel):
     description: str = ""
     goal: Goal
     dmp: DmpSettings | None = Field(None, description="overrides of defaults.dmp")
-    speed: float | None = Field(
+    speed: Number | None = Field(
         None, gt=0.05, le=5.0, description="execution speed relative to the demonstration (2: twice as fast)"
     )
-    duration: float | None = Field(None, gt=0.2, le=120.0, description="execution time in s, instead of speed")
-    repeat: int = Field(1, ge=1, le=20, description="how many times the step is executed in a row")
+    duration: Number | None = Field(None, gt=0.2, le=120.0, description="execution time in s, instead of speed")
+    repeat: Whole = Field(1, ge=1, le=20, description="how many times the step is executed in a row")
     wait_for: list[Name] = Field(
         default_factory=list, description="steps of the other arm that must have finished before this step starts"
     )
@@ -352,16 +377,16 @@ class Arms(StrictModel):
 
 class Defaults(StrictModel):
     dmp: DmpSettings = DmpSettings()
-    speed: float = Field(2.0, gt=0.05, le=5.0, description="the paper ran about 2x faster than taught")
+    speed: Number = Field(2.0, gt=0.05, le=5.0, description="the paper ran about 2x faster than taught")
 
 
 class TeacherSettings(StrictModel):
     """How human the scripted teacher is (shared/guides/simulation.md has the recipe)."""
 
-    seed: int = Field(0, ge=0)
-    timing_jitter: float = Field(0.12, ge=0.0, le=0.3, description="random relative change of each duration")
-    tremor: float = Field(0.0005, ge=0.0, le=0.005, description="m, amplitude of an 8-10 Hz tremor")
-    drift: float = Field(0.003, ge=0.0, le=0.02, description="m, slow drift of the hand")
+    seed: Whole = Field(0, ge=0)
+    timing_jitter: Number = Field(0.12, ge=0.0, le=0.3, description="random relative change of each duration")
+    tremor: Number = Field(0.0005, ge=0.0, le=0.005, description="m, amplitude of an 8-10 Hz tremor")
+    drift: Number = Field(0.003, ge=0.0, le=0.02, description="m, slow drift of the hand")
 
 
 # --------------------------------------------------------------------------------------------
@@ -371,7 +396,7 @@ class TeacherSettings(StrictModel):
 class Task(StrictModel):
     """A task file (``tasks/*.yaml``)."""
 
-    version: Literal[1] = Field(description="format version of the task file")
+    version: Annotated[Literal[1], BeforeValidator(_format_version)] = Field(description="format version of the task file")
     name: Name = Field(description="the task's name; recordings and primitives carry it")
     description: str = ""
     scene: Scene
@@ -499,7 +524,17 @@ class Task(StrictModel):
         for name, fingers in self.hand_shapes.items():
             self._check_fingers(fingers, ("hand_shapes", name), None, True, problems)
 
+    def held_at_start(self) -> dict[str, str]:
+        """Objects that a hand holds at the start (``initial_posture.SIDE.holding``) -> that side."""
+        held: dict[str, str] = {}
+        for side in SIDES:
+            name = getattr(self.initial_posture, side).holding
+            if name is not None:
+                held.setdefault(name, side)
+        return held
+
     def _check_posture(self, problems: list) -> None:
+        held: dict[str, str] = {}
         for side in SIDES:
             posture: ArmPosture = getattr(self.initial_posture, side)
             self._check_shape_name(posture.hand, ("initial_posture", side, "hand"), problems)
@@ -507,6 +542,20 @@ class Task(StrictModel):
                 problems.append(
                     (("initial_posture", side, "holding"), f"unknown object {posture.holding!r} (known: {', '.join(self.scene.objects)})")
                 )
+            elif posture.holding is not None:
+                if posture.holding in held:
+                    problems.append(
+                        (("initial_posture", side, "holding"), f"{posture.holding!r} is already held by the {held[posture.holding]} hand")
+                    )
+                elif self.scene.objects[posture.holding].randomize is not None:
+                    problems.append(
+                        (
+                            ("scene", "objects", posture.holding, "randomize"),
+                            f"{posture.holding!r} starts in the {side} hand (initial_posture.{side}.holding): "
+                            "a held object is not placed at random; remove its randomize bounds",
+                        )
+                    )
+                held.setdefault(posture.holding, side)
             for joint, value in posture.joints.items():
                 short = joint.removeprefix(f"{side}_")
                 if short not in ARM_JOINTS:
