@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from dmpctl.task.execution import ExecutionLog, RunStop
+from dmpctl.task.runlog import ExecutionLog, RunStop
 from dmpctl.task.outcome import PhysicsAtEnd, evaluate
 from dmpctl.task.recording import Recording
 

@@ -193,14 +193,12 @@ def test_bad_options_are_one_line_errors(task_copy: Path, args: list[str], messa
 
 def test_a_run_whose_outcome_cannot_be_judged_keeps_what_it_executed(task_copy: Path, tmp_path: Path, monkeypatch) -> None:
     """An error after execution (here the outcome's) publishes the run folder, marked failed."""
-    from dmpctl.task import outcome
-
     monkeypatch.setattr(execution, "execute", functools.partial(execution.execute, max_seconds=1.0))
 
     def broken(*args, **kwargs):
         raise DmpctlError("the outcome could not be judged")
 
-    monkeypatch.setattr(outcome, "evaluate_run", broken)
+    monkeypatch.setattr(execution, "evaluate_run", broken)
     out = tmp_path / "run"
     with pytest.raises(DmpctlError, match=rf"could not be judged \(the executed recordings are kept in {out}\)"):
         execution.run_task(load_task(task_copy), out=out)

@@ -5,7 +5,6 @@ makes it, and figures are written as PNG/SVG/PDF by suffix."""
 from __future__ import annotations
 
 import json
-
 import shutil
 from pathlib import Path
 

@@ -40,14 +40,17 @@ from dmpctl.fileio import _umask, atomic_write_text
 from dmpctl.maths import quat_angle
 from dmpctl.task.learning import LearnedStep
 from dmpctl.task.loading import TaskFile
+from dmpctl.task.outcome import Outcome, evaluate_run
 from dmpctl.task.planning import ArmState, ExecutionSettings, PlannedMotion, execution_duration, plan_step
+from dmpctl.task.paths import execution_file
 from dmpctl.task.recording import Recording, save
+from dmpctl.task.runlog import ExecutionLog, RunStop
+from dmpctl.task.scheduler import PlannedExecution, StepOrder, StepScheduler
 from dmpctl.task.schema import SIDES
 
 if TYPE_CHECKING:
     from dmpctl.sim import Simulation
 
-OTHER = {"left": "right", "right": "left"}
 RATE_HZ = 1000.0
 #: Seconds both arms keep holding after the last step ends, so the final state has settled a little.
 SETTLE_AFTER = 0.2
@@ -55,41 +58,6 @@ SETTLE_AFTER = 0.2
 
 # --------------------------------------------------------------------------------------------
 # What happened
-
-
-@dataclass
-class ExecutionLog:
-    """One execution of a step: when it ran (simulated s) and how close it ended to its goal."""
-
-    arm: str
-    step: str
-    repeat: int  # 1-based
-    repeats: int
-    start: float
-    end: float
-    waited_from: float | None  # when the arm began waiting for the other arm (None: no wait)
-    goal_position: list[float]
-    goal_quaternion: list[float]
-    goal_error_mm: float = float("nan")
-    goal_error_deg: float = float("nan")
-    path: str | None = None
-
-    @property
-    def label(self) -> str:
-        return f"{self.arm}.{self.step}" + (f" [{self.repeat}/{self.repeats}]" if self.repeats > 1 else "")
-
-
-@dataclass
-class RunStop:
-    """Why a run ended early: a safety stop or a physics blow-up."""
-
-    arm: str | None
-    time: float
-    reason: str
-
-    def __str__(self) -> str:
-        who = f"the {self.arm} arm" if self.arm else "the simulation"
-        return f"{who} stopped at t = {self.time:.3f} s: {self.reason}"
 
 
 @dataclass
@@ -105,7 +73,7 @@ class RunResult:
     simulated_seconds: float
     wall_seconds: float
     start_time: float
-    outcome: Any = None  # dmpctl.task.outcome.Outcome
+    outcome: Outcome | None = None
     directory: Path | None = None
     profile: dict[str, float] = field(default_factory=dict)
 
@@ -249,29 +217,18 @@ class ExecutionRecorder:
 
 @dataclass
 class _Execution:
-    step: str
-    repeat: int
-    repeats: int
+    """A running execution: what the scheduler started, its reference, recorder and log."""
+
+    planned: PlannedExecution
     motion: PlannedMotion
     recorder: ExecutionRecorder
     log: ExecutionLog
-    end_tick: int  # the tick of the last sample
 
 
-class _ArmSequence:
-    """The steps of one arm as a queue of executions; ``finished`` holds the fully done steps."""
-
-    def __init__(self, task_file: TaskFile, side: str) -> None:
-        self.side = side
-        self.queue = [(step.name, k, step.repeat, tuple(step.wait_for))
-                      for step in task_file.task.steps(side) for k in range(1, step.repeat + 1)]
-        self.current: _Execution | None = None
-        self.finished: set[str] = set()
-        self.waiting_since: float | None = None
-
-    @property
-    def done(self) -> bool:
-        return self.current is None and not self.queue
+def step_orders(task_file: TaskFile) -> dict[str, list[StepOrder]]:
+    """Each arm's steps as the scheduler runs them."""
+    return {side: [StepOrder(step.name, step.repeat, tuple(step.wait_for)) for step in task_file.task.steps(side)]
+            for side in SIDES}
 
 
 def arm_state(sim: Simulation, side: str) -> ArmState:
@@ -311,16 +268,8 @@ def tracked_poses(task_file: TaskFile, sim: Simulation) -> dict[str, Any]:
 
 
 def run_directory(task_file: TaskFile, out: str | Path | None = None) -> Path:
-    """Where a run's recordings go: ``--out DIR`` or the figures' ``runs/latest``."""
-    from dmpctl.viz.figures import runs_directory
-
-    return Path(out) if out is not None else runs_directory(task_file)
-
-
-def _execution_file(directory: Path, arm: str, step: str, repeat: int) -> Path:
-    """``ARM-STEP[-k].npz`` inside ``directory`` (the figures' naming, :func:`execution_path`)."""
-    suffix = "" if repeat == 1 else f"-{repeat}"
-    return directory / f"{arm}-{step}{suffix}.npz"
+    """Where a run's recordings go: ``--out DIR`` or the task's ``runs/latest``."""
+    return Path(out) if out is not None else task_file.paths.run()
 
 
 @contextlib.contextmanager
@@ -394,7 +343,8 @@ def execute(
                                                          ExecutionSettings.of_step(task, side, step.name, speed=speed)) * RATE_HZ) + 1)
                 for side in SIDES for step in task.steps(side))
     samples = RunSamples(sim, bodies, capacity=min(ticks, int(round(max_seconds * RATE_HZ))) + int(round(SETTLE_AFTER * RATE_HZ)) + 1)
-    arms = {side: _ArmSequence(task_file, side) for side in SIDES}
+    scheduler = StepScheduler(step_orders(task_file))
+    running: dict[str, _Execution | None] = dict.fromkeys(SIDES)
     executions: list[ExecutionLog] = []
     recordings: list[Recording] = []
     stop: RunStop | None = None
@@ -404,39 +354,37 @@ def execute(
     timing = {"planning": 0.0, "saving": 0.0, "stepping": 0.0}
     deadline = sim.tick + int(round(max_seconds * RATE_HZ))
 
-    def start_next(seq: _ArmSequence) -> None:
-        while seq.current is None and seq.queue:
-            name, k, repeats, waits = seq.queue[0]
-            if not all(w in arms[OTHER[seq.side]].finished for w in waits):
-                if seq.waiting_since is None:
-                    seq.waiting_since = sim.time
-                return
-            seq.queue.pop(0)
-            t0 = wallclock.perf_counter()
-            settings = ExecutionSettings.of_step(task, seq.side, name, speed=speed)
-            motion = plan_step(learned[(seq.side, name)], arm_state(sim, seq.side), tracked_poses(task_file, sim), settings)
-            sim.submit(ExecuteReference(seq.side, motion.reference()))
-            timing["planning"] += wallclock.perf_counter() - t0
-            recorder = ExecutionRecorder(samples, seq.side, len(motion))
-            log = ExecutionLog(
-                arm=seq.side, step=name, repeat=k, repeats=repeats, start=sim.time,
-                end=float("nan"), waited_from=seq.waiting_since if k == 1 else None,
-                goal_position=[float(v) for v in motion.goal.position],
-                goal_quaternion=[float(v) for v in motion.goal.quaternion],
-            )
-            seq.waiting_since = None
-            seq.current = _Execution(name, k, repeats, motion, recorder, log, sim.tick + len(motion) - 1)
-            if on_step_start is not None:
-                on_step_start(log, motion, learned[(seq.side, name)])
+    def start_next(side: str) -> None:
+        """Plan and submit the arm's next execution if the scheduler lets it start now."""
+        planned = scheduler.start(side, sim.time)
+        if planned is None:
+            return
+        t0 = wallclock.perf_counter()
+        settings = ExecutionSettings.of_step(task, side, planned.step, speed=speed)
+        motion = plan_step(learned[(side, planned.step)], arm_state(sim, side), tracked_poses(task_file, sim), settings)
+        sim.submit(ExecuteReference(side, motion.reference()))
+        timing["planning"] += wallclock.perf_counter() - t0
+        recorder = ExecutionRecorder(samples, side, len(motion))
+        log = ExecutionLog(
+            arm=side, step=planned.step, repeat=planned.repeat, repeats=planned.repeats, start=sim.time,
+            end=float("nan"), waited_from=planned.waited_from,
+            goal_position=[float(v) for v in motion.goal.position],
+            goal_quaternion=[float(v) for v in motion.goal.quaternion],
+        )
+        running[side] = _Execution(planned, motion, recorder, log)
+        if on_step_start is not None:
+            on_step_start(log, motion, learned[(side, planned.step)])
 
-    def finish(seq: _ArmSequence, complete: bool) -> None:
-        current = seq.current
-        seq.current = None
+    def finish(side: str, complete: bool) -> None:
+        """The arm's execution ended: its recording, log and file."""
+        current = running[side]
+        running[side] = None
+        scheduler.finish(side, complete)
         if current.recorder.n < 2:
             return
-        log = current.log
-        recording = current.recorder.finish(task.name, current.step, {
-            "run": {"repeat": current.repeat, "repeats": current.repeats, "speed": speed,
+        log, planned = current.log, current.planned
+        recording = current.recorder.finish(task.name, planned.step, {
+            "run": {"repeat": planned.repeat, "repeats": planned.repeats, "speed": speed,
                     "complete": complete, "waited_from": log.waited_from},
             "sim_time_start": current.recorder.time_start,
             "goal": {"position": log.goal_position, "quaternion": log.goal_quaternion,
@@ -446,11 +394,9 @@ def execute(
         log.end = current.recorder.time_start + (recording.n_samples - 1) / RATE_HZ
         log.goal_error_mm = float(np.linalg.norm(recording.tcp_pos[-1] - current.motion.goal.position) * 1e3)
         log.goal_error_deg = float(np.degrees(quat_angle(recording.tcp_quat[-1], current.motion.goal.quaternion)))
-        if complete and current.repeat == current.repeats:
-            seq.finished.add(current.step)
         if directory is not None and recording.state_end is not None:
             t0 = wallclock.perf_counter()
-            path = _execution_file(directory, seq.side, current.step, current.repeat)
+            path = execution_file(directory, side, planned.step, planned.repeat)
             save(recording, path, compress=False)  # stored: 15 MB a run instead of 7.7, 0.3-0.5 s less CPU than deflate level 1
             log.path = path.name
             timing["saving"] += wallclock.perf_counter() - t0
@@ -459,27 +405,31 @@ def execute(
         if progress is not None:
             progress(log)
 
+    def interrupt(state_end: np.ndarray | None) -> None:
+        """End every running execution where the run stops; keep what each did so far."""
+        for side in SIDES:
+            if running[side] is not None:
+                running[side].recorder.state_end = state_end
+                finish(side, complete=False)
+
     # The loop works at boundaries only (an execution's last tick, the settling's end, the
     # deadline): in between, a tick is the physics step and one sample of both arms, nothing else.
     step, take, events = sim.step, samples.take, sim.events
     settle_end: int | None = None
     t_loop = wallclock.perf_counter()
     while True:
-        for seq in arms.values():
-            start_next(seq)
-        if all(seq.done for seq in arms.values()):
+        for side in SIDES:
+            start_next(side)
+        if scheduler.done:
             if settle_end is None:
                 settle_end = sim.tick + int(round(SETTLE_AFTER * RATE_HZ))
             if sim.tick >= settle_end:
                 break
         if sim.tick >= deadline:
-            stop = RunStop(None, sim.time, f"the task did not finish within {max_seconds:g} s (an arm waits forever?)")
-            for seq in arms.values():  # keep what the running executions did so far
-                if seq.current is not None:
-                    seq.current.recorder.state_end = sim.get_state()
-                    finish(seq, complete=False)
+            stop = RunStop(None, sim.time, f"the task did not finish within {max_seconds:g} s (an arm waits forever?)", "deadline")
+            interrupt(sim.get_state())
             break
-        currents = [seq.current for seq in arms.values() if seq.current is not None]
+        currents = [c for c in running.values() if c is not None]
         boundary = min([c.recorder.last_tick for c in currents] + [deadline if settle_end is None else settle_end])
         try:
             for _ in range(boundary - sim.tick):  # the ticks before the boundary
@@ -498,23 +448,17 @@ def execute(
                 if on_tick is not None:
                     on_tick(sim)
         except SimulationDiverged as error:
-            stop = RunStop(None, sim.time, str(error))
-            for seq in arms.values():
-                if seq.current is not None:
-                    seq.current.recorder.state_end = None  # nothing valid to continue from
-                    finish(seq, complete=False)
+            stop = RunStop(None, sim.time, str(error), "diverged")
+            interrupt(None)  # nothing valid to continue from
             break
         if len(sim.events) > events_seen:
             event = sim.events[events_seen]
-            stop = RunStop(event.side, event.time, event.reason)
-            for seq in arms.values():
-                if seq.current is not None:
-                    seq.current.recorder.state_end = sim.get_state()
-                    finish(seq, complete=False)
+            stop = RunStop(event.side, event.time, event.reason, "safety")
+            interrupt(sim.get_state())
             break
-        for seq in arms.values():
-            if seq.current is not None and seq.current.recorder.complete:
-                finish(seq, complete=True)
+        for side in SIDES:
+            if running[side] is not None and running[side].recorder.complete:
+                finish(side, complete=True)
     wall = wallclock.perf_counter() - begun
     timing["stepping"] = wallclock.perf_counter() - t_loop - timing["saving"] - timing["planning"]
     return RunResult(
@@ -549,12 +493,12 @@ def run_task(
     ``on_tick(sim)`` after every tick, ``on_step_start`` as in :func:`execute` (hooks for
     pictures, videos and Rerun logging)."""
     from dmpctl.task import learning, placement
-    from dmpctl.task.outcome import evaluate_run
     from dmpctl.task.teaching import initial_simulation
 
     say = notify or (lambda message: None)
     if speed is not None and not (0.05 < speed <= 5.0):
         raise DmpctlError(f"--speed {speed:g}: expected a factor in (0.05, 5] (2: twice as fast as taught)")
+    task_file.scene_model  # noqa: B018 (the scene compiles and has every name the task uses: checked before anything moves)
     target = check_run_output(task_file, run_directory(task_file, out))
     placements = placement.parse_placements(place, task_file.task)
     if learned is None:
@@ -577,7 +521,7 @@ def run_task(
                          on_step_start=on_step_start)
         result.placements = {name: p.to_json() for name, p in placements.items()}
         try:
-            result.outcome = evaluate_run(task_file, result, sim)
+            result.outcome = evaluate_run(task_file, result.recordings, result.executions, result.stop, sim)
         except DmpctlError as error:  # keep what was executed, for plot and debugging, marked failed
             failure = error
         summary = result.summary()

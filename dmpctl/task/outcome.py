@@ -35,10 +35,10 @@ import numpy as np
 from dmpctl.maths import matrix_from_quat, quat_angle, quat_multiply
 from dmpctl.task.frames import as_pose, gravity_aligned, to_frame
 from dmpctl.task.recording import Recording
+from dmpctl.task.runlog import ExecutionLog, RunStop
 
 if TYPE_CHECKING:
     from dmpctl.sim import Simulation
-    from dmpctl.task.execution import ExecutionLog, RunStop
     from dmpctl.task.loading import TaskFile
 
 
@@ -289,20 +289,13 @@ def evaluate(
     return Outcome(checks)
 
 
-def evaluate_run(task_file: TaskFile, result: Any, sim: Simulation | None, roles: TaskRoles = TaskRoles()) -> Outcome:
-    """:func:`evaluate` for a :class:`~dmpctl.task.execution.RunResult` of ``task_file`` on ``sim``."""
+def evaluate_run(task_file: TaskFile, recordings: Sequence[Recording], executions: Sequence[ExecutionLog],
+                 stop: RunStop | None, sim: Simulation | None, roles: TaskRoles = TaskRoles()) -> Outcome:
+    """:func:`evaluate` for a run of ``task_file`` that left ``sim`` in its final state (no
+    physics is judged after a blow-up: nothing in it is valid)."""
     from dmpctl.task.recording import load
 
     demo_path = task_file.recording_path(roles.holder, roles.place_step)
     demo = load(demo_path) if demo_path.exists() else None
-    physics = None if sim is None or (result.stop is not None and "diverged" in result.stop.reason) else physics_at_end(sim, roles)
-    return evaluate(result.recordings, result.executions, result.stop, physics, demo, roles)
-
-
-def format_executions(executions: Sequence[ExecutionLog]) -> str:
-    """What happened, step by step: start and end (simulated s), waits, goal error at the end."""
-    lines = [f"{'step':<26} {'start s':>8} {'end s':>8} {'waited s':>9} {'goal mm':>8} {'goal deg':>8}"]
-    for e in executions:
-        waited = "" if e.waited_from is None else f"{e.start - e.waited_from:.3f}"
-        lines.append(f"{e.label:<26} {e.start:8.3f} {e.end:8.3f} {waited:>9} {e.goal_error_mm:8.1f} {e.goal_error_deg:8.1f}")
-    return "\n".join(lines)
+    physics = None if sim is None or (stop is not None and stop.kind == "diverged") else physics_at_end(sim, roles)
+    return evaluate(recordings, executions, stop, physics, demo, roles)

@@ -526,6 +526,7 @@ def record_steps(
     steps = sorted(steps, key=order.index)
     if teacher == "viewer":
         require_display()
+    task_file.scene_model  # noqa: B018 (the scene compiles and has every name the task uses: checked before anything moves)
     if not force:
         existing = [str(task_file.recording_path(*s)) for s in steps if task_file.recording_path(*s).exists()]
         if existing:

@@ -57,11 +57,8 @@ FINGERS = ("thumb", "index", "middle", "ring", "little")
 
 
 def runs_directory(task_file: TaskFile, run: str | Path = "latest") -> Path:
-    """The folder of one run's executed recordings: ``<task dir>/<task name>/runs/<run>/``, or
-    ``run`` itself when it is a path (a ``Path``, or a string with a ``/``: ``run --out DIR``)."""
-    if isinstance(run, Path) or "/" in run or os.sep in run:
-        return Path(run)
-    return task_file.directory / "runs" / run
+    """The folder of one run's executed recordings (:meth:`dmpctl.task.paths.TaskPaths.run`)."""
+    return task_file.paths.run(run)
 
 
 def check_run(task_file: TaskFile, run: str | Path = "latest") -> Path:
@@ -87,10 +84,7 @@ def _run_names(task_file: TaskFile) -> list[str]:
 
 def execution_path(task_file: TaskFile, arm: str, step: str, repeat: int = 1, run: str | Path = "latest") -> Path:
     """Where ``dmpctl run`` saves the executed recording of a step (``repeat`` counts from 1)."""
-    if repeat < 1:
-        raise ValueError(f"repeat counts from 1, got {repeat}")
-    suffix = "" if repeat == 1 else f"-{repeat}"
-    return runs_directory(task_file, run) / f"{arm}-{step}{suffix}.npz"
+    return task_file.paths.execution(arm, step, repeat, run)
 
 
 # --------------------------------------------------------------------------------------------

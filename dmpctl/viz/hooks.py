@@ -30,7 +30,8 @@ from dmpctl.errors import DmpctlError
 
 if TYPE_CHECKING:
     from dmpctl.sim import Simulation
-    from dmpctl.task.execution import ExecutionLog, RunResult
+    from dmpctl.task.execution import RunResult
+    from dmpctl.task.runlog import ExecutionLog
     from dmpctl.task.learning import LearnedStep
     from dmpctl.task.loading import TaskFile
     from dmpctl.task.planning import PlannedMotion

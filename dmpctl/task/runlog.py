@@ -1,0 +1,54 @@
+"""What a run did, step by step: the facts that the outcome judges and the commands print."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+StopKind = Literal["safety", "diverged", "deadline"]
+
+
+@dataclass
+class ExecutionLog:
+    """One execution of a step: when it ran (simulated s) and how close it ended to its goal."""
+
+    arm: str
+    step: str
+    repeat: int  # 1-based
+    repeats: int
+    start: float
+    end: float
+    waited_from: float | None  # when the arm began waiting for the other arm (None: no wait)
+    goal_position: list[float]
+    goal_quaternion: list[float]
+    goal_error_mm: float = float("nan")
+    goal_error_deg: float = float("nan")
+    path: str | None = None
+
+    @property
+    def label(self) -> str:
+        return f"{self.arm}.{self.step}" + (f" [{self.repeat}/{self.repeats}]" if self.repeats > 1 else "")
+
+
+@dataclass
+class RunStop:
+    """Why a run ended early: a safety stop of an arm, a physics blow-up, or the deadline."""
+
+    arm: str | None
+    time: float
+    reason: str
+    kind: StopKind = "safety"
+
+    def __str__(self) -> str:
+        who = f"the {self.arm} arm" if self.arm else "the simulation"
+        return f"{who} stopped at t = {self.time:.3f} s: {self.reason}"
+
+
+def format_executions(executions: Sequence[ExecutionLog]) -> str:
+    """What happened, step by step: start and end (simulated s), waits, goal error at the end."""
+    lines = [f"{'step':<26} {'start s':>8} {'end s':>8} {'waited s':>9} {'goal mm':>8} {'goal deg':>8}"]
+    for e in executions:
+        waited = "" if e.waited_from is None else f"{e.start - e.waited_from:.3f}"
+        lines.append(f"{e.label:<26} {e.start:8.3f} {e.end:8.3f} {waited:>9} {e.goal_error_mm:8.1f} {e.goal_error_deg:8.1f}")
+    return "\n".join(lines)
