@@ -1,5 +1,6 @@
 """The 1 kHz impedance controller on the simulated Darias: gravity compensation, tracking,
-pressing force, safety stops. Scripted references (minimum jerk) stand in for DMPs."""
+pressing force, safety stops. Scripted references (minimum jerk) stand in for DMPs. (The loop's
+law against its plain-numpy statement, on random gains and states: tests/test_impedance_law.py.)"""
 
 from __future__ import annotations
 
@@ -253,47 +254,3 @@ def test_a_source_ending_on_one_arm_leaves_the_other_running(sim):
     assert right.done() and not sim.busy("right")
     assert len(left.result().time) == 301 and len(right.result().time) == 601
 
-
-def test_the_compiled_tick_matches_the_law_written_out_in_numpy(sim):
-    """The per-tick law (compiled) against the same law from the public arrays and MuJoCo's own
-    quaternion product: τ = G z with z = [bias, 0, wrench, e_rot, e_p, v_d − v, q_t − q, q̇_t − q̇]."""
-    from dmpctl.sim import controller as module
-
-    c, d, index = sim.controller, sim.data, sim.index
-    for side, offset in (("left", [0.05, 0.1, 0.0]), ("right", [0.0, -0.1, 0.05])):
-        p0, q0 = sim.tcp_pose(side)
-        sim.submit(ExecuteReference(side, minimum_jerk_reference(p0, q0, p0 + offset, q0, 0.5)))
-    for _ in range(250):  # mid-move: every term of the law is non-zero
-        sim.step()
-    rows_before = c._row.copy()
-    last_wrench = c._wrench_input[:, 7:].copy()
-    mujoco.mj_step1(sim.model, d)
-    c.measure()
-    assert c.compute() == []
-    for arm in range(2):
-        dof = index.arm_dof[arm]
-        q_inverse, q_error = np.zeros(4), np.zeros(4)
-        mujoco.mju_negQuat(q_inverse, c.tcp_quaternion[arm])
-        mujoco.mju_mulQuat(q_error, c.quaternion_target[arm], q_inverse)
-        wrench = c._wrench_law[arm] @ np.concatenate([d.qfrc_constraint[dof], last_wrench[arm]])
-        z = np.concatenate([
-            d.qfrc_bias[dof] - d.qfrc_gravcomp[dof], np.zeros(7), wrench,
-            2.0 * np.sign(q_error[0]) * q_error[1:],
-            c.position_target[arm] - c.tcp_position[arm],
-            c.velocity_target[arm] - c.tcp_velocity[arm],
-            c.joint_target[arm] - c.q[arm],
-            c.joint_velocity_target[arm] - c.qd[arm],
-        ])
-        np.testing.assert_allclose(c.external_wrench[arm], wrench, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(c.orientation_error[arm], z[20:23], rtol=1e-12, atol=1e-15)
-        tau = d.ctrl[index.arm_actuator[arm]]
-        np.testing.assert_allclose(tau, c._law[arm] @ z, rtol=1e-12, atol=1e-12)
-        np.testing.assert_array_equal(d.ctrl[index.hand_actuator[arm]], c.finger_target[arm])
-        assert np.abs(tau).max() > 0.1 and np.abs(z[20:26]).max() > 1e-4
-    assert not np.array_equal(rows_before, c._row)
-    # The monitor flags exactly the values beyond their bounds (here |e_p|² > 0 of the right arm).
-    watched = module._B_NORMS - module._B_WRENCH + 3
-    assert not c._monitor_flags.any()
-    c._monitor_bound[1, watched] = 0.0
-    c.compute()
-    assert np.flatnonzero(c._monitor_flags.ravel()).tolist() == [c._monitor_flags.shape[1] + watched]

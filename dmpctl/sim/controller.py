@@ -18,6 +18,13 @@ model's state sensors: joints, TCP pose and velocity), so a tick does one kinema
 no second model (Pinocchio agrees with it to ~1e-13, see the robot's
 consistency test). ``bias`` is ``qfrc_bias`` (gravity + Coriolis) minus what the model already
 compensates through ``gravcomp`` (the fingers' weight, by the hand): never both.
+
+The same law written once in plain numpy, one formula a line, is ``dmpctl.sim.impedance_law``:
+the reference this loop is tested against (``tests/test_impedance_law.py``, random gains and
+states, every mode). The tick's kernel is chosen by name (``ImpedanceController(kernel=...)``,
+``TICK_KERNELS``): "compiled" (numba, the default) or "python", the same function run by the
+interpreter, float for float. ``NUMBA_DISABLE_JIT=1`` runs every kernel as Python (for CI and
+debuggers); the recordings stay the same.
 """
 
 from __future__ import annotations
@@ -228,6 +235,11 @@ def _impedance_tick(target, measured, row, wrench_input, wrench_law, constraint,
     return tripped or not math.isfinite(total)
 
 
+#: The tick's kernels by name: the compiled one and the same function run by the interpreter (with
+#: ``NUMBA_DISABLE_JIT=1`` numba returns the plain function, and both names run it).
+TICK_KERNELS = {"compiled": _impedance_tick, "python": getattr(_impedance_tick, "py_func", _impedance_tick)}
+
+
 class ImpedanceController:
     """Torques for both arms, finger targets for both hands, once a tick between ``mj_step1`` and
     ``mj_step2``.
@@ -255,9 +267,13 @@ class ImpedanceController:
     """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, index: RobotIndex,
-                 config: ControllerConfig | None = None) -> None:
+                 config: ControllerConfig | None = None, kernel: str = "compiled") -> None:
         self.model, self.data, self.index = model, data, index
         self.config = config or ControllerConfig()
+        if kernel not in TICK_KERNELS:
+            raise ValueError(f"unknown kernel {kernel!r}: one of {sorted(TICK_KERNELS)}")
+        self.kernel = kernel
+        self._tick_kernel = TICK_KERNELS[kernel]
         if self.config.dynamics_period < 1:
             raise ValueError("dynamics_period must be at least 1 tick")
         self.sides = index.sides
@@ -501,10 +517,10 @@ class ImpedanceController:
         self._ticks += 1
         # The external wrench at the TCP is last step's constraint forces low-pass filtered
         # (10 ms), so that the one-tick impulse of a stiff impact does not read as a sustained force.
-        if _impedance_tick(self.target_rows, self.measured_rows, self._row, self._wrench_input, self._wrench_law,
-                           self._mj_constraint, self._mj_bias, self._mj_gravcomp, self._law, _QUAT_ERROR_TENSOR,
-                           self._ctrl_arm, self._ctrl_fingers, self._monitor_bound, self._monitor_flags,
-                           self._ctrl_robot):
+        if self._tick_kernel(self.target_rows, self.measured_rows, self._row, self._wrench_input, self._wrench_law,
+                             self._mj_constraint, self._mj_bias, self._mj_gravcomp, self._law, _QUAT_ERROR_TENSOR,
+                             self._ctrl_arm, self._ctrl_fingers, self._monitor_bound, self._monitor_flags,
+                             self._ctrl_robot):
             return self._check_safety()
         return []
 
