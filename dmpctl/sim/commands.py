@@ -1,6 +1,7 @@
 """Messages the 1 kHz control loop takes between ticks, as the paper's SL_robcom commands.
 
-A caller (a script, a teaching session, later a network server) puts these small dataclasses on
+A caller (``dmpctl record``'s teaching, ``dmpctl run``'s execution, the knife-in-hand start, a
+script) hands these small dataclasses to ``Simulation.submit``, which puts them on
 ``Simulation.commands`` (a ``queue.Queue``); the loop drains the queue at the start of a tick, so
 a command never lands in the middle of a control computation. Results that take time (a
 recording) are delivered through an optional ``concurrent.futures.Future`` in the command.

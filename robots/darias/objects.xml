@@ -1,24 +1,8 @@
 <!--
-  The cutting task's objects: table, tracked cutting board, cuttable eggplant, knife.
-  Included by scene.xml after darias.xml. Object frames are what motion capture reports.
-
-  Collision bits (contype / conaffinity):
-    1  everything solid (robot, table, board, eggplant halves, knife handle)
-    8  the floor: it meets only the loose objects (a dropped one still lands), not the robot
-    2  the blade: it meets only the table and the board ...
-    4  ... and the eggplant's kerf (contype 4, conaffinity 0): a block of the still uncut flesh
-       under the cut's floor, 70 mm wide along the eggplant (x 0.015..0.085: the cut plane +-35 mm),
-       which dmpctl.sim.cutting shrinks as the cut deepens; the blade slides through the rest of the
-       eggplant and presses only on it. The halves still part at the cut plane: the width is how far
-       from it a blade may come down and still make that cut (40 mm let a blade 21 mm off the plane
-       come down beside the block, whose side then held it up: no cut at all).
-  Inertias are explicit (<inertial>): darias.xml compiles with inertiafromgeom="false"; geom
-  masses below only document the split.
-  The blade is 50 mm high and hangs below the handle, so that its edge reaches the board before
-  the fingers wrapped around the handle do.
-  Dimensions: a long eggplant, 0.202 m long, radius 0.022 m, 0.3 kg, cut plane 0.05 m from its centre
-  (keeps the left hand's fingers clear of the blade); knife blade 0.2 m, handle 0.11 m;
-  board 0.35 x 0.25 x 0.02 m.
+  The cutting task's objects: table, tracked cutting board, cuttable eggplant, knife (README.md).
+  Collision bits (contype / conaffinity): 1 solids (robot, table, board, eggplant, knife handle);
+  8 the floor (meets only the loose objects); 2 the blade (meets only the table, the board and
+  bit 4, the eggplant's kerf: the uncut flesh it presses on). Inertias are explicit (<inertial>).
 -->
 <mujoco model="cutting_objects">
   <default>
@@ -62,16 +46,7 @@
       <site name="cutting_board_top" pos="0 0 0.01" size="0.005" rgba="1 0 0 1"/>
     </body>
 
-    <!-- The eggplant lies along its local x; both halves share one frame (the weld's reference
-         pose is the identity), the cut plane is x = 0.05. Each half collides as one capsule: their
-         union is the same rounded rod as with cylinder necks, but a capsule's contacts are analytic
-         where a cylinder's go through the general convex collider (17 % of mj_step over the whole
-         task, measured). One capsule a half, not two collinear ones (body + neck) and a sphere on
-         the end's round tip: those gave coincident, redundant contacts at the joint and the tip
-         (2.5 contacts a tick fewer over the task, physics 0.93 of before, measured). The neck and
-         the cap stay as geoms without contacts (the cutting model reads the neck's radius). The
-         capsules' round ends reach 22 mm past the cut plane into the other half; the halves never
-         collide with each other (exclude below). -->
+    <!-- The eggplant along its local x: two welded halves, one colliding capsule each, cut plane x = 0.05 -->
     <body name="eggplant" pos="0.50 0.20 0.772" quat="0.70710678 0 0 -0.70710678">
       <freejoint name="eggplant"/>
       <inertial pos="-0.03 0 0" mass="0.235" diaginertia="0.000057 0.00046 0.00046"/>
@@ -79,9 +54,7 @@
             size="0.022" mass="0.235" material="eggplant"/>
       <geom name="eggplant_neck" type="capsule" fromto="0 0 0 0.05 0 0" size="0.022" mass="0"
             contype="0" conaffinity="0" group="3" rgba="0.30 0.10 0.35 0.3"/>
-      <!-- The kerf is a body of its own (rigidly attached, no joint): dmpctl.sim.cutting moves and
-           turns the body, never the geom inside it, so that the body's bounding volume, which the
-           collision midphase uses, stays true; the block only ever shrinks inside it. -->
+      <!-- The kerf: a body of its own, moved by dmpctl.sim.cutting; its block only shrinks -->
       <body name="eggplant_kerf" pos="0.05 0 0">
         <geom name="eggplant_kerf" type="box" size="0.035 0.026 0.022" mass="0"
               contype="4" conaffinity="0" condim="3" friction="0.03 0.005 0.0001"
@@ -98,8 +71,7 @@
             contype="0" conaffinity="0" material="eggplant"/>
     </body>
 
-    <!-- Knife frame: handle centre, handle and blade along +x, blade edge down (-z). It lies flat
-         on the table here; the task starts with it in the right hand (dmpctl.sim.knife). -->
+    <!-- Knife frame: handle centre, blade along +x, edge down (-z); lies flat here, starts in the hand -->
     <body name="knife" pos="0.40 -0.40 0.767" quat="0.70710678 0.70710678 0 0">
       <freejoint name="knife"/>
       <inertial pos="0.0723 0 -0.0117" mass="0.15" diaginertia="0.000035 0.0012 0.0012"/>
