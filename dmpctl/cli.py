@@ -158,7 +158,7 @@ def import_command(
     from dmpctl.task.outputs import check_replaceable_npz
     from dmpctl.task.recording import FORMAT as RECORDING_FORMAT
     from dmpctl.task.recording import save
-    from dmpctl.task.schema import SIDES
+    from dmpctl.robot.contract import SIDES
 
     task_file = load_task(task)
     spec = task_file.task
@@ -236,7 +236,7 @@ def record(
 ) -> None:
     """Teach steps by kinesthetic teaching in the simulator, each from where the step before it ended."""
     from dmpctl.task.loading import load_task
-    from dmpctl.task.schema import SIDES
+    from dmpctl.robot.contract import SIDES
     from dmpctl.task.teaching import record_steps, successors, teaching_order
 
     task_file = load_task(task)

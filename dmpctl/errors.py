@@ -24,3 +24,17 @@ class UsageError(DmpctlError):
 
 class OutputError(DmpctlError):
     """An output path that dmpctl refuses to write: it would delete or overwrite what it did not write."""
+
+
+class PlacementRefused(DmpctlError):
+    """Where the objects are to be placed, the task cannot run: outside the workspace, objects
+    overlapping, or a step's goal out of an arm's reach. Refused before anything moves."""
+
+
+class SafetyStop(DmpctlError):
+    """A safety limit stopped an arm (a joint or TCP speed, a torque, a tracking error): the arm
+    holds where it is."""
+
+
+class SimulationDiverged(DmpctlError):
+    """The physics state holds NaN or inf: nothing can be held any more, and nothing is reset."""

@@ -12,7 +12,14 @@ import pytest
 mujoco = pytest.importorskip("mujoco")
 
 from dmpctl.sim import (  # noqa: E402
-    ArmMode, ExecuteReference, Reference, SetFingers, Simulation, SimulationDiverged, Stop, Teach,
+    ArmMode,
+    ExecuteReference,
+    GravityCompensation,
+    Reference,
+    SetFingers,
+    Simulation,
+    SimulationDiverged,
+    Stop,
 )
 from dmpctl.sim.scripted import minimum_jerk_reference, move_tcp  # noqa: E402
 
@@ -26,8 +33,8 @@ def sim() -> Simulation:
 
 def test_gravity_compensation_holds_home_within_1_mrad_for_5_s(sim):
     q0 = sim.data.qpos[sim.index.arm_qpos].copy()
-    sim.submit(Teach("left", record=False))
-    sim.submit(Teach("right", record=False))
+    sim.submit(GravityCompensation("left", record=False))
+    sim.submit(GravityCompensation("right", record=False))
     sim.run(5.0)
     assert sim.mode("left") is ArmMode.GRAVITY_COMPENSATION
     drift = np.abs(sim.data.qpos[sim.index.arm_qpos] - q0).max()
@@ -36,7 +43,7 @@ def test_gravity_compensation_holds_home_within_1_mrad_for_5_s(sim):
 
 
 def test_gravity_compensation_yields_to_a_push_and_stays_where_left(sim):
-    sim.submit(Teach("left", record=False))
+    sim.submit(GravityCompensation("left", record=False))
     sim.run(0.1)
     p0, _ = sim.tcp_pose("left")
     hand = sim.model.body("left_hand").id
@@ -148,7 +155,7 @@ def test_nan_in_the_physics_raises_and_nothing_is_reset(sim):
 
 def test_teaching_records_until_stop_through_the_command_queue(sim):
     result = Future()
-    sim.submit(Teach("left", record=True, result=result))
+    sim.submit(GravityCompensation("left", record=True, result=result))
     sim.run(0.3)
     assert not result.done()
     sim.submit(Stop("left"))

@@ -17,8 +17,16 @@ import pytest
 mujoco = pytest.importorskip("mujoco")
 
 from dmpctl.sim import (  # noqa: E402
-    ArmMode, CartesianGains, ControllerConfig, ExecuteReference, FingerGains, GoToPosture, JointGains,
-    SafetyLimits, Simulation, Teach,
+    ArmMode,
+    CartesianGains,
+    ControllerConfig,
+    ExecuteReference,
+    FingerGains,
+    GoToPosture,
+    GravityCompensation,
+    JointGains,
+    SafetyLimits,
+    Simulation,
 )
 from dmpctl.sim import controller as controller_module  # noqa: E402
 from dmpctl.sim import impedance_law as law  # noqa: E402
@@ -326,7 +334,7 @@ def _closed_loop_run(monkeypatch, kernel: str) -> np.ndarray:
     sim.submit(ExecuteReference("right", minimum_jerk_reference(p, q, p + [0.05, 0.0, -0.1], q, 0.3)))
     sim.submit(GoToPosture("left", sim.controller.q[0] + 0.2, np.full(15, 0.3), duration=0.2))
     run(250)
-    sim.submit(Teach("left", record=False))
+    sim.submit(GravityCompensation("left", record=False))
     sim.data.qvel[sim.index.arm_dof[0, 2]] = 0.95 * sim.index.arm_velocity_limit[0, 2]
     sim.data.qvel[sim.index.hand_dof[1, 4]] = 0.95 * sim.index.finger_velocity_limit[1, 4]
     run(50)

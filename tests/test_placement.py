@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dmpctl.task.objects import simulated_poses
 from dmpctl.errors import DmpctlError
 from dmpctl.task import placement as P
 from dmpctl.task.loading import load_task
@@ -185,7 +186,7 @@ def test_a_step_relative_to_a_carried_object_is_checked_where_it_will_lie(scene)
     """The cut's goal is relative to the eggplant, which the place step carries onto the board:
     its reach is checked at the eggplant's expected pose on the (moved) board, not on the table."""
     task_file, learned, sim = scene
-    now = P.scene_poses(task_file.task, sim)
+    now = simulated_poses(task_file.task, sim)
     board = P.placed_pose(P.ObjectPlacement("board", 0.65, -0.10, None, 10.0), now["board"])
     poses = {**now, "board": board}
     expected = P.poses_at_steps(task_file, learned, poses)

@@ -70,10 +70,10 @@ def test_geoms_map_to_rerun_primitives_in_the_geom_frame() -> None:
 
 
 def test_finger_series_follow_the_robot_contract() -> None:
-    from dmpctl.task.schema import FINGER_JOINTS
+    from dmpctl.robot.contract import HAND_JOINTS
     from dmpctl.viz.rerun_log import FINGER_COLUMNS
 
-    assert FINGER_COLUMNS == list(FINGER_JOINTS)
+    assert FINGER_COLUMNS == list(HAND_JOINTS)
 
 
 def read_rrd(path: Path) -> dict[str, list]:

@@ -33,7 +33,8 @@ def test_full_run_prints_steps_and_outcome_and_exit_code_follows_it(full_run) ->
     assert result.exception is None or isinstance(result.exception, SystemExit), result.output
     summary = json.loads((directory / "run.json").read_text())
     assert result.exit_code == (0 if summary["succeeded"] else 1), result.output
-    assert "right.cut [3/3]" in result.output and "task " in result.output
+    assert "right.cut [3/3]" in result.output
+    assert ("task succeeded" if summary["succeeded"] else "task FAILED") in result.output
     for name in ("grasped and lifted", "placed on the board", "held still during the cut", "cut through",
                  "knife still in hand", "arms at the final posture", "no safety stop"):
         assert name in result.output
@@ -129,9 +130,17 @@ def test_waits_are_honoured(full_run) -> None:
     summary = json.loads((directory / "run.json").read_text())
     waits = {e["step"]: e for e in summary["executions"] if e["waited_from"] is not None}
     assert set(waits) == {"cut", "release"}
-    # meanwhile the left arm held the eggplant on the board (its goal, pressing)
-    held = load(directory / "left-place_on_board.npz")
-    assert held.duration > 1.0
+    # meanwhile the left hand held the eggplant: from the end of the place step to the start of
+    # the release (the three strokes in between) the eggplant stayed where the hand held it
+    placed, released = load(directory / "left-place_on_board.npz"), load(directory / "left-release.npz")
+
+    def in_hand(rec, k: int) -> np.ndarray:
+        from dmpctl.maths import matrix_from_quat
+
+        return matrix_from_quat(rec.tcp_quat[k]).T @ (rec.object_pose("eggplant")[k, :3] - rec.tcp_pos[k])
+
+    assert released.extra["sim_time_start"] > placed.extra["sim_time_start"] + placed.duration + 3.0  # a real wait
+    assert np.linalg.norm(in_hand(released, 0) - in_hand(placed, -1)) < 0.005
 
 
 def _digest(directory: Path) -> dict[str, str]:
@@ -158,10 +167,7 @@ def test_ctrl_c_leaves_no_partial_file_and_same_seed_gives_same_run(task_copy, t
                       on_tick=lambda sim: seen.update(ticks=seen["ticks"] + 1))
     assert seen["start"] == 1 and seen["ticks"] == round(result.simulated_seconds * 1000)
     before = _digest(first)
-    assert len(before) >= 3  # (at 4x the grasp may end in a safety stop: the run ends there, recorded)
-    if result.stop is not None:
-        assert result.stop.arm in ("left", "right") and result.stop.reason and not result.succeeded
-        assert json.loads((first / "run.json").read_text())["stop"]["reason"] == result.stop.reason
+    assert result.stop is None and len(before) == 9  # at 4x with this seed the task runs to its end
 
     def interrupt(log) -> None:
         if len(list(first.parent.glob(".first.*.staging/*.npz"))) >= 2:

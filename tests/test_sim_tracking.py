@@ -10,7 +10,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from dmpctl.sim import MotionCaptureSettings, Simulation, Stop, Teach  # noqa: E402
+from dmpctl.sim import MotionCaptureSettings, Simulation, Stop, GravityCompensation  # noqa: E402
 
 
 def test_motion_capture_reports_the_board_and_eggplant_poses():
@@ -52,7 +52,7 @@ def test_commands_from_another_thread_take_effect_between_ticks():
     result = Future()
 
     def operator():  # e.g. a network server in front of the control loop
-        sim.submit(Teach("right", record=True, result=result))
+        sim.submit(GravityCompensation("right", record=True, result=result))
 
     thread = threading.Thread(target=operator)
     thread.start()

@@ -10,7 +10,8 @@ import pytest
 
 from dmpctl.errors import DmpctlError
 from dmpctl.task.loading import format_loc, load_task
-from dmpctl.task.schema import FINGER_JOINTS, FINGERS, rpy_to_quat
+from dmpctl.robot.contract import FINGERS, HAND_JOINTS
+from dmpctl.task.schema import rpy_to_quat
 
 from conftest import REPO_ROOT
 
@@ -99,7 +100,7 @@ def test_rpy_convention_is_fixed_axis_roll_pitch_yaw() -> None:
 def test_finger_names_follow_the_robot_contract() -> None:
     darias = pytest.importorskip("dmpctl.robot.darias")
     assert FINGERS == tuple(darias.FINGERS)
-    assert [f"left_{j}" for j in FINGER_JOINTS] == darias.finger_joint_names("left")
+    assert [f"left_{j}" for j in HAND_JOINTS] == darias.finger_joint_names("left")
 
 
 def test_format_loc() -> None:
@@ -182,7 +183,7 @@ def test_finger_joint_of_the_other_hand(tmp_path: Path) -> None:
 def test_full_contract_joint_name_is_accepted_on_its_side(tmp_path: Path) -> None:
     path, _ = mutated(tmp_path, "fingers: {thumb: 0.2, index: 0.2, middle: 0.2, ring: 0.2, little: 0.2}\n      teach", "fingers: {index: 0.1, left_index_j1: 0.3}\n      teach")
     offset = load_task(path).task.finger_offset("left", "grasp_eggplant")
-    assert offset[FINGER_JOINTS.index("index_j1")] == 0.3 and offset[FINGER_JOINTS.index("index_j2")] == 0.1
+    assert offset[HAND_JOINTS.index("index_j1")] == 0.3 and offset[HAND_JOINTS.index("index_j2")] == 0.1
 
 
 @pytest.mark.parametrize("key", ["index_j12", "index_j01", "pinky", "thumb_j"])

@@ -8,7 +8,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from dmpctl.sim import SetFingers, Simulation, Teach  # noqa: E402
+from dmpctl.sim import GravityCompensation, SetFingers, Simulation  # noqa: E402
 from dmpctl.sim.teacher import HumanVariability, TeachWaypoint, VirtualTeacher, plan_demonstration  # noqa: E402
 
 # Free space above the table, away from the objects: 8-10 cm moves with a hand command.
@@ -18,7 +18,7 @@ SHAPE = np.tile([0.0, 0.4, 0.3], 5)
 
 def _start(side: str = "left") -> tuple[Simulation, np.ndarray, np.ndarray]:
     sim = Simulation.load()
-    sim.submit(Teach(side, record=False))
+    sim.submit(GravityCompensation(side, record=False))
     sim.step()
     position, quaternion = sim.tcp_pose(side)
     return sim, position, quaternion

@@ -1,7 +1,7 @@
 """Darias in MuJoCo and Pinocchio: the model's numbers, the ``RobotIndex`` maps (MuJoCo) and the
 ``Darias`` index/kinematics API (MuJoCo and Pinocchio)."""
 
-from dmpctl.robot.darias import FINGERS, SIDES
+from dmpctl.robot.contract import FINGERS, SIDES
 
 __all__ = ["FINGERS", "SIDES", "Darias", "RobotIndex"]
 

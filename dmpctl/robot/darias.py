@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import numpy as np
 
-SIDES: tuple[str, str] = ("left", "right")
-FINGERS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "little")
+from dmpctl.robot.contract import ACTUATED_FINGER_LINK_JOINTS, ARM_JOINTS, FINGER_LINK_JOINTS, FINGERS, SIDES
+
+__all__ = ["ARM_JOINTS", "FINGERS", "SIDES"]  # the contract's names, used here and by the generator
 
 # --- KUKA LWR III arm [LWR] -------------------------------------------------------------------
-ARM_JOINTS: tuple[str, ...] = tuple(f"a{i}" for i in range(1, 8))
 #: Offsets along the link axis in the straight (zero) pose, metres: base flange -> J1 housing
 #: top (0.11), J1 -> J2 (0.2005; together d1 = 0.3105), J2 -> J3 -> J4 (d3 = 0.4 split in the
 #: middle), J4 -> J5 -> J6 (d5 = 0.39 split 0.20 + 0.19), J6 -> flange (d7 = 0.078).
@@ -44,8 +44,6 @@ ARM_ARMATURE = np.array([0.10, 0.10, 0.08, 0.08, 0.05, 0.03, 0.03])
 ARM_DAMPING = np.array([0.5, 0.5, 0.3, 0.3, 0.2, 0.1, 0.1])
 
 # --- DLR-HIT II hand [HIT] --------------------------------------------------------------------
-FINGER_JOINTS: tuple[str, ...] = ("j0", "j1", "j2", "j3")
-ACTUATED_FINGER_JOINTS: tuple[str, ...] = ("j0", "j1", "j2")
 #: Link lengths, m: proximal, medial, distal [HIT].
 FINGER_LINK_LENGTHS = np.array([0.055, 0.025, 0.025])
 #: Finger base positions on the right palm, m (palm frame: z along the hand from the wrist,
@@ -101,7 +99,7 @@ def arm_joint_names(side: str) -> list[str]:
 
 def finger_joint_names(side: str, actuated_only: bool = True) -> list[str]:
     """MJCF names of one hand's finger joints, ordered thumb..little and j0, j1, j2 (, j3)."""
-    joints = ACTUATED_FINGER_JOINTS if actuated_only else FINGER_JOINTS
+    joints = ACTUATED_FINGER_LINK_JOINTS if actuated_only else FINGER_LINK_JOINTS
     return [f"{side}_{finger}_{joint}" for finger in FINGERS for joint in joints]
 
 

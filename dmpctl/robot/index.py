@@ -12,8 +12,7 @@ import mujoco
 import numpy as np
 
 from dmpctl.robot import darias
-
-SIDES = darias.SIDES
+from dmpctl.robot.contract import SIDES
 
 
 def _ids(model: mujoco.MjModel, kind: mujoco.mjtObj, names: list[str]) -> np.ndarray:

@@ -5,8 +5,8 @@ Knows MuJoCo, nothing of YAML.
     sim = Simulation.load_task_start()          # cutting scene, knife held by the right hand
     sim.submit(ExecuteReference("left", reference, record=True, result=future))
     sim.run(reference.duration + 0.5)           # or sim.step() / sim.run_until_idle("left")
-    future.result()                             # Recording: time, joints, TCP pose/velocity, fingers
-    sim.submit(Teach("right", result=future))   # gravity compensation + recording, until Stop
+    future.result()                             # ArmRecording: time, joints, TCP pose/velocity, fingers
+    sim.submit(GravityCompensation("right", result=future))   # gravity compensation + recording, until Stop
     sim.external_wrench("left")                 # contact wrench on arm + hand at the TCP
     sim.contact_force(["left_hand"], ["eggplant"])
     sim.mocap.pose("cutting_board")             # motion capture (rate, latency, seeded noise)
@@ -16,7 +16,14 @@ Knows MuJoCo, nothing of YAML.
 """
 
 from dmpctl.sim.commands import (
-    CONTROL_PERIOD, ExecuteReference, GoToPosture, Recording, Reference, SetFingers, Stop, Teach,
+    CONTROL_PERIOD,
+    ArmRecording,
+    ExecuteReference,
+    GoToPosture,
+    GravityCompensation,
+    Reference,
+    SetFingers,
+    Stop,
 )
 from dmpctl.sim.controller import ArmMode, CartesianGains, ControllerConfig, FingerGains, JointGains
 from dmpctl.sim.cutting import CuttingParameters
@@ -27,6 +34,6 @@ from dmpctl.sim.tracking import MotionCaptureSettings, TrackedPose
 __all__ = [
     "CONTROL_PERIOD", "ArmMode", "CartesianGains", "ControllerConfig", "CuttingParameters",
     "ExecuteReference", "FingerGains", "GoToPosture", "JointGains", "MotionCaptureSettings",
-    "Recording", "Reference", "SCENE_PATH", "SafetyEvent", "SafetyLimits", "SetFingers",
-    "Simulation", "SimulationDiverged", "Stop", "Teach", "TrackedPose", "minimum_jerk",
+    "ArmRecording", "Reference", "SCENE_PATH", "SafetyEvent", "SafetyLimits", "SetFingers",
+    "Simulation", "SimulationDiverged", "Stop", "GravityCompensation", "TrackedPose", "minimum_jerk",
 ]

@@ -14,8 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: The control period every reference is sampled at, s.
-CONTROL_PERIOD = 0.001
+from dmpctl.robot.contract import CONTROL_PERIOD  # every reference is sampled at it
+
+__all__ = ["CONTROL_PERIOD", "ArmRecording", "Command", "ExecuteReference", "GoToPosture", "GravityCompensation",
+           "Reference", "SetFingers", "Stop"]
 
 
 @dataclass(frozen=True)
@@ -72,7 +74,7 @@ class Reference:
 
 
 @dataclass
-class Recording:
+class ArmRecording:
     """What one arm did at 1 kHz: time, joints, tool centre point and fingers."""
 
     time: np.ndarray  # (N,)
@@ -102,10 +104,10 @@ class GoToPosture:
 
 
 @dataclass
-class Teach:
+class GravityCompensation:
     """Gravity compensation for kinesthetic teaching, recording at 1 kHz until ``Stop``.
 
-    ``result`` receives the ``Recording`` when the teaching ends.
+    ``result`` receives the ``ArmRecording`` when the teaching ends.
     """
 
     side: str
@@ -118,7 +120,7 @@ class ExecuteReference:
     """Track a 1 kHz reference under Cartesian impedance (fingers under joint impedance).
 
     ``nullspace_posture`` (7,) is the posture the redundancy resolves toward (default: the
-    posture at the start). ``record`` delivers a ``Recording`` to ``result`` at the end.
+    posture at the start). ``record`` delivers a ``ArmRecording`` to ``result`` at the end.
     ``gains`` optionally replaces the arm's Cartesian gains for this reference.
     """
 
@@ -146,4 +148,4 @@ class Stop:
     side: str | None = None
 
 
-Command = GoToPosture | Teach | ExecuteReference | SetFingers | Stop
+Command = GoToPosture | GravityCompensation | ExecuteReference | SetFingers | Stop

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dmpctl.errors import DmpctlError
+from dmpctl.errors import SimulationDiverged
+
+__all__ = ["SafetyEvent", "SafetyLimits", "SimulationDiverged"]
 
 
 @dataclass
@@ -36,7 +38,3 @@ class SafetyEvent:
 
     def __str__(self) -> str:
         return f"safety stop of the {self.side} arm at t = {self.time:.3f} s: {self.reason}"
-
-
-class SimulationDiverged(DmpctlError):
-    """The physics state holds NaN or inf: nothing can be held any more, and nothing is reset."""

@@ -139,7 +139,7 @@ def move_tcp(sim, side: str, position: np.ndarray, quaternion: np.ndarray | None
              record: bool = False):
     """Execute a minimum-jerk TCP move from the measured pose and wait for it (plus ``settle``).
 
-    Returns the ``Recording`` when ``record`` is set. A convenience for scripts and tests.
+    Returns the ``ArmRecording`` when ``record`` is set. A convenience for scripts and tests.
     """
     from concurrent.futures import Future
 

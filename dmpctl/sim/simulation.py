@@ -21,13 +21,21 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from dmpctl.sim.commands import (
-    CONTROL_PERIOD, Command, ExecuteReference, GoToPosture, Recording, Reference, SetFingers, Stop, Teach,
-)
 from dmpctl.robot import darias
 from dmpctl.robot.darias import FINGER_TARGET_MARGIN
 from dmpctl.robot.index import RobotIndex
 from dmpctl.sim import controller as _layout
+from dmpctl.sim.commands import (
+    CONTROL_PERIOD,
+    ArmRecording,
+    Command,
+    ExecuteReference,
+    GoToPosture,
+    GravityCompensation,
+    Reference,
+    SetFingers,
+    Stop,
+)
 from dmpctl.sim.controller import ArmMode, ControllerConfig, ImpedanceController
 from dmpctl.sim.cutting import CuttingModel, CuttingParameters
 from dmpctl.sim.safety import SafetyEvent, SimulationDiverged
@@ -49,7 +57,7 @@ def minimum_jerk(s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
 
 class _Recorder:
     """Growable 1 kHz buffer of one arm's state; one row a tick (the time and the controller's
-    measured row as it lies), no allocation per tick; sorted into a ``Recording`` at the end."""
+    measured row as it lies), no allocation per tick; sorted into a ``ArmRecording`` at the end."""
 
     WIDTH = 1 + _layout.MEASURED_WIDTH
 
@@ -68,10 +76,10 @@ class _Recorder:
         row[1:] = self._measured
         self.n += 1
 
-    def finish(self) -> Recording:
+    def finish(self) -> ArmRecording:
         measured = self.buffer[: self.n, 1:]
         columns = {name: measured[:, c].copy() for name, c in _layout.MEASURED_COLUMNS.items()}
-        rec = Recording(self.buffer[: self.n, 0].copy(), side=self.side, **columns)
+        rec = ArmRecording(self.buffer[: self.n, 0].copy(), side=self.side, **columns)
         if self.result is not None and not self.result.done():
             self.result.set_result(rec)
         return rec
@@ -153,7 +161,7 @@ class Simulation:
         # look at idle slots.
         self._active_sources: tuple[_ReferencePlayer | _Interpolation, ...] = ()
         self._active_recorders: tuple[_Recorder, ...] = ()
-        self.recordings: dict[str, Recording] = {}
+        self.recordings: dict[str, ArmRecording] = {}
         self._qvel = data.qvel
         self._ones_nv = np.ones(model.nv)
         self._initialise_targets()
@@ -251,7 +259,7 @@ class Simulation:
         if isinstance(command, Stop):
             for a in arms:
                 self._stop_arm(a)
-        elif isinstance(command, Teach):
+        elif isinstance(command, GravityCompensation):
             self._finish_recording(arm)
             self._arm_source[arm] = None
             ctrl.set_mode(arm, ArmMode.GRAVITY_COMPENSATION)

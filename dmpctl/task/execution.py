@@ -40,18 +40,18 @@ from dmpctl.fileio import _umask, atomic_write_text
 from dmpctl.maths import quat_angle
 from dmpctl.task.learning import LearnedStep
 from dmpctl.task.loading import TaskFile
+from dmpctl.task.objects import simulated_poses, tracked_poses
 from dmpctl.task.outcome import Outcome, evaluate_run
 from dmpctl.task.planning import ArmState, ExecutionSettings, PlannedMotion, execution_duration, plan_step
 from dmpctl.task.paths import execution_file
 from dmpctl.task.recording import Recording, save
 from dmpctl.task.runlog import ExecutionLog, RunStop
-from dmpctl.task.scheduler import PlannedExecution, StepOrder, StepScheduler
-from dmpctl.task.schema import SIDES
+from dmpctl.task.scheduler import PlannedExecution, StepScheduler, step_orders
+from dmpctl.robot.contract import CONTROL_RATE_HZ, SIDES
 
 if TYPE_CHECKING:
     from dmpctl.sim import Simulation
 
-RATE_HZ = 1000.0
 #: Seconds both arms keep holding after the last step ends, so the final state has settled a little.
 SETTLE_AFTER = 0.2
 
@@ -201,11 +201,11 @@ class ExecutionRecorder:
         objects = s.objects(rows)
         return Recording(
             task=task, step=step, arm=self.side,
-            t=np.arange(n) / RATE_HZ,
+            t=np.arange(n) / CONTROL_RATE_HZ,
             arm_q=s.arm("q", rows, arm), hand_q=s.arm("fingers", rows, arm), hand_target=s.targets[rows, arm].copy(),
             tcp_pos=s.arm("tcp_position", rows, arm), tcp_quat=s.arm("tcp_quaternion", rows, arm),
             objects=objects, object_names=s.object_names,
-            rate_hz=RATE_HZ, source="executed", created_by=f"dmpctl {__version__} run",
+            rate_hz=CONTROL_RATE_HZ, source="executed", created_by=f"dmpctl {__version__} run",
             state_start=self.state_start, state_end=self.state_end,
             state_spec=int(mujoco.mjtState.mjSTATE_INTEGRATION), extra=extra,
         )
@@ -225,12 +225,6 @@ class _Execution:
     log: ExecutionLog
 
 
-def step_orders(task_file: TaskFile) -> dict[str, list[StepOrder]]:
-    """Each arm's steps as the scheduler runs them."""
-    return {side: [StepOrder(step.name, step.repeat, tuple(step.wait_for)) for step in task_file.task.steps(side)]
-            for side in SIDES}
-
-
 def arm_state(sim: Simulation, side: str) -> ArmState:
     """Where a step starts: the arm's measured TCP pose and velocity (the last tick's), and the
     hand's current finger *targets* at rest.
@@ -248,19 +242,6 @@ def arm_state(sim: Simulation, side: str) -> ArmState:
         fingers=ctrl.finger_target[arm].copy(), velocity=ctrl.tcp_velocity[arm].copy(),
         finger_velocity=np.zeros(ctrl.finger_target.shape[1]),
     )
-
-
-def tracked_poses(task_file: TaskFile, sim: Simulation) -> dict[str, Any]:
-    """The task's objects by their task-file names: motion capture where it tracks the body,
-    else the simulated pose (as the teacher does)."""
-    poses: dict[str, Any] = {}
-    for name, obj in task_file.task.scene.objects.items():
-        if obj.body in sim.mocap.bodies:
-            poses[name] = sim.mocap.pose(obj.body)
-        else:
-            body = sim.model.body(obj.body).id
-            poses[name] = (sim.data.xpos[body].copy(), sim.data.xquat[body].copy())
-    return poses
 
 
 # --------------------------------------------------------------------------------------------
@@ -340,10 +321,10 @@ def execute(
     bodies = {name: sim.model.body(obj.body).id for name, obj in task.scene.objects.items()}
     # At most every execution of both arms one after the other: one buffer, never grown.
     ticks = sum(step.repeat * (round(execution_duration(learned[(side, step.name)],
-                                                         ExecutionSettings.of_step(task, side, step.name, speed=speed)) * RATE_HZ) + 1)
+                                                         ExecutionSettings.of_step(task, side, step.name, speed=speed)) * CONTROL_RATE_HZ) + 1)
                 for side in SIDES for step in task.steps(side))
-    samples = RunSamples(sim, bodies, capacity=min(ticks, int(round(max_seconds * RATE_HZ))) + int(round(SETTLE_AFTER * RATE_HZ)) + 1)
-    scheduler = StepScheduler(step_orders(task_file))
+    samples = RunSamples(sim, bodies, capacity=min(ticks, int(round(max_seconds * CONTROL_RATE_HZ))) + int(round(SETTLE_AFTER * CONTROL_RATE_HZ)) + 1)
+    scheduler = StepScheduler(step_orders(task))
     running: dict[str, _Execution | None] = dict.fromkeys(SIDES)
     executions: list[ExecutionLog] = []
     recordings: list[Recording] = []
@@ -352,7 +333,7 @@ def execute(
     begun = wallclock.perf_counter()
     start_time = sim.time
     timing = {"planning": 0.0, "saving": 0.0, "stepping": 0.0}
-    deadline = sim.tick + int(round(max_seconds * RATE_HZ))
+    deadline = sim.tick + int(round(max_seconds * CONTROL_RATE_HZ))
 
     def start_next(side: str) -> None:
         """Plan and submit the arm's next execution if the scheduler lets it start now."""
@@ -361,7 +342,7 @@ def execute(
             return
         t0 = wallclock.perf_counter()
         settings = ExecutionSettings.of_step(task, side, planned.step, speed=speed)
-        motion = plan_step(learned[(side, planned.step)], arm_state(sim, side), tracked_poses(task_file, sim), settings)
+        motion = plan_step(learned[(side, planned.step)], arm_state(sim, side), tracked_poses(task, sim), settings)
         sim.submit(ExecuteReference(side, motion.reference()))
         timing["planning"] += wallclock.perf_counter() - t0
         recorder = ExecutionRecorder(samples, side, len(motion))
@@ -391,7 +372,7 @@ def execute(
                      "fingers": [float(v) for v in current.motion.goal_fingers]},
             "reference": {"duration": current.motion.duration, "n_samples": len(current.motion)},
         })
-        log.end = current.recorder.time_start + (recording.n_samples - 1) / RATE_HZ
+        log.end = current.recorder.time_start + (recording.n_samples - 1) / CONTROL_RATE_HZ
         log.goal_error_mm = float(np.linalg.norm(recording.tcp_pos[-1] - current.motion.goal.position) * 1e3)
         log.goal_error_deg = float(np.degrees(quat_angle(recording.tcp_quat[-1], current.motion.goal.quaternion)))
         if directory is not None and recording.state_end is not None:
@@ -422,7 +403,7 @@ def execute(
             start_next(side)
         if scheduler.done:
             if settle_end is None:
-                settle_end = sim.tick + int(round(SETTLE_AFTER * RATE_HZ))
+                settle_end = sim.tick + int(round(SETTLE_AFTER * CONTROL_RATE_HZ))
             if sim.tick >= settle_end:
                 break
         if sim.tick >= deadline:
@@ -509,7 +490,7 @@ def run_task(
     if randomize_seed is not None:
         placements = placement.random_placements(
             task_file.task, randomize_seed, fixed=placements,
-            footprints=placement.footprints(task_file.task, sim), scene_poses=placement.scene_poses(task_file.task, sim))
+            footprints=placement.footprints(task_file.task, sim), scene_poses=simulated_poses(task_file.task, sim))
     for p in placements.values():
         say(f"placing {p}")
     placement.prepare(task_file, learned, sim, placements, speed)

@@ -29,7 +29,8 @@ from pydantic import BaseModel, ValidationError
 from dmpctl.errors import DataFileError, TaskFileError
 from dmpctl.fileio import MAX_SCENE_FILE_BYTES, MAX_TASK_FILE_BYTES, read_bytes, regular_file
 from dmpctl.task.paths import TaskPaths
-from dmpctl.task.schema import SIDES, Task, TaskConsistencyError
+from dmpctl.robot.contract import CONTROL_PERIOD, SIDES
+from dmpctl.task.schema import Task, TaskConsistencyError
 
 if TYPE_CHECKING:
     import mujoco
@@ -44,8 +45,6 @@ MAX_VALUES = 200_000
 #: The Darias scene dmpctl ships, used when ``scene.model`` is absent (= ``dmpctl.sim.SCENE_PATH``,
 #: not imported from there: that would import the simulator; a test keeps them equal).
 DEFAULT_SCENE = Path(__file__).resolve().parents[2] / "robots" / "darias" / "scene.xml"
-#: The scene's timestep that the 1 kHz controller needs (= ``dmpctl.sim.commands.CONTROL_PERIOD``).
-CONTROL_PERIOD = 0.001
 _STR_TAG = "tag:yaml.org,2002:str"
 
 

@@ -30,10 +30,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from dmpctl.errors import DmpctlError, UsageError
+from dmpctl.errors import PlacementRefused, UsageError
 from dmpctl.maths import matrix_from_quat, quat_multiply, quat_normalize
+from dmpctl.task.objects import simulated_poses
 from dmpctl.task.frames import Pose, as_pose
-from dmpctl.task.schema import SIDES, Task
+from dmpctl.robot.contract import SIDES
+from dmpctl.task.schema import Task
 
 if TYPE_CHECKING:
     from dmpctl.sim import Simulation
@@ -79,24 +81,24 @@ def parse_placement(text: str, known: Iterable[str]) -> ObjectPlacement:
     name, sep, values = text.partition("=")
     name = name.strip()
     if not sep or not values.strip():
-        raise DmpctlError(usage)
+        raise UsageError(usage)
     if name not in known:
-        raise DmpctlError(f"--place {text!r}: unknown object {name!r} (known: {', '.join(known)})")
+        raise UsageError(f"--place {text!r}: unknown object {name!r} (known: {', '.join(known)})")
     parts = [p.strip() for p in values.split(",")]
     yaw = 0.0
     if parts and parts[-1].lower().endswith("deg"):
         try:
             yaw = float(parts.pop()[:-3])
         except ValueError:
-            raise DmpctlError(usage) from None
+            raise UsageError(usage) from None
     if len(parts) not in (2, 3):
-        raise DmpctlError(usage)
+        raise UsageError(usage)
     try:
         numbers = [float(p) for p in parts]
     except ValueError:
-        raise DmpctlError(usage) from None
+        raise UsageError(usage) from None
     if not all(map(math.isfinite, [*numbers, yaw])):
-        raise DmpctlError(f"--place {text!r}: values must be finite numbers")
+        raise UsageError(f"--place {text!r}: values must be finite numbers")
     return ObjectPlacement(name, numbers[0], numbers[1], numbers[2] if len(numbers) == 3 else None, yaw)
 
 
@@ -111,7 +113,7 @@ def parse_placements(texts: Iterable[str], task: Task) -> dict[str, ObjectPlacem
             raise UsageError(f"--place {text!r}: {placement.name} starts in the {side} hand "
                              f"(initial_posture.{side}.holding): a held object cannot be placed")
         if placement.name in placements:
-            raise DmpctlError(f"--place {placement.name}: given twice")
+            raise UsageError(f"--place {placement.name}: given twice")
         placements[placement.name] = placement
     return placements
 
@@ -130,7 +132,7 @@ def random_placements(task: Task, seed: int, fixed: Mapping[str, ObjectPlacement
             raise UsageError(f"--randomize: {name} starts in the {held[name]} hand "
                              f"(initial_posture.{held[name]}.holding): a held object cannot be placed at random")
     if not names:
-        raise DmpctlError(f"--randomize: no object of task {task.name} has randomize bounds")
+        raise UsageError(f"--randomize: no object of task {task.name} has randomize bounds")
     for _ in range(attempts):
         draw = dict(fixed)
         for name in names:
@@ -139,7 +141,7 @@ def random_placements(task: Task, seed: int, fixed: Mapping[str, ObjectPlacement
                                          float(rng.uniform(*bounds.yaw_deg)))
         if footprints is None or scene_poses is None or not overlaps(draw, footprints, scene_poses):
             return draw
-    raise DmpctlError(f"--randomize --seed {seed}: no draw without overlapping objects in {attempts} attempts")
+    raise UsageError(f"--randomize --seed {seed}: no draw without overlapping objects in {attempts} attempts")
 
 
 # --------------------------------------------------------------------------------------------
@@ -163,7 +165,7 @@ def check_workspace(task: Task, placements: Mapping[str, ObjectPlacement]) -> No
     ws = task.scene.workspace
     for p in placements.values():
         if not (ws.x[0] <= p.x <= ws.x[1] and ws.y[0] <= p.y <= ws.y[1]):
-            raise DmpctlError(
+            raise PlacementRefused(
                 f"placement refused: {p}: outside the task's workspace (x {ws.x[0]:g}..{ws.x[1]:g}, y {ws.y[0]:g}..{ws.y[1]:g} m)"
             )
 
@@ -238,12 +240,6 @@ def object_bodies(sim: Simulation, body: str) -> list[int]:
     return sorted(group)
 
 
-def scene_poses(task: Task, sim: Simulation) -> dict[str, Pose]:
-    """Every object's simulated pose now (task-file names)."""
-    return {name: Pose(sim.data.xpos[sim.model.body(obj.body).id].copy(), sim.data.xquat[sim.model.body(obj.body).id].copy())
-            for name, obj in task.scene.objects.items()}
-
-
 def footprints(task: Task, sim: Simulation) -> dict[str, Footprint]:
     """The table footprint of every object that rests on the table now (the held knife does not)."""
     from dmpctl.task.frames import gravity_aligned, to_frame
@@ -288,7 +284,7 @@ def apply_placements(task: Task, sim: Simulation, placements: Mapping[str, Objec
         for b in object_bodies(sim, body):
             joint = m.body_jntadr[b]
             if m.body_jntnum[b] != 1 or m.jnt_type[joint] != mujoco.mjtJoint.mjJNT_FREE:
-                raise DmpctlError(f"--place {placement.name}: body {m.body(b).name!r} has no free joint: it cannot be moved")
+                raise UsageError(f"--place {placement.name}: body {m.body(b).name!r} has no free joint: it cannot be moved")
             q, v = m.jnt_qposadr[joint], m.jnt_dofadr[joint]
             d.qpos[q:q + 3] = new.position + rotation @ (d.qpos[q:q + 3] - old.position)
             d.qpos[q + 3:q + 7] = quat_normalize(quat_multiply(turn, d.qpos[q + 3:q + 7]))
@@ -436,7 +432,7 @@ def check_reach(task_file: TaskFile, learned: Mapping[tuple[str, str], LearnedSt
                 frame = learned_step.goal_frame
                 what = f"{placements[frame]}" if frame in placements else (
                     f"{frame} where it lies" if frame != "world" else "the world frame")
-                raise DmpctlError(
+                raise PlacementRefused(
                     f"placement refused: {what}: the goal of {side}.{step.name} at "
                     f"({goal.position[0]:.3f}, {goal.position[1]:.3f}, {goal.position[2]:.3f}) m is out of the {side} arm's reach "
                     f"(inverse kinematics within the joint ranges gets no closer than {result.position_error * 1e3:.0f} mm, "
@@ -451,20 +447,20 @@ def prepare(task_file: TaskFile, learned: Mapping[tuple[str, str], LearnedStep],
     the objects' poses after settling."""
     task = task_file.task
     check_workspace(task, placements)
-    now = scene_poses(task, sim)
+    now = simulated_poses(task, sim)
     prints = footprints(task, sim)
     clash = overlaps(placements, prints, now)
     if clash is not None:
         a, b = clash
         moved = [placements[n] for n in clash if n in placements]
         names = "; ".join(str(p) for p in moved) or f"{a} and {b} where they lie"
-        raise DmpctlError(f"placement refused: {names}: {a} and {b} would overlap on the table "
+        raise PlacementRefused(f"placement refused: {names}: {a} and {b} would overlap on the table "
                           f"(less than {CLEARANCE * 100:.0f} cm apart)")
     for p in placements.values():
         if p.z is not None and p.z < now[p.name].position[2] - 0.005:
-            raise DmpctlError(f"placement refused: {p}: z is {now[p.name].position[2] - p.z:.3f} m below where "
+            raise PlacementRefused(f"placement refused: {p}: z is {now[p.name].position[2] - p.z:.3f} m below where "
                               f"{p.name} rests on the table ({now[p.name].position[2]:.3f} m): it would sink into it")
     target = {name: placed_pose(placements[name], pose) if name in placements else pose for name, pose in now.items()}
     check_reach(task_file, learned, sim, target, placements, speed)
     apply_placements(task, sim, placements)
-    return scene_poses(task, sim)
+    return simulated_poses(task, sim)

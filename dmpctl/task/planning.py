@@ -36,14 +36,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dmpctl.robot.contract import CONTROL_PERIOD
 from dmpctl.errors import DmpctlError
 from dmpctl.maths import matrix_from_quat
 from dmpctl.task.frames import IDENTITY, WORLD, Pose, as_pose, compose, frame_pose, inverse, offset_fingers, place_goal
 from dmpctl.task.learning import N_FINGERS, LearnedStep
 from dmpctl.task.schema import Task
 
-#: The simulator's control period (s); equal to ``dmpctl.sim.commands.CONTROL_PERIOD`` (a test checks).
-CONTROL_PERIOD = 0.001
 
 
 def _vector(value: ArrayLike | None, size: int, name: str) -> NDArray[np.float64]:

@@ -8,8 +8,14 @@ executions only: an interrupted one finishes nothing). No simulation here: the r
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from dmpctl.robot.contract import SIDES
+
+if TYPE_CHECKING:
+    from dmpctl.task.schema import Task
 
 
 @dataclass(frozen=True)
@@ -92,3 +98,36 @@ class StepScheduler:
         return (all(self._running[a] is None for a in self.arms) and not self.done
                 and all(not self._queue[a] or not all(w in self.finished[self.other(a)] for w in self._queue[a][0][3])
                         for a in self.arms))
+
+
+def step_orders(task: Task) -> dict[str, list[StepOrder]]:
+    """Each arm's steps as the scheduler runs them."""
+    return {side: [StepOrder(step.name, step.repeat, tuple(step.wait_for)) for step in task.steps(side)] for side in SIDES}
+
+
+def completion_order(steps: Mapping[str, Sequence[StepOrder]]) -> list[tuple[str, str]]:
+    """Every (arm, step) once, in the order they complete when one step runs at a time: each
+    after its arm's previous step and after the steps it waits for; the arm that ran last goes
+    on while its next step may start (the first arm first), else the other arm. This is the
+    teaching order (the knife is lifted out of the cut before the left hand lets go of the
+    eggplant) and the order of the paper's step letters. Waits that deadlock are a ValueError
+    (task files refuse them)."""
+    arms = tuple(steps)
+    other = {arms[0]: arms[1], arms[1]: arms[0]}
+    done: set[tuple[str, str]] = set()
+    order: list[tuple[str, str]] = []
+    position = dict.fromkeys(arms, 0)
+    current = arms[0]
+    while any(position[a] < len(steps[a]) for a in arms):
+        for side in (current, other[current]):
+            if position[side] < len(steps[side]):
+                step = steps[side][position[side]]
+                if all((other[side], w) in done for w in step.wait_for):
+                    order.append((side, step.name))
+                    done.add((side, step.name))
+                    position[side] += 1
+                    current = side
+                    break
+        else:
+            raise ValueError("the steps' waits cannot be satisfied")
+    return order

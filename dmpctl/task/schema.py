@@ -40,19 +40,10 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-TASK_FORMAT_VERSION = 1
-SIDES = ("left", "right")
-# The robot contract's names (mirrored from dmpctl.robot, which imports MuJoCo: keep in sync).
-FINGERS = ("thumb", "index", "middle", "ring", "little")
-FINGER_JOINTS = tuple(f"{finger}_j{k}" for finger in FINGERS for k in range(3))  # 15, contract order
-ARM_JOINTS = tuple(f"a{k}" for k in range(1, 8))
-ARM_JOINT_LIMIT_DEG = (170, 120, 170, 120, 170, 120, 170)  # KUKA LWR III position limits (guide)
-WORLD = "world"
+from dmpctl.robot.contract import ARM_JOINT_LIMIT_DEG, ARM_JOINTS, FINGER_JOINT_RANGE, FINGER_JOINT_ROLE, FINGERS, HAND_JOINTS, SIDES
 
-# Finger ranges (rad) of the DLR-HIT II as modelled (dmpctl/robot/darias.py, from the guide):
-# abduction ±15°, proximal flexion 0–85°, medial flexion 0–65°. A test keeps them in sync.
-FINGER_JOINT_RANGE = {0: (-math.radians(15), math.radians(15)), 1: (0.0, math.radians(85)), 2: (0.0, math.radians(65))}
-FINGER_JOINT_ROLE = {0: "abduction", 1: "proximal flexion", 2: "medial flexion"}
+TASK_FORMAT_VERSION = 1
+WORLD = "world"
 MAX_FINGER_OFFSET = 0.5  # rad: larger "offsets" are a different grasp: teach it instead
 MAX_POSITION_OFFSET = 0.10  # m per axis, same reason
 TEACH_DURATION_RANGE = (10.0, 18.0)  # s, a demonstration's length in the paper (section 5.3)
@@ -171,7 +162,7 @@ FingerMap = Annotated[
 
 def finger_vector(fingers: dict[str, Any]) -> np.ndarray:
     """The 15 actuated finger joints (contract order) that a finger map describes; unset ones are 0."""
-    vector = np.zeros(len(FINGER_JOINTS))
+    vector = np.zeros(len(HAND_JOINTS))
     for key, value in sorted(fingers.items(), key=lambda item: _FINGER_KEY.match(item[0])["joint"] is not None):
         match = _FINGER_KEY.match(key)
         base = FINGERS.index(match["finger"]) * 3
@@ -331,7 +322,7 @@ class Waypoint(StrictModel):
         return None
 
 
-class Teach(StrictModel):
+class TeachingScript(StrictModel):
     """What the scripted teacher needs; the demonstration lasts the sum of durations and dwells."""
 
     waypoints: list[Waypoint] = Field(min_length=1)
@@ -341,7 +332,7 @@ class Teach(StrictModel):
         return sum(w.duration + w.dwell for w in self.waypoints)
 
     @model_validator(mode="after")
-    def _human_duration(self) -> Teach:
+    def _human_duration(self) -> TeachingScript:
         low, high = TEACH_DURATION_RANGE
         if not low <= self.duration <= high:
             raise ValueError(
@@ -364,7 +355,7 @@ class Step(StrictModel):
     wait_for: list[Name] = Field(
         default_factory=list, description="steps of the other arm that must have finished before this step starts"
     )
-    teach: Teach | None = Field(None, description="waypoints for the scripted teacher; absent: teach it in the viewer")
+    teach: TeachingScript | None = Field(None, description="waypoints for the scripted teacher; absent: teach it in the viewer")
 
 
 class Arms(StrictModel):
@@ -423,7 +414,7 @@ class Task(StrictModel):
     def hand_shape(self, name: str) -> np.ndarray:
         """The 15 finger joints of a named shape (contract order)."""
         if name == "open" and "open" not in self.hand_shapes:
-            return np.zeros(len(FINGER_JOINTS))
+            return np.zeros(len(HAND_JOINTS))
         return finger_vector(self.hand_shapes[name])
 
     def finger_offset(self, side: str, step_name: str) -> np.ndarray:
@@ -564,7 +555,7 @@ class Task(StrictModel):
                     )
                 elif abs(value) > math.radians(ARM_JOINT_LIMIT_DEG[ARM_JOINTS.index(short)]):
                     limit = ARM_JOINT_LIMIT_DEG[ARM_JOINTS.index(short)]
-                    problems.append((("initial_posture", side, "joints", joint), f"{value:g} rad is beyond the LWR's ±{limit} deg of {short}"))
+                    problems.append((("initial_posture", side, "joints", joint), f"{value:g} rad is beyond the LWR's ±{limit:g} deg of {short}"))
 
     def _check_arm(self, side: str, problems: list) -> None:
         steps = self.arms.of(side)

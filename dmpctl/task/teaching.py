@@ -39,17 +39,20 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dmpctl import __version__
-from dmpctl.errors import DmpctlError
+from dmpctl.errors import DmpctlError, SafetyStop
 from dmpctl.maths.rotations import matrix_from_quat, quat_multiply
+from dmpctl.task.frames import gravity_aligned
+from dmpctl.task.objects import tracked_poses
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.recording import Recording, load, save
-from dmpctl.task.schema import SIDES, TEACH_DURATION_RANGE, WORLD, Step, Task
+from dmpctl.task.scheduler import completion_order, step_orders
+from dmpctl.robot.contract import CONTROL_RATE_HZ, SIDES
+from dmpctl.task.schema import TEACH_DURATION_RANGE, WORLD, Step, Task
 
 if TYPE_CHECKING:  # MuJoCo is imported by the functions that simulate
     from dmpctl.sim import Simulation
     from dmpctl.sim.teacher import TeachWaypoint
 
-RATE_HZ = 1000.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -57,32 +60,9 @@ RATE_HZ = 1000.0
 
 
 def teaching_order(task: Task) -> list[tuple[str, str]]:
-    """Every (arm, step) once, each after its arm's previous step and after the steps it waits for.
-
-    Merges the two lists: the arm that taught last goes on while its next step may start (the
-    left arm first), else the other arm. So the knife is lifted out of the cut (right.final)
-    before the left hand lets go of the eggplant. The task file's validation has ruled out
-    deadlocks, so this always finishes.
-    """
-    done: set[tuple[str, str]] = set()
-    order: list[tuple[str, str]] = []
-    next_index = {side: 0 for side in SIDES}
-    other = {"left": "right", "right": "left"}
-    current = SIDES[0]
-    while any(next_index[s] < len(task.steps(s)) for s in SIDES):
-        for side in (current, other[current]):
-            steps = task.steps(side)
-            if next_index[side] < len(steps):
-                step = steps[next_index[side]]
-                if all((other[side], w) in done for w in step.wait_for):
-                    order.append((side, step.name))
-                    done.add((side, step.name))
-                    next_index[side] += 1
-                    current = side
-                    break
-        else:  # pragma: no cover - validation refuses deadlocks
-            raise DmpctlError(f"{task.name}: the steps' waits cannot be satisfied")
-    return order
+    """Every (arm, step) once, each after its arm's previous step and after the steps it waits
+    for (:func:`dmpctl.task.scheduler.completion_order`)."""
+    return completion_order(step_orders(task))
 
 
 def predecessor(task: Task, side: str, step: str) -> tuple[str, str] | None:
@@ -161,7 +141,7 @@ def initial_simulation(task_file: TaskFile) -> tuple[Simulation, dict[str, np.nd
     if moved:
         sim.run(2.5 if any(getattr(posture, s).joints for s in SIDES) else 1.0)
     if sim.events:
-        raise DmpctlError(f"{task_file.path}: the initial posture does not hold: {sim.events[0]}")
+        raise SafetyStop(f"{task_file.path}: the initial posture does not hold: {sim.events[0]}")
     return sim, targets
 
 
@@ -186,22 +166,14 @@ def resolve_waypoints(task: Task, side: str, step: Step, poses: dict[str, tuple[
         position = np.asarray(waypoint.position, float)
         quaternion = waypoint.quaternion()
         if frame != WORLD:
-            origin, frame_quat = gravity_aligned(*poses[frame])
+            aligned = gravity_aligned(poses[frame])
+            origin, frame_quat = aligned.position, aligned.quaternion
             position = origin + matrix_from_quat(frame_quat) @ position
             if quaternion is not None and step.goal.rotate_with_frame:
                 quaternion = quat_multiply(frame_quat, quaternion)
         fingers = None if waypoint.hand is None else task.hand_shape(waypoint.hand)
         waypoints.append(TeachWaypoint(position, quaternion, fingers, waypoint.duration, waypoint.dwell))
     return waypoints
-
-
-def gravity_aligned(position: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The frame at ``position`` with z up and x along the frame's x projected on the horizontal
-    (its yaw); a frame whose x points (nearly) up falls back to its z for the heading."""
-    rotation = matrix_from_quat(quaternion)
-    heading = rotation[:2, 0] if np.hypot(*rotation[:2, 0]) > 1e-3 else rotation[:2, 2]
-    yaw = math.atan2(heading[1], heading[0])
-    return np.asarray(position, float).copy(), np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
 
 
 # --------------------------------------------------------------------------------------------
@@ -278,10 +250,10 @@ class StepRecorder:
             state_end[part] = 0.0
         return Recording(
             task=task, step=step, arm=self.side,
-            t=np.arange(self.n) / RATE_HZ,
+            t=np.arange(self.n) / CONTROL_RATE_HZ,
             arm_q=rows[:, 0:7], hand_q=rows[:, 7:22], hand_target=self._targets[: self.n], tcp_pos=rows[:, 22:25], tcp_quat=rows[:, 25:29],
             objects=rows[:, 29:].reshape(self.n, -1, 7), object_names=self.object_names,
-            rate_hz=RATE_HZ, source="simulated", created_by=created_by,
+            rate_hz=CONTROL_RATE_HZ, source="simulated", created_by=created_by,
             state_start=self.state_start, state_end=state_end, state_spec=int(mujoco.mjtState.mjSTATE_INTEGRATION),
             extra=extra,
         )
@@ -385,34 +357,20 @@ def record_step(
     return StepResult(recording, path, lag, wallclock.perf_counter() - begun)
 
 
-def _object_poses(task: Task, sim: Simulation) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Tracked poses (motion capture) of the task's objects now."""
-    sim.mocap.capture()
-    poses = {}
-    for name, obj in task.scene.objects.items():
-        if obj.body in sim.mocap.bodies:
-            tracked = sim.mocap.pose(obj.body)
-            poses[name] = (tracked.position, tracked.quaternion)
-        else:  # a body the motion capture does not follow: its simulated pose
-            body = sim.model.body(obj.body).id
-            poses[name] = (sim.data.xpos[body].copy(), sim.data.xquat[body].copy())
-    return poses
-
-
 def _teach_scripted(task: Task, sim: Simulation, side: str, step: Step, finger_targets: dict[str, np.ndarray],
                     seed: int) -> tuple[StepRecorder, np.ndarray, dict[str, float], dict[str, Any]]:
-    from dmpctl.sim import Teach
+    from dmpctl.sim import GravityCompensation
     from dmpctl.sim.teacher import DragGains, HumanVariability, VirtualTeacher, plan_demonstration
 
     position, quaternion = sim.tcp_pose(side)  # fresh: set_state runs mj_forward
-    waypoints = resolve_waypoints(task, side, step, _object_poses(task, sim), quaternion)
+    waypoints = resolve_waypoints(task, side, step, tracked_poses(task, sim, capture=True), quaternion)
     settings = task.teacher
     variability = HumanVariability(seed=seed, timing_jitter=settings.timing_jitter, drift=settings.drift, tremor=settings.tremor)
     plan = plan_demonstration(position, quaternion, waypoints, variability, total_range=TEACH_DURATION_RANGE)
     gains = DragGains()
     drag = VirtualTeacher(sim, side, plan, gains)
     recorder = StepRecorder(sim, side, {n: o.body for n, o in task.scene.objects.items()}, capacity=len(plan) + 1)
-    sim.submit(Teach(side, record=False))
+    sim.submit(GravityCompensation(side, record=False))
     fingers = finger_targets[side]
     for k in range(len(plan)):
         recorder.before_tick()  # the state this tick starts from (the drag is this tick's input)
@@ -452,7 +410,7 @@ def _teach_in_viewer(task: Task, sim: Simulation, side: str, step: Step,
                      finger_targets: dict[str, np.ndarray]) -> tuple[StepRecorder, np.ndarray, dict, dict]:
     """The person drags the hand with Ctrl + right-drag in MuJoCo's passive viewer; keys only
     queue commands (the callback runs on the render thread), the loop below acts on them."""
-    from dmpctl.sim import SetFingers, Teach
+    from dmpctl.sim import GravityCompensation, SetFingers
 
     require_display()
     try:
@@ -465,7 +423,7 @@ def _teach_in_viewer(task: Task, sim: Simulation, side: str, step: Step,
     fingers = finger_targets[side].copy()
     recorder: StepRecorder | None = None
     bodies = {n: o.body for n, o in task.scene.objects.items()}
-    sim.submit(Teach(side, record=False))
+    sim.submit(GravityCompensation(side, record=False))
     try:
         viewer = mujoco.viewer.launch_passive(sim.model, sim.data, key_callback=keys.put)
     except Exception as error:  # no GL context, display refused: one line, no traceback
@@ -501,7 +459,7 @@ def _teach_in_viewer(task: Task, sim: Simulation, side: str, step: Step,
             wallclock.sleep(max(0.0, 0.016 - (wallclock.perf_counter() - frame_start)))
     if recorder is None:
         raise DmpctlError(f"{side}.{step.name}: the viewer was closed before anything was recorded (Space starts recording)")
-    duration = recorder.n / RATE_HZ
+    duration = recorder.n / CONTROL_RATE_HZ
     low, high = TEACH_DURATION_RANGE
     if not low <= duration <= high:
         print(f"note: the demonstration lasted {duration:.1f} s; the paper's were {low:g}-{high:g} s")

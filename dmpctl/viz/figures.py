@@ -34,7 +34,7 @@ from dmpctl.fileio import atomic_open
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.recording import Recording
 from dmpctl.task.recording import load as load_recording
-from dmpctl.task.schema import FINGER_JOINTS, SIDES
+from dmpctl.robot.contract import FINGERS, HAND_JOINTS, SIDES
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -49,7 +49,6 @@ FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
 #: The label of each axis of the robot's-view XY plots (horizontal: y; vertical: x).
 ROBOT_VIEW_XLABEL = "y (m), robot's left ←   [seen from behind the robot]"
 ROBOT_VIEW_YLABEL = "x (m), the robot looks up the page ↑"
-FINGERS = ("thumb", "index", "middle", "ring", "little")
 
 
 # --------------------------------------------------------------------------------------------
@@ -97,31 +96,20 @@ def step_letters(task_file: TaskFile) -> dict[tuple[str, str], str]:
     step starts once the steps it waits for are done, an arm keeps going while it can, and a
     name gets its letter when its last step is done. The cut task gives grasp (a), place (b),
     position knife (c), cut (d), release (e), final (f), as in the paper's Fig. 5."""
+    from dmpctl.task.scheduler import completion_order, step_orders
+
     task = task_file.task
-    steps = {side: task.steps(side) for side in SIDES}
     members: dict[str, set[tuple[str, str]]] = {}
-    for side in SIDES:
-        for spec in steps[side]:
-            members.setdefault(spec.name, set()).add((side, spec.name))
-    other = {SIDES[0]: SIDES[1], SIDES[1]: SIDES[0]}
+    for arm in SIDES:
+        for spec in task.steps(arm):
+            members.setdefault(spec.name, set()).add((arm, spec.name))
     done: set[tuple[str, str]] = set()
     letters: dict[str, str] = {}
-    position = {side: 0 for side in SIDES}
-    side = SIDES[0]
-    while any(position[s] < len(steps[s]) for s in SIDES):
-        for candidate in (side, other[side]):
-            if position[candidate] < len(steps[candidate]):
-                spec = steps[candidate][position[candidate]]
-                if all((other[candidate], w) in done for w in spec.wait_for):
-                    break
-        else:  # pragma: no cover - validation refuses waits that deadlock
-            raise DmpctlError(f"{task_file.path}: the steps' waits cannot be satisfied")
-        side = candidate
-        done.add((side, spec.name))
-        position[side] += 1
-        if members[spec.name] <= done:
-            letters[spec.name] = chr(ord("a") + len(letters)) if len(letters) < 26 else str(len(letters) + 1)
-    return {(arm, spec.name): letters[spec.name] for arm in SIDES for spec in steps[arm]}
+    for arm, name in completion_order(step_orders(task)):
+        done.add((arm, name))
+        if members[name] <= done:
+            letters[name] = chr(ord("a") + len(letters)) if len(letters) < 26 else str(len(letters) + 1)
+    return {(arm, spec.name): letters[spec.name] for arm in SIDES for spec in task.steps(arm)}
 
 
 def load_demonstration(task_file: TaskFile, arm: str, step: str) -> Recording:
@@ -293,7 +281,7 @@ def step_figure(task_file: TaskFile, step: str, arm: str | None = None, run: str
             ax.set_ylabel("m")
         else:
             ax.set_title(f"{name}: fit RMSE {rmse[i]:.2g} (orientation {learned.errors.orientation_rmse_deg:.2f}°)")
-    joint_names = list(FINGER_JOINTS)
+    joint_names = list(HAND_JOINTS)
     for f, finger in enumerate(FINGERS):
         ax = axes[7 + f]
         columns = [k for k, joint in enumerate(joint_names) if joint.startswith(f"{finger}_")]
@@ -359,7 +347,7 @@ def compare_figure(paths: list[str | Path]) -> Figure:
     quantity_axes = {name: fig.add_subplot(grid[r, c]) for name, (r, c) in
                      {"x": (0, 1), "y": (1, 1), "z": (2, 1), "angle": (0, 2), "fingers": (1, 2), "speed": (2, 2)}.items()}
     colors = [f"C{k % 10}" for k in range(len(recordings))]
-    flexion = np.array(["_j0" not in joint for joint in FINGER_JOINTS])
+    flexion = np.array(["_j0" not in joint for joint in HAND_JOINTS])
     for k, (path, rec) in enumerate(zip(paths, recordings)):
         label = f"{Path(path).name}: {rec.arm}.{rec.step}, {rec.source}, {rec.duration:.1f} s"
         t = rec.t - rec.t[0]

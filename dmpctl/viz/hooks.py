@@ -164,14 +164,14 @@ class RunVisualizer:
         logger = self.logger
         if not logger.enabled:
             return
-        from dmpctl.task.execution import tracked_poses
+        from dmpctl.task.objects import tracked_poses
         from dmpctl.viz.rerun_log import dmp_terms
 
         if log.waited_from is not None:
             logger.event(log.waited_from, f"{log.arm} waits before {log.step}")
         frame = None
         if learned.goal_frame != "world":
-            position, quaternion = _pose(tracked_poses(self.task_file, self.sim)[learned.goal_frame])
+            position, quaternion = _pose(tracked_poses(self.task_file.task, self.sim)[learned.goal_frame])
             frame = (learned.goal_frame, position, quaternion)
         logger.step_started(log.arm, log.step, log.start, goal=(motion.goal.position, motion.goal.quaternion),
                             frame=frame, repeat=log.repeat if log.repeats > 1 else None)

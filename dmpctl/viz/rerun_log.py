@@ -52,6 +52,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from dmpctl.robot.contract import CONTROL_PERIOD, SIDES
 from dmpctl.errors import DmpctlError
 
 if TYPE_CHECKING:
@@ -61,7 +62,6 @@ if TYPE_CHECKING:
     from dmpctl.sim import Simulation
 
 TIMELINE = "sim_time"
-SIDES = ("left", "right")
 FINGER_COLUMNS = [f"{finger}_j{j}" for finger in ("thumb", "index", "middle", "ring", "little") for j in range(3)]
 #: MuJoCo geom groups drawn by default (MuJoCo's viewer shows 0-2; Darias keeps collision geoms in 3).
 VISUAL_GROUPS = (0, 1, 2)
@@ -140,7 +140,7 @@ class RerunLogger:
         self._path_rows = 0  # rows of the series buffer already added to the executed paths
         self._closed = False
         self._sim: Simulation | None = None
-        self._timestep = 0.001
+        self._timestep = CONTROL_PERIOD
         self.last_time = 0.0
         self.counts = {"flushes": 0, "series_samples": 0, "scene_samples": 0}
 
