@@ -26,6 +26,7 @@ import numpy as np
 
 from dmpctl import __version__
 from dmpctl.errors import DmpctlError
+from dmpctl.fileio import MAX_CSV_BYTES, read_bytes
 from dmpctl.task.recording import Recording
 from dmpctl.task.schema import rpy_to_quat
 
@@ -43,20 +44,25 @@ class CsvDemo:
     pos: np.ndarray
     vel: np.ndarray | None
     lines: np.ndarray
+    sha256: str = ""  # of the bytes parsed
 
 
 def read_csv(path: str | Path) -> CsvDemo:
-    """Parse a demonstration CSV, refusing anything malformed by file and line."""
+    """Parse a demonstration CSV, refusing anything malformed by file and line.
+
+    Only a regular file of at most ``MAX_CSV_BYTES`` is read (a FIFO, a device or a directory is
+    refused by name before it is opened)."""
     path = Path(path)
+    data = read_bytes(path, "CSV file", MAX_CSV_BYTES)
     try:
-        text = path.read_text(encoding="utf-8-sig")  # tolerate a byte-order mark
-    except FileNotFoundError:
-        raise DmpctlError(f"{path}: no such CSV file") from None
-    except IsADirectoryError:
-        raise DmpctlError(f"{path}: is a directory, not a CSV file") from None
+        text = data.decode("utf-8-sig")  # tolerate a byte-order mark
     except UnicodeDecodeError:
         raise DmpctlError(f"{path}: not a text (UTF-8) CSV file") from None
-    rows = [(number, row) for number, row in enumerate(csv.reader(text.splitlines()), start=1) if row and any(c.strip() for c in row)]
+    reader = csv.reader(text.splitlines())
+    try:
+        rows = [(number, row) for number, row in enumerate(reader, start=1) if row and any(c.strip() for c in row)]
+    except csv.Error as error:
+        raise DmpctlError(f"{path}:{reader.line_num}: not a CSV line ({error})") from None
     if not rows:
         raise DmpctlError(f"{path}:1: the CSV is empty (expected a header line: {','.join(REQUIRED + VELOCITY)})")
     header_line, header = rows[0]
@@ -91,7 +97,8 @@ def read_csv(path: str | Path) -> CsvDemo:
     if (steps <= 0).any():
         i = int(np.argmax(steps <= 0)) + 1
         raise DmpctlError(f"{path}:{lines[i]}: time does not increase ({values[i - 1, 0]:g} then {values[i, 0]:g} s)")
-    return CsvDemo(path=path, t=values[:, 0], pos=values[:, 1:4], vel=values[:, 4:7] if has_velocity else None, lines=lines)
+    return CsvDemo(path=path, t=values[:, 0], pos=values[:, 1:4], vel=values[:, 4:7] if has_velocity else None, lines=lines,
+                   sha256=hashlib.sha256(data).hexdigest())
 
 
 def find_gaps(demo: CsvDemo, max_speed: float = 2.0) -> np.ndarray:
@@ -174,9 +181,9 @@ def import_csv(
     }
     if object_names:
         filled["objects"] = "constant poses given when importing (objects not in the CSV)"
-    source_bytes = demo.path.read_bytes()
+    sha256 = demo.sha256 or hashlib.sha256(read_bytes(demo.path, "CSV file", MAX_CSV_BYTES)).hexdigest()
     extra = {
-        "csv": {"file": demo.path.name, "sha256": hashlib.sha256(source_bytes).hexdigest(), "lines": [int(lines[0]), int(lines[-1])]},
+        "csv": {"file": demo.path.name, "sha256": sha256, "lines": [int(lines[0]), int(lines[-1])]},
         "frame": {"origin": list(map(float, origin)), "rpy_deg": list(map(float, rpy_deg))},
         "gaps": {"policy": gaps, "found": int(gap_rows.size), "details": notes},
     }

@@ -12,7 +12,9 @@ joints the hand was *commanded* to (a taught hand is commanded, by a key or the 
 finger blocked by a grasped object stays short of its command, so the measured ``hand_q`` alone
 does not say what the teacher asked for): ``dmpctl learn`` learns the fingers from it.
 Files are written atomically; :func:`load` refuses, by name, a file that is truncated or corrupt,
-of another format or version, of another task, step or arm, or whose arrays are inconsistent.
+of another format or version, of another task, step or arm, or whose arrays are inconsistent;
+it opens only regular files (never a FIFO or a device) and checks every zip member's size
+against its shape from the header before decompressing it (limits in docs/recording-format.md).
 """
 
 from __future__ import annotations
@@ -20,8 +22,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
+import stat
 import zipfile
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,9 +32,11 @@ from typing import Any
 import numpy as np
 
 from dmpctl import __version__
-from dmpctl.errors import DmpctlError
-from dmpctl.fileio import atomic_open
-from dmpctl.task.schema import ARM_JOINTS, FINGER_JOINTS, SIDES
+from dmpctl.dmp.io import NPZ_ERRORS, NpzReader
+from dmpctl.errors import DataFileError, DmpctlError
+from dmpctl.fileio import MAX_RECORDING_BYTES, atomic_open, regular_file
+from dmpctl.robot.contract import ARM_JOINTS, FINGER_JOINT_RANGE, HAND_JOINTS, SIDES
+from dmpctl.task.schema import MAX_FINGER_OFFSET
 
 FORMAT = "dmpctl-recording"
 VERSION = 2
@@ -60,6 +65,26 @@ ARRAYS = tuple(UNITS)
 #: Optional sample arrays (absent in files that did not record them; older files never do).
 OPTIONAL_UNITS = {"hand_target": "rad"}
 QUAT_TOLERANCE = 1e-3
+#: Where a finger joint may be commanded to, rad, per column of ``hand_q``: the DLR-HIT II
+#: range widened by the largest goal offset a task may add (a closed hand is commanded beyond
+#: its joint limit to squeeze, as the simulator allows), plus float32 rounding. Checked for
+#: ``extra.finger_targets_end`` here and for learned finger goals (``dmpctl.task.learning``).
+FINGER_LOW = np.array([FINGER_JOINT_RANGE[k % 3][0] for k in range(len(HAND_JOINTS))]) - MAX_FINGER_OFFSET - 1e-6
+FINGER_HIGH = np.array([FINGER_JOINT_RANGE[k % 3][1] for k in range(len(HAND_JOINTS))]) + MAX_FINGER_OFFSET + 1e-6
+
+# -- bounds of what load reads (docs/recording-format.md, "Limits") ---------------------------
+#: Members an archive may hold (``NAME.npy``); any other is refused unless the header's
+#: ``arrays`` declares it (an optional sample array of a later version: ignored, size-checked).
+MEMBERS = ("header", "object_names", *ARRAYS, *OPTIONAL_UNITS, "state_start", "state_end")
+#: The header member, decompressed (a .npy of a unicode string, 4 bytes a character: ours ~13 kB).
+MAX_HEADER_BYTES = 4 * 2**20
+#: All arrays of a recording together, decompressed (a 120 s step at 1 kHz, float64, three
+#: objects: 63 MB).
+MAX_DECOMPRESSED_BYTES = 1 << 30
+#: Values of a MuJoCo state vector (the shipped scene's: 772).
+MAX_STATE_VALUES = 100_000
+#: Room for a member's .npy header (numpy reads at most 10000 bytes of it).
+NPY_HEADER_BYTES = 16384
 
 
 @dataclass(eq=False)
@@ -125,11 +150,11 @@ class Recording:
         return {
             "t": ["t"],
             "arm_q": [f"{self.arm}_{joint}" for joint in ARM_JOINTS],
-            "hand_q": [f"{self.arm}_{joint}" for joint in FINGER_JOINTS],
+            "hand_q": [f"{self.arm}_{joint}" for joint in HAND_JOINTS],
             "tcp_pos": ["x", "y", "z"],
             "tcp_quat": ["w", "x", "y", "z"],
             "objects": list(POSE_COLUMNS),
-            "hand_target": [f"{self.arm}_{joint}" for joint in FINGER_JOINTS],
+            "hand_target": [f"{self.arm}_{joint}" for joint in HAND_JOINTS],
         }
 
     def object_pose(self, name: str) -> np.ndarray:
@@ -166,6 +191,16 @@ class Recording:
             actual = getattr(self, name).shape
             if actual != shape:
                 fail(f"{name} has shape {actual}, expected {shape} ({n} samples of t, {n_obj} objects): lengths are inconsistent")
+        if not isinstance(self.filled, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in self.filled.items()):
+            fail(f"filled must map array names to how they were filled (text), got {_brief(self.filled)}")
+        for name in self.filled:
+            if name not in (*ARRAYS, *OPTIONAL_UNITS):
+                fail(f"filled names {name!r}, which is not an array of a recording")
+        if not all(isinstance(name, str) for name in self.unknown) or len(set(self.unknown)) != len(self.unknown):
+            fail(f"unknown must name each unknown array once, got {_brief(list(self.unknown))}")
+        both = sorted(set(self.unknown) & set(self.filled))
+        if both:
+            fail(f"{', '.join(both)} is declared both unknown (all NaN, not measured) and filled (assumed values)")
         for name in self.unknown:
             if name not in ("arm_q", "hand_q"):
                 fail(f"only arm_q and hand_q may be unknown, not {name!r}")
@@ -204,6 +239,24 @@ class Recording:
                 fail(f"{name} must be a finite vector, got shape {state.shape}")
         if len(states) == 2 and states[0].shape != states[1].shape:
             fail(f"state_start has {states[0].size} values but state_end {states[1].size}")
+        if not isinstance(self.extra, dict):
+            fail(f"extra must be a JSON object, got {_brief(self.extra)}")
+        targets = self.extra.get("finger_targets_end")
+        if targets is not None:
+            key = "extra.finger_targets_end"
+            if not isinstance(targets, dict) or not set(targets) <= set(SIDES):
+                fail(f"{key} must map left and right to their {len(HAND_JOINTS)} finger joint targets (rad), got {_brief(targets)}")
+            for side, values in targets.items():
+                if not (isinstance(values, list) and len(values) == len(HAND_JOINTS) and all(map(_is_number, values))):
+                    fail(f"{key}.{side} must be {len(HAND_JOINTS)} finite numbers (rad), got {_brief(values)}")
+                values = np.asarray(values, dtype=float)
+                outside = np.flatnonzero((values < FINGER_LOW) | (values > FINGER_HIGH))
+                if outside.size:
+                    k = int(outside[0])
+                    fail(
+                        f"{key}.{side}[{k}] ({side}_{HAND_JOINTS[k]}) is {values[k]:.4g} rad, outside the hand's range "
+                        f"({FINGER_LOW[k]:.2f} to {FINGER_HIGH[k]:.2f} rad)"
+                    )
         try:
             json.dumps(self.extra, allow_nan=False)
         except (TypeError, ValueError) as error:
@@ -230,6 +283,16 @@ class Recording:
             "unknown": list(self.unknown),
             "extra": self.extra,
         }
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _brief(value: Any, limit: int = 60) -> str:
+    """A value's repr for a one-line message, shortened."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def stored(recording: Recording) -> Recording:
@@ -290,15 +353,20 @@ def load(
     expect_step: str | None = None,
     expect_arm: str | None = None,
 ) -> Recording:
-    """Read and check a recording; with ``expect_*`` also refuse one of another task, step or arm."""
+    """Read and check a recording; with ``expect_*`` also refuse one of another task, step or arm.
+
+    Only a regular file is opened (never a FIFO, a device or a directory, also behind a link),
+    and nothing is decompressed before every member's size has been checked against the shape
+    the header gives it (see :func:`_open_checked`)."""
     path = Path(path)
-    members = _read_members(path)
-    header = _read_header(path, members)
+    with _open_checked(path) as (npz, header, shapes):
+        members = _read_arrays(path, npz, [name for name in shapes if name in npz.members], shapes)
     for name in ARRAYS:
         if name not in members:
             raise DmpctlError(f"{path}: the recording has no {name!r} array: the file is incomplete or not written by dmpctl")
     if header.get("object_names") != [str(s) for s in members.get("object_names", np.array([], dtype=str)).tolist()]:
         raise DmpctlError(f"{path}: object names in the header and the array disagree: the file is corrupt")
+    _check_header_fields(path, header)
     try:
         recording = Recording(
             task=header["task"],
@@ -322,7 +390,7 @@ def load(
     if header.get("n_samples") != recording.n_samples:
         raise DmpctlError(f"{path}: header says {header.get('n_samples')} samples, t has {recording.n_samples}: lengths are inconsistent")
     recording.validate(str(path))
-    stored_columns = {name: (header.get("arrays") or {}).get(name, {}).get("columns") for name in recording.sample_arrays()}
+    stored_columns = {name: header["arrays"].get(name, {}).get("columns") for name in recording.sample_arrays()}
     if stored_columns != {name: recording.columns()[name] for name in recording.sample_arrays()}:
         raise DmpctlError(f"{path}: the header's column names do not match a {recording.arm}-arm recording of this version")
     for what, expected, actual in (("task", expect_task, recording.task), ("step", expect_step, recording.step), ("arm", expect_arm, recording.arm)):
@@ -339,66 +407,203 @@ def load_object_poses(path: str | Path) -> tuple[tuple[str, ...], np.ndarray]:
 
     For ``run``'s reach check, which needs where each demonstration left the objects: a full
     :func:`load` decodes and checks every array (~35 ms a file), and the recordings a run uses
-    were already checked against the primitives learned from them (content hash). Anything
-    unreadable is a :class:`DmpctlError` naming the file."""
+    were already checked against the primitives learned from them (content hash). The archive
+    gets the same checks before reading as in :func:`load`; anything unreadable is a
+    :class:`DmpctlError` naming the file."""
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as archive:
-            header = _read_header(path, {"header": archive["header"]})
-            objects = np.asarray(archive["objects"], dtype=np.float64)
-    except DmpctlError:
-        raise
-    except (KeyError, zipfile.BadZipFile, EOFError, OSError, ValueError, zlib.error) as error:
-        raise DmpctlError(f"{path}: the recording is truncated or corrupt ({error})") from None
-    names = tuple(str(name) for name in header.get("object_names", ()))
-    if objects.ndim != 3 or objects.shape[1:] != (len(names), 7):
-        raise DmpctlError(f"{path}: objects of shape {objects.shape} for {len(names)} named objects: the file is corrupt")
+    with _open_checked(path) as (npz, header, shapes):
+        if "objects" not in npz.members:
+            raise DmpctlError(f"{path}: the recording has no 'objects' array: the file is incomplete or not written by dmpctl")
+        objects = np.asarray(_read_arrays(path, npz, ["objects"], shapes)["objects"], dtype=np.float64)
+    names = tuple(str(name) for name in header["object_names"])
+    if not np.isfinite(objects).all():
+        raise DmpctlError(f"{path}: objects holds NaN or infinity: the file is corrupt")
     return names, objects
 
 
-def _read_members(path: Path) -> dict[str, np.ndarray]:
-    """Every array of the archive, CRC-checked, so a damaged file fails here and by name."""
-    try:
-        with path.open("rb") as handle:
-            magic = handle.read(4)
-    except FileNotFoundError:
-        raise DmpctlError(f"{path}: no such recording") from None
-    except IsADirectoryError:
-        raise DmpctlError(f"{path}: is a directory, not a recording") from None
-    except OSError as error:
-        raise DmpctlError(f"{path}: cannot read: {error.strerror}") from None
-    if magic != b"PK\x03\x04":
-        raise DmpctlError(f"{path}: not a dmpctl recording (not an .npz archive)")
-    try:
-        with zipfile.ZipFile(path) as archive:
-            damaged = archive.testzip()
-            if damaged is not None:
-                raise DmpctlError(f"{path}: the recording is corrupt (checksum of {damaged!r} fails)")
-        with np.load(path, allow_pickle=False) as archive:
-            return {name: archive[name] for name in archive.files}
-    except DmpctlError:
-        raise
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, zlib.error) as error:
-        raise DmpctlError(f"{path}: the recording is truncated or corrupt ({error})") from None
+class _open_checked:
+    """``with _open_checked(path) as (npz, header, shapes)``: the archive of a recording, opened
+    only when ``path`` is a regular file of at most ``MAX_RECORDING_BYTES``, with its header read
+    (bounded) and checked (format, version, n_samples, object names), and every member checked
+    *before anything else is decompressed*: a member the format does not know is refused by name
+    (unless the header's ``arrays`` declares it), and so is one whose decompressed size (the zip
+    directory's, ``ZipInfo.file_size``) exceeds what its shape from the header can take, or
+    archives whose members would decompress to more than ``MAX_DECOMPRESSED_BYTES`` in all.
+    ``shapes`` maps each known member to the shape the header gives it (None: a state vector,
+    whose length the header does not say)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.npz: NpzReader | None = None
+
+    def __enter__(self) -> tuple[NpzReader, dict[str, Any], dict[str, tuple[int, ...] | None]]:
+        path = self.path
+        regular_file(path, "recording", MAX_RECORDING_BYTES)
+        try:  # non-blocking: a FIFO swapped in since the check must not block here either
+            fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+            try:
+                magic = os.read(fd, 4) if stat.S_ISREG(os.fstat(fd).st_mode) else b""
+            finally:
+                os.close(fd)
+        except OSError as error:
+            raise DataFileError(f"{path}: cannot read the recording: {error.strerror or error}") from None
+        if magic != b"PK\x03\x04":
+            raise DmpctlError(f"{path}: not a dmpctl recording (not an .npz archive)")
+        try:
+            self.npz = NpzReader(path)
+            npz = self.npz
+            if "header" not in npz.members:
+                raise DmpctlError(f"{path}: an .npz archive without a dmpctl header: not a dmpctl recording")
+            try:
+                text = npz.text("header", MAX_HEADER_BYTES)
+            except ValueError as error:
+                raise DmpctlError(f"{path}: the recording's header is unreadable ({error}): the file is corrupt") from None
+            header = _read_header(path, text)
+            shapes = _member_shapes(path, header)
+            _check_member_sizes(path, npz, header, shapes)
+        except BaseException as error:
+            self.__exit__(None, None, None)
+            if isinstance(error, DmpctlError) or not isinstance(error, NPZ_ERRORS):
+                raise
+            raise DmpctlError(f"{path}: the recording is truncated or corrupt ({_describe(error)})") from None
+        return npz, header, shapes
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.npz is not None:
+            self.npz.close()
+            self.npz = None
 
 
-def _read_header(path: Path, members: dict[str, np.ndarray]) -> dict[str, Any]:
-    if "header" not in members:
-        raise DmpctlError(f"{path}: an .npz archive without a dmpctl header: not a dmpctl recording")
+def _describe(error: BaseException) -> str:
+    return str(error) or type(error).__name__
+
+
+def _read_header(path: Path, text: str) -> dict[str, Any]:
     try:
-        header = json.loads(str(members["header"][()]))
-    except (json.JSONDecodeError, ValueError, TypeError):
+        header = json.loads(text)
+    except (json.JSONDecodeError, ValueError, TypeError, RecursionError):
         raise DmpctlError(f"{path}: the recording's header is not valid JSON: the file is corrupt") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         found = header.get("format") if isinstance(header, dict) else None
-        raise DmpctlError(f"{path}: not a dmpctl recording (format {found!r}, expected {FORMAT!r})")
+        raise DmpctlError(f"{path}: not a dmpctl recording (format {_brief(found)}, expected {FORMAT!r})")
     version = header.get("version")
     if version not in READABLE_VERSIONS or isinstance(version, bool):
         newer = isinstance(version, int) and not isinstance(version, bool) and version > VERSION
         hint = "written by a newer dmpctl: upgrade dmpctl" if newer else "record it again"
         readable = " and ".join(map(str, READABLE_VERSIONS))
-        raise DmpctlError(f"{path}: recording format version {version!r}, this dmpctl reads versions {readable} ({hint})")
+        raise DmpctlError(f"{path}: recording format version {_brief(version)}, this dmpctl reads versions {readable} ({hint})")
     return header
+
+
+def _member_shapes(path: Path, header: dict[str, Any]) -> dict[str, tuple[int, ...] | None]:
+    """The shape of each member the header implies (None: a state vector of any length)."""
+    n = header.get("n_samples")
+    if not isinstance(n, int) or isinstance(n, bool) or n < 2:
+        raise DmpctlError(f"{path}: the header's n_samples {_brief(n)} is not a number of samples (at least 2): the file is corrupt")
+    names = header.get("object_names")
+    if not isinstance(names, list) or not all(isinstance(name, str) for name in names):
+        raise DmpctlError(f"{path}: the header's object_names {_brief(names)} is not a list of names: the file is corrupt")
+    arrays = header.get("arrays")
+    if not isinstance(arrays, dict) or not all(isinstance(entry, dict) for entry in arrays.values()):
+        raise DmpctlError(f"{path}: the header's arrays {_brief(arrays)} does not describe the arrays: the file is corrupt")
+    return {"t": (n,), "arm_q": (n, 7), "hand_q": (n, 15), "tcp_pos": (n, 3), "tcp_quat": (n, 4),
+            "objects": (n, len(names), 7), "hand_target": (n, 15), "object_names": (len(names),),
+            "state_start": None, "state_end": None}
+
+
+def _check_member_sizes(path: Path, npz: NpzReader, header: dict[str, Any], shapes: dict[str, tuple[int, ...] | None]) -> None:
+    """Refuse, from the zip directory alone, members that are unknown or larger than their shape allows."""
+    declared = header["arrays"]
+    width = max((len(name) for name in header["object_names"]), default=1) or 1
+    for name, info in npz.members.items():
+        if name == "header":
+            continue  # read already, bounded by MAX_HEADER_BYTES
+        shape = shapes.get(name)
+        if name == "object_names":  # unicode: 4 bytes a character of the longest name
+            count = len(header["object_names"])
+            limit, what = 4 * width * count, f"{count} names"
+        elif name in shapes:
+            limit = 8 * (MAX_STATE_VALUES if shape is None else math.prod(shape))
+            what = "a state vector" if shape is None else f"an array of shape {shape}"
+        elif isinstance(declared.get(name), dict) and isinstance(declared[name].get("columns"), list):
+            # an optional array of a later version: never read; as large as its columns allow
+            shape = (header["n_samples"], len(declared[name]["columns"]))
+            limit, what = 8 * math.prod(shape), f"an array of shape {shape}"
+        else:
+            raise DmpctlError(
+                f"{path}: member {info.filename!r} ({_mib(info.file_size)} decompressed) is not part of a dmpctl recording "
+                "(neither a known array nor one the header declares): the file was altered or not written by dmpctl"
+            )
+        if info.file_size > limit + NPY_HEADER_BYTES:
+            raise DmpctlError(
+                f"{path}: member {info.filename!r} would decompress to {_mib(info.file_size)}, more than {what} "
+                f"can take ({_mib(limit + NPY_HEADER_BYTES)}): the file is corrupt"
+            )
+    total = npz.total_size()
+    if total > MAX_DECOMPRESSED_BYTES:
+        raise DmpctlError(
+            f"{path}: the recording's arrays would decompress to {_mib(total)}, more than a recording may hold "
+            f"({_mib(MAX_DECOMPRESSED_BYTES)})"
+        )
+
+
+def _mib(size: int) -> str:
+    return f"{size / 2**20:.1f} MiB" if size >= 2**20 / 10 else f"{size} bytes"
+
+
+def _read_arrays(path: Path, npz: NpzReader, names: list[str], shapes: dict[str, tuple[int, ...] | None]) -> dict[str, np.ndarray]:
+    """The named members, each read only after its .npy header matched its expected shape and
+    kind (floats, or text for the names); reading each whole checks its CRC."""
+    members: dict[str, np.ndarray] = {}
+    for name in sorted(names, key=lambda name: name != "t"):  # t first: it says how many samples there are
+        filename = npz.members[name].filename
+        try:
+            shape, dtype = npz.peek(name)
+        except NPZ_ERRORS as error:
+            raise DmpctlError(f"{path}: the recording is truncated or corrupt (member {filename!r}: {_describe(error)})") from None
+        expected = shapes[name]
+        if name != "object_names" and (dtype.kind != "f" or dtype.itemsize not in (4, 8)):
+            raise DmpctlError(f"{path}: {name} holds {dtype} values, expected float32 or float64: the file is corrupt or not written by dmpctl")
+        if expected is None:  # a state vector
+            if len(shape) != 1 or shape[0] > MAX_STATE_VALUES:
+                raise DmpctlError(f"{path}: {name} has shape {shape}, expected a state vector of at most {MAX_STATE_VALUES} values")
+        elif name == "object_names":
+            if dtype.kind != "U" or shape != expected:
+                raise DmpctlError(f"{path}: object_names is a {dtype} array of shape {shape}, expected {expected[0]} names: the file is corrupt")
+        elif name == "t" and shape != expected:
+            found = shape[0] if len(shape) == 1 else f"shape {shape}"
+            raise DmpctlError(f"{path}: header says {expected[0]} samples, t has {found}: lengths are inconsistent")
+        elif shape != expected:
+            n_obj = (shapes["objects"] or (0, 0))[1]
+            raise DmpctlError(
+                f"{path}: {name} has shape {shape}, expected {expected} ({expected[0]} samples of t, {n_obj} objects): lengths are inconsistent"
+            )
+        try:
+            members[name] = npz.read(name)
+        except zipfile.BadZipFile as error:
+            if "CRC" in str(error):
+                raise DmpctlError(f"{path}: the recording is corrupt (checksum of {filename!r} fails)") from None
+            raise DmpctlError(f"{path}: the recording is truncated or corrupt (member {filename!r}: {_describe(error)})") from None
+        except NPZ_ERRORS as error:
+            raise DmpctlError(f"{path}: the recording is truncated or corrupt (member {filename!r}: {_describe(error)})") from None
+    return members
+
+
+def _check_header_fields(path: Path, header: dict[str, Any]) -> None:
+    """The header's scalar fields have the types a recording needs (so that nothing later fails
+    on a number where a name belongs, or a text where a list does)."""
+    expected: dict[str, type | tuple[type, ...]] = {"task": str, "step": str, "arm": str, "source": str, "created_by": str, "rate_hz": (int, float)}
+    for key, kind in expected.items():
+        if key not in header:
+            raise DmpctlError(f"{path}: the header lacks the field {key!r}: not a valid recording")
+        if not isinstance(header[key], kind) or isinstance(header[key], bool):
+            raise DmpctlError(f"{path}: the header's {key} is {_brief(header[key])}: not a valid recording")
+    for key, kind, what in (("filled", dict, "an object"), ("unknown", list, "a list"), ("extra", dict, "an object")):
+        if key in header and not isinstance(header[key], kind):
+            raise DmpctlError(f"{path}: the header's {key} must be {what}, got {_brief(header[key])}")
+    spec = header.get("state_spec")
+    if spec is not None and (not isinstance(spec, int) or isinstance(spec, bool) or not 0 <= spec < 2**31):
+        raise DmpctlError(f"{path}: the header's state_spec {_brief(spec)} is not an mjtState bitmask")
 
 
 def find_jumps(t: np.ndarray, positions: np.ndarray, max_speed: float) -> np.ndarray:
