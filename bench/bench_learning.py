@@ -30,7 +30,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from dmpctl.maths import quat_conjugate, quat_exp, quat_log, quat_multiply  # noqa: E402
-from dmpctl.task import learning  # noqa: E402
+from dmpctl.task import learning, primitives_file  # noqa: E402
 from dmpctl.task.frames import Pose, as_pose, from_frame  # noqa: E402
 from dmpctl.task.loading import load_task  # noqa: E402
 from dmpctl.task.planning import ArmState, ExecutionSettings, plan_step  # noqa: E402
@@ -102,8 +102,8 @@ def main() -> None:
             samples = learning.demo_samples(recording)
             t_check, errors = median_time(lambda: learning.reproduction_errors(primitive, recording.t, samples))
             learned = learning.learn_step(task_file, arm, step)
-            target = learning.primitives_path(task_file, arm, step)
-            t_save, _ = median_time(lambda: learning.save(learned, target))
+            target = primitives_file.primitives_path(task_file, arm, step)
+            t_save, _ = median_time(lambda: primitives_file.save(learned, target))
             state = ArmState(position=recording.tcp_pos[0] + 0.05, quaternion=recording.tcp_quat[0], fingers=np.zeros(15),
                              velocity=np.array([0.05, 0, 0, 0, 0.2, 0]))
             run_settings = ExecutionSettings.of_step(task_file.task, arm, step)

@@ -33,7 +33,7 @@ from typer.testing import CliRunner
 from dmpctl import dmp
 from dmpctl.cli import app
 from dmpctl.errors import DataFileError, DmpctlError
-from dmpctl.task import learning, recording
+from dmpctl.task import learned, learning, primitives_file, recording, staleness
 from dmpctl.task.importing import read_csv
 from dmpctl.task.loading import load_task
 
@@ -197,13 +197,13 @@ def test_a_recording_or_primitives_file_that_is_no_regular_file_is_refused_by_na
         with raises_naming(path, expected, "recording", error=DataFileError):
             recording.load_object_poses(path)
         with raises_naming(path, expected, "primitives file", error=DataFileError):
-            learning.load(path)
+            primitives_file.load(path)
         with raises_naming(path, expected, error=ValueError):  # the DMP library keeps its contract
             dmp.load(path)
         with raises_naming(path, expected, "CSV file", error=DataFileError):
             read_csv(path)
         with raises_naming(path, expected, error=DataFileError):
-            learning.file_sha256(path)
+            learned.file_sha256(path)
 
 
 def test_learn_with_a_fifo_recording_ends_in_one_line(tmp_path: Path) -> None:
@@ -216,7 +216,7 @@ def test_learn_with_a_fifo_recording_ends_in_one_line(tmp_path: Path) -> None:
 
 def test_run_with_a_fifo_primitives_file_ends_in_one_line_and_keeps_it(tmp_path: Path) -> None:
     task_file = task_with(tmp_path, recordings={"left-final": RECORDING})
-    path = learning.primitives_path(task_file, "left", "final")
+    path = primitives_file.primitives_path(task_file, "left", "final")
     os.mkfifo(path)
     code, stderr = cli_subprocess("run", task_file.path)
     assert_one_line(code, stderr, path, "not a regular file", "not a primitives file")
@@ -230,7 +230,7 @@ def test_plot_and_run_with_a_recording_linked_to_dev_zero_end_in_one_line(tmp_pa
     code, stderr = cli("plot", task_file.path, "--arm", "left", "--step", "final")
     assert_one_line(code, stderr, path, "not a regular file", "not a recording")
     with deadline(10):  # run: its staleness check hashed the recording (forever, for /dev/zero) ...
-        assert learning.staleness(task_file, "left", "final") == f"{path}: not a regular file (a device, pipe or socket), not a recording"
+        assert staleness.staleness(task_file, "left", "final") == f"{path}: not a regular file (a device, pipe or socket), not a recording"
         with raises_naming(path, "not a regular file", error=DataFileError):  # ... and learning it again refuses it
             learning.learn_step(task_file, "left", "final")
 
@@ -253,19 +253,19 @@ def test_a_primitive_of_a_million_seconds_is_refused_on_load(tmp_path: Path) -> 
 
     path = altered(PRIMITIVES, tmp_path / "long.npz", million)
     with raises_naming(path, "duration 1000000.0 s is outside (0, 120] s", error=DataFileError):
-        learning.load(path)
+        primitives_file.load(path)
     path = altered(PRIMITIVES, tmp_path / "demo.npz", lambda h: h["demo"].update(duration=1e6))
     with raises_naming(path, "demo.duration 1000000.0 s", error=DataFileError):
-        learning.load(path)
+        primitives_file.load(path)
     # a default rollout of billions of samples, values whose squares overflow: refused as well
     path = altered(PRIMITIVES, tmp_path / "dt.npz", lambda h: h["primitive"]["parameters"]["position"].update(dt=1e-9))
     with raises_naming(path, "the position primitive's dt 1e-09 s is outside [duration / 2000000, duration]", error=DataFileError):
-        learning.load(path)
+        primitives_file.load(path)
     start = members_of(PRIMITIVES)["primitive.orientation.q_start"].copy()
     start[0] = 1e300
     path = altered(PRIMITIVES, tmp_path / "huge.npz", **{"primitive.orientation.q_start": start})
     with raises_naming(path, "array 'primitive.orientation.q_start' holds values beyond ±1e+09", error=DataFileError):
-        learning.load(path)
+        primitives_file.load(path)
 
 
 def test_learning_refuses_a_demonstration_longer_than_a_primitive_may_last(tmp_path: Path) -> None:
@@ -316,14 +316,14 @@ def test_primitive_weights_with_a_kernel_fewer_than_the_header_says_are_refused(
     assert weights.shape == (n_basis, 18)
     path = altered(PRIMITIVES, tmp_path / "p.npz", **{"primitive.position.weights": weights[:-1]})
     with raises_naming(path, f"'primitive.position.weights' is float64 of shape ({n_basis - 1}, 18), the header says float64 of shape ({n_basis}, 18)"):
-        learning.load(path)
+        primitives_file.load(path)
     # the header's own kernel count is checked too (not only its agreement with the arrays)
     path = altered(PRIMITIVES, tmp_path / "q.npz", lambda h: h["dmp"].update(n_basis=100000))
     with raises_naming(path, "dmp.n_basis 100000 is not a number of kernels from 3 to 300"):
-        learning.load(path)
+        primitives_file.load(path)
     path = altered(PRIMITIVES, tmp_path / "o.npz", **{"primitive.orientation.q_goal": np.array([1.0, 0.0, 0.0])})
     with raises_naming(path, "'primitive.orientation.q_goal' is float64 of shape (3,), the header says float64 of shape (4,)"):
-        learning.load(path)
+        primitives_file.load(path)
 
 
 def test_nan_in_a_measured_hand_q_is_refused(tmp_path: Path) -> None:
@@ -358,12 +358,12 @@ def test_finger_goals_outside_the_hands_range_are_refused(tmp_path: Path) -> Non
     fingers[4] = 10.0
     path = altered(PRIMITIVES, tmp_path / "p.npz", lambda h: h["goal"].update(fingers=fingers), **{"primitive.position.goal": goal})
     with raises_naming(path, "finger goal of index_j1 is 10 rad, outside the hand's range (-0.50 to 1.98 rad", error=DataFileError):
-        learning.load(path)
+        primitives_file.load(path)
     only_header = altered(PRIMITIVES, tmp_path / "h.npz", lambda h: h["goal"].update(fingers=fingers))
     with raises_naming(only_header, "goal.fingers of index_j1 is 10 rad"):
-        learning.load(only_header)
+        primitives_file.load(only_header)
     # the shipped knife grip commands fingers beyond their joint range, within the margin: loads
-    learning.load(SHIPPED / "primitives" / "right-cut.npz")
+    primitives_file.load(SHIPPED / "primitives" / "right-cut.npz")
 
 
 def test_learning_refuses_fingers_outside_the_hands_range(tmp_path: Path) -> None:
@@ -392,7 +392,7 @@ def test_an_unknown_member_is_refused_by_name_without_being_decompressed(tmp_pat
         recording.load_object_poses(path)
     assert "junk.npy" not in opened and opened  # the header was read, the junk never
     with raises_naming(prim, "member 'junk.npy'", "is not part of a dmpctl primitives file", error=DataFileError):
-        learning.load(prim)
+        primitives_file.load(prim)
     assert "junk.npy" not in opened
 
 
@@ -435,7 +435,7 @@ def test_a_header_larger_than_its_bound_is_refused(tmp_path: Path) -> None:
         recording.load(path)
     prim = altered(PRIMITIVES, tmp_path / "p.npz", lambda h: h.update(padding="x" * (1 << 18)))
     with raises_naming(prim, "member 'header.npy' would decompress to 1.0 MiB, more than a header may take (1 MiB)", error=DataFileError):
-        learning.load(prim)
+        primitives_file.load(prim)
 
 
 def test_a_wrong_n_samples_or_object_count_in_the_header_is_refused_before_reading(tmp_path: Path) -> None:
@@ -463,7 +463,7 @@ def test_pickled_members_are_never_loaded(tmp_path: Path, monkeypatch) -> None:
     prim = tmp_path / "p.npz"
     np.savez(prim, allow_pickle=True, **prim_members)
     with raises_naming(prim, "holds Python objects (pickle)", error=DataFileError):
-        learning.load(prim)
+        primitives_file.load(prim)
 
 
 def test_the_dmp_library_refuses_by_valueerror_and_keeps_filenotfounderror(tmp_path: Path) -> None:
@@ -490,7 +490,7 @@ def test_the_shipped_files_load_unchanged() -> None:
         assert path.read_bytes() == before
     for path in sorted((SHIPPED / "primitives").glob("*.npz")):
         arm, step = path.stem.split("-", 1)
-        learned = learning.load(path, expect_task="cut_eggplant", expect_arm=arm, expect_step=step)
+        learned = primitives_file.load(path, expect_task="cut_eggplant", expect_arm=arm, expect_step=step)
         assert learned.primitive.position.n_basis == learned.settings["n_basis"]
 
 

@@ -1,6 +1,6 @@
-"""dmpctl.task.learning: synthetic demonstrations are learned back, goals land in their frames,
-bad recordings are refused by name, primitives files are atomic, versioned and know when they
-are stale."""
+"""dmpctl.task.learning and its neighbours (learned, primitives_file, staleness, fit_table):
+synthetic demonstrations are learned back, goals land in their frames, bad recordings are refused
+by name, primitives files are atomic, versioned and know when they are stale."""
 
 from __future__ import annotations
 
@@ -16,12 +16,16 @@ import yaml
 from conftest import REPO_ROOT
 from dmpctl.errors import DmpctlError
 from dmpctl.maths import quat_angle, quat_exp, quat_log, quat_multiply, quat_conjugate
-from dmpctl.task import learning
+from dmpctl.task import learning, primitives_file
+from dmpctl.task.fit_table import fit_table, format_fit_table
 from dmpctl.task.frames import Pose, as_pose, from_frame, to_frame
-from dmpctl.task.learning import learn, load, primitives_path, staleness
+from dmpctl.task.learned import LearnedStep, file_sha256
+from dmpctl.task.learning import learn
 from dmpctl.task.loading import TaskFile, load_task
+from dmpctl.task.primitives_file import file_header, load, primitives_path
 from dmpctl.task.recording import Recording, save, stored
 from dmpctl.task.schema import rpy_to_quat
+from dmpctl.task.staleness import load_learned, staleness
 
 EXAMPLE = REPO_ROOT / "tasks" / "cut_eggplant.yaml"
 RATE = 1000.0
@@ -133,7 +137,7 @@ def taught(tmp_path_factory: pytest.TempPathFactory) -> TaskFile:
 
 
 @pytest.fixture(scope="module")
-def learned(taught: TaskFile) -> list[learning.LearnedStep]:
+def learned(taught: TaskFile) -> list[LearnedStep]:
     return learn(taught)
 
 
@@ -213,10 +217,10 @@ def test_fingers_are_learned_from_the_commands_when_recorded(tmp_path: Path) -> 
     recording.hand_target = commanded
     save(recording, path, compress=False)
     by_command = learning.learn_step(task_file, "left", "grasp_eggplant")
-    assert by_command.demo_fingers == "hand_target" and by_command.header()["demo"]["fingers"] == "hand_target"
+    assert by_command.demo_fingers == "hand_target" and file_header(by_command)["demo"]["fingers"] == "hand_target"
     assert by_command.goal_fingers[7] == pytest.approx(1.0, abs=1e-3)
-    learning.save(by_command, tmp_path / "p.npz")
-    assert learning.load(tmp_path / "p.npz").demo_fingers == "hand_target"
+    primitives_file.save(by_command, tmp_path / "p.npz")
+    assert load(tmp_path / "p.npz").demo_fingers == "hand_target"
 
 
 def test_component_orientation_mode_is_used_when_asked(tmp_path: Path) -> None:
@@ -256,7 +260,7 @@ def test_primitives_file_records_its_recording(taught: TaskFile, learned) -> Non
     item = learned[0]
     recording = taught.recording_path(item.arm, item.step)
     assert item.recording.path == f"../recordings/{item.arm}-{item.step}.npz"
-    assert item.recording.sha256 == learning.file_sha256(recording)
+    assert item.recording.sha256 == file_sha256(recording)
     assert item.recording.size == recording.stat().st_size
 
 
@@ -277,7 +281,7 @@ def test_load_refuses_wrong_or_damaged_primitives(taught: TaskFile, learned, tmp
 def test_learning_is_deterministic(taught: TaskFile, learned) -> None:
     again = learn(taught, arm="right", step="cut", write=False)[0]
     first = next(item for item in learned if item.name == "right.cut")
-    assert again.header() == first.header()
+    assert file_header(again) == file_header(first)
     for name, value in first.primitive.to_arrays()[1].items():
         np.testing.assert_array_equal(again.primitive.to_arrays()[1][name], value)
 
@@ -311,19 +315,41 @@ def test_staleness(tmp_path: Path) -> None:
     assert "truncated or corrupt" in staleness(task_file, "left", "final")
 
 
+def test_a_new_goal_frame_or_rotate_with_frame_makes_primitives_stale(tmp_path: Path) -> None:
+    """The goal is stored relative to the goal frame it was learned for: primitives of another
+    frame, or of another ``rotate_with_frame``, would put the goal elsewhere; so they are stale
+    (and ``run`` learns them again), though the recording and the DMP settings are the same."""
+    task_file = copy_task(tmp_path)
+    record_all(task_file)
+    learn(task_file)
+    assert staleness(task_file, "left", "final") is None
+    path = primitives_path(task_file, "left", "final")
+    on_board = copy_task(tmp_path, lambda data: step_entry(data, "left", "final")["goal"].update(frame="board"))
+    assert staleness(on_board, "left", "final") == (
+        f"{path}: learned with goal frame 'world' (rotate_with_frame True), the task now says 'board' (True)"
+    )
+    steps, reasons = load_learned(on_board)  # what run does: only that step is learned again
+    assert reasons == [f"{path}: learned with goal frame 'world' (rotate_with_frame True), the task now says 'board' (True)"]
+    assert steps[("left", "final")].goal_frame == "board" and staleness(on_board, "left", "final") is None
+    not_turning = copy_task(tmp_path, lambda data: step_entry(data, "left", "final")["goal"].update(frame="board", rotate_with_frame=False))
+    assert staleness(not_turning, "left", "final") == (
+        f"{path}: learned with goal frame 'board' (rotate_with_frame True), the task now says 'board' (False)"
+    )
+
+
 def test_load_learned_relearns_only_what_is_stale(tmp_path: Path) -> None:
     task_file = copy_task(tmp_path)
     record_all(task_file)
     learn(task_file)
     save(synthetic_recording(task_file, "right", "cut", duration=12.0), task_file.recording_path("right", "cut"), compress=False)
-    steps, reasons = learning.load_learned(task_file)
+    steps, reasons = load_learned(task_file)
     assert list(steps) == learning.select_steps(task_file)  # in task order
     assert len(reasons) == 1 and "right-cut" in reasons[0]
     assert steps[("right", "cut")].demo_duration == pytest.approx(12.0)
     assert staleness(task_file, "right", "cut") is None
     with pytest.raises(DmpctlError, match="no primitives yet.*dmpctl learn"):
         primitives_path(task_file, "left", "final").unlink()
-        learning.load_learned(task_file, relearn=False)
+        load_learned(task_file, relearn=False)
 
 
 # -- refusals, by name ------------------------------------------------------------------------
@@ -445,7 +471,7 @@ def test_interrupted_write_leaves_the_old_file_and_no_temporary(tmp_path: Path, 
         handle.write(b"PK\x03\x04 half of a file")
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(learning.np, "savez", interrupted)
+    monkeypatch.setattr(primitives_file.np, "savez", interrupted)
     with pytest.raises(KeyboardInterrupt):
         learn(task_file, arm="left", step="final")
     monkeypatch.undo()
@@ -478,7 +504,7 @@ def test_learning_an_imported_real_demonstration(shared: Path, tmp_path: Path) -
     assert item.errors.orientation_rmse_deg < 1e-6 and item.errors.finger_rmse_deg < 1e-6  # constants, filled
     relative = to_frame(Pose(item.primitive.goal[:3], item.primitive.goal[3:7]), as_pose(DEMO_EGGPLANT_30))
     np.testing.assert_allclose(item.relative_goal.position, relative.position, atol=1e-12)
-    assert "*" in learning.format_fit_table([item])
+    assert "*" in format_fit_table(fit_table([item], task_file.task.name))
 
 
 DEMO_EGGPLANT_30 = np.array([0.5, 0.25, 0.78, *rpy_to_quat((0.0, 0.0, 30.0))])

@@ -10,8 +10,8 @@ import pytest
 from typer.testing import CliRunner
 
 from dmpctl.cli import app
-from dmpctl.task import learning
-from dmpctl.task.learning import load, primitives_path
+from dmpctl.task import primitives_file
+from dmpctl.task.primitives_file import load, primitives_path
 from dmpctl.task.recording import save
 from test_learning import copy_task, record_all, synthetic_recording
 
@@ -91,7 +91,7 @@ def test_ctrl_c_leaves_no_half_written_file_and_the_next_learn_works(taught, mon
     path = primitives_path(taught, "left", "final")
     before = path.read_bytes()
     calls = []
-    real_savez = learning.np.savez
+    real_savez = primitives_file.np.savez
 
     def interrupted_midway(handle, **arrays):
         calls.append(1)
@@ -100,7 +100,7 @@ def test_ctrl_c_leaves_no_half_written_file_and_the_next_learn_works(taught, mon
             raise KeyboardInterrupt
         real_savez(handle, **arrays)
 
-    monkeypatch.setattr(learning.np, "savez", interrupted_midway)
+    monkeypatch.setattr(primitives_file.np, "savez", interrupted_midway)
     result = run("learn", taught.path)
     assert result.exit_code == 130 and "interrupted" in result.stderr
     monkeypatch.undo()

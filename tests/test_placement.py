@@ -8,10 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dmpctl.task.objects import simulated_poses
 from dmpctl.errors import DmpctlError
 from dmpctl.task import placement as P
+from dmpctl.task.footprints import footprints
 from dmpctl.task.loading import load_task
+from dmpctl.task.objects import simulated_poses
+from dmpctl.task.reach import ArmReach, poses_at_steps
 
 REPO = Path(__file__).resolve().parents[1]
 TASK = REPO / "tasks" / "cut_eggplant.yaml"
@@ -28,7 +30,7 @@ def scene(tmp_path_factory, task_file):
     """A simulation in the task's initial state and the learned steps (learned in a copy)."""
     if not RECORDINGS.is_dir():
         pytest.skip("no shipped recordings")
-    from dmpctl.task.learning import load_learned
+    from dmpctl.task.staleness import load_learned
     from dmpctl.task.teaching import initial_simulation
 
     root = tmp_path_factory.mktemp("task")
@@ -116,7 +118,7 @@ def test_placed_pose_turns_about_the_vertical_from_the_scene_pose() -> None:
 
 def test_footprints_of_the_objects_on_the_table(scene) -> None:
     task_file, _, sim = scene
-    prints = P.footprints(task_file.task, sim)
+    prints = footprints(task_file.task, sim)
     assert set(prints) == {"eggplant", "board"}  # the knife is in the hand, above the table
     np.testing.assert_allclose(prints["board"].high - prints["board"].low, [0.35, 0.25], atol=1e-6)
     assert 0.19 < prints["eggplant"].high[0] - prints["eggplant"].low[0] < 0.21  # along its long axis
@@ -147,7 +149,7 @@ def test_reach_of_the_arm(scene) -> None:
     _, _, sim = scene
     from dmpctl.task.frames import Pose
 
-    reach = P.ArmReach(sim, "left")
+    reach = ArmReach(sim, "left")
     here = Pose(*sim.tcp_pose("left"))
     home = sim.data.qpos[reach.qpos].copy()
     assert reach.solve(here, [home]).reachable
@@ -189,7 +191,7 @@ def test_a_step_relative_to_a_carried_object_is_checked_where_it_will_lie(scene)
     now = simulated_poses(task_file.task, sim)
     board = P.placed_pose(P.ObjectPlacement("board", 0.65, -0.10, None, 10.0), now["board"])
     poses = {**now, "board": board}
-    expected = P.poses_at_steps(task_file, learned, poses)
+    expected = poses_at_steps(task_file, learned, poses)
     grasp, cut = expected[("left", "grasp_eggplant")]["eggplant"], expected[("right", "cut")]["eggplant"]
     np.testing.assert_allclose(grasp.position, now["eggplant"].position)  # before anything carried it
     assert np.linalg.norm(cut.position[:2] - board.position[:2]) < 0.15  # on the board, wherever it is

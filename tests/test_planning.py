@@ -11,7 +11,8 @@ import pytest
 from dmpctl.errors import DmpctlError
 from dmpctl.maths import angular_velocity_from_quats, matrix_from_quat, quat_angle
 from dmpctl.task.frames import Pose, as_pose, compose, gravity_aligned, inverse
-from dmpctl.task.learning import LearnedStep, learn
+from dmpctl.task.learned import LearnedStep
+from dmpctl.task.learning import learn
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.planning import CONTROL_PERIOD, ArmState, ExecutionSettings, plan_step, step_goal
 from dmpctl.task.recording import save

@@ -16,7 +16,7 @@ from conftest import REPO_ROOT
 from dmpctl.cli import app
 from dmpctl.errors import DmpctlError
 from dmpctl.maths import quat_exp
-from dmpctl.task import learning
+from dmpctl.task import learning, primitives_file
 from dmpctl.task.loading import TaskFile, load_task
 from dmpctl.task.recording import Recording, save, stored
 from dmpctl.viz import figures
@@ -171,7 +171,7 @@ def test_missing_recording_names_it_and_the_command(tmp_path: Path) -> None:
 def test_missing_primitive_names_the_command(taught: TaskFile) -> None:
     with pytest.raises(DmpctlError, match=r"dmpctl learn .*first") as error:
         figures.step_figure(taught, "position_knife")
-    assert str(learning.primitives_path(taught, "right", "position_knife")) in str(error.value)
+    assert str(primitives_file.primitives_path(taught, "right", "position_knife")) in str(error.value)
 
 
 def test_step_figure_plots_demo_reproduction_and_execution(taught: TaskFile) -> None:
@@ -181,7 +181,7 @@ def test_step_figure_plots_demo_reproduction_and_execution(taught: TaskFile) -> 
     lines = lines_by_gid(fig)
     demo = load(taught.recording_path("right", "cut"))
     executed = load(figures.execution_path(taught, "right", "cut"))
-    learned = learning.load(learning.primitives_path(taught, "right", "cut"))
+    learned = primitives_file.load(primitives_file.primitives_path(taught, "right", "cut"))
     rollout = learned.primitive.rollout(dt=1.0 / RATE, duration=demo.duration)
     columns = {"x": 0, "y": 1, "z": 2, "qw": 3, "qx": 4, "qy": 5, "qz": 6, "index_j1": 7 + 4, "little_j2": 7 + 14}
     demo_y = np.concatenate((demo.tcp_pos, demo.tcp_quat, demo.hand_q), axis=1)

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from dmpctl.errors import DmpctlError
-from dmpctl.viz.rerun_log import RerunLogger, xyzw
+from dmpctl.viz.rerun_log import RerunLogger
+from dmpctl.viz.rerun_scene import xyzw
 
 mujoco = pytest.importorskip("mujoco")
 rr = pytest.importorskip("rerun")
@@ -48,7 +49,7 @@ def test_tick_before_log_model_is_a_bug(tmp_path: Path) -> None:
 
 
 def test_geoms_map_to_rerun_primitives_in_the_geom_frame() -> None:
-    from dmpctl.viz.rerun_log import _geom_shape
+    from dmpctl.viz.rerun_scene import geom_shape
 
     model = mujoco.MjModel.from_xml_string("""<mujoco><worldbody>
         <geom name="floor" type="plane" size="0 0 1"/>
@@ -57,7 +58,7 @@ def test_geoms_map_to_rerun_primitives_in_the_geom_frame() -> None:
           <geom name="box" type="box" size="0.1 0.2 0.3"/><geom name="ball" type="sphere" size="0.04"/>
           <geom name="egg" type="ellipsoid" size="0.01 0.02 0.03"/>
         </body></worldbody></mujoco>""")
-    shapes = {model.geom(g).name: _geom_shape(model, g) for g in range(model.ngeom)}
+    shapes = {model.geom(g).name: geom_shape(model, g) for g in range(model.ngeom)}
     kind, fields = shapes["cap"]  # centred in MuJoCo, from the origin along +z in Rerun
     assert kind == "Capsules3D" and fields["lengths"] == [pytest.approx(0.2)] and fields["radii"] == [pytest.approx(0.02)]
     assert fields["translations"] == [[0.0, 0.0, pytest.approx(-0.1)]]
@@ -71,7 +72,7 @@ def test_geoms_map_to_rerun_primitives_in_the_geom_frame() -> None:
 
 def test_finger_series_follow_the_robot_contract() -> None:
     from dmpctl.robot.contract import HAND_JOINTS
-    from dmpctl.viz.rerun_log import FINGER_COLUMNS
+    from dmpctl.viz.rerun_series import FINGER_COLUMNS
 
     assert FINGER_COLUMNS == list(HAND_JOINTS)
 
@@ -243,7 +244,7 @@ def test_dmp_terms_are_the_rollouts_phase_and_forcing() -> None:
     from types import SimpleNamespace
 
     from dmpctl.dmp import PoseDMP
-    from dmpctl.viz.rerun_log import dmp_terms
+    from dmpctl.viz.rerun_series import dmp_terms
 
     t = np.linspace(0.0, 2.0, 2001)
     s = (t / 2.0)[:, None]

@@ -29,6 +29,7 @@ import stat
 import zipfile
 import zlib
 from pathlib import Path
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -151,17 +152,31 @@ class NpzReader:
         return str(self.read(name)[()])
 
 
-def _kinds() -> dict[str, type]:
-    from dmpctl.dmp.discrete import DMP
-    from dmpctl.dmp.pose import PoseDMP
-    from dmpctl.dmp.quaternion import QuaternionDMP
-    from dmpctl.dmp.rhythmic import RhythmicDMP
+#: The kinds of primitive a file may hold (the header's ``kind``), in the order messages list them.
+KINDS = ("DMP", "QuaternionDMP", "RhythmicDMP", "PoseDMP")
+#: Each kind's class. The classes fill it in as they are defined (:meth:`Storable.__init_subclass__`),
+#: so that this module never imports them: they import it (for :class:`Storable`), and an import
+#: back would be a cycle. Importing any of them imports :mod:`dmpctl.dmp` first, which defines all.
+_CLASSES: dict[str, type] = {}
 
-    return {cls.kind: cls for cls in (DMP, QuaternionDMP, RhythmicDMP, PoseDMP)}
+
+def _kinds() -> dict[str, type]:
+    return {kind: _CLASSES[kind] for kind in KINDS if kind in _CLASSES}
 
 
 class Storable:
-    """``save``/``load`` methods shared by every primitive (one file format, this module's)."""
+    """``save``/``load`` methods shared by every primitive (one file format, this module's).
+
+    A subclass that names one of :data:`KINDS` as its own ``kind`` is the class that kind is read
+    back as (the first one defined); a subclass that inherits its ``kind`` is saved as that kind."""
+
+    kind: ClassVar[str]
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        kind = cls.__dict__.get("kind")
+        if kind in KINDS:
+            _CLASSES.setdefault(kind, cls)
 
     def save(self, path: str | os.PathLike) -> None:
         """Write this primitive to a versioned ``.npz`` file, atomically."""

@@ -40,7 +40,7 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from dmpctl.task.learning import LearnedStep
+    from dmpctl.task.learned import LearnedStep
 
 DEMONSTRATED = "tab:green"
 EXECUTED = "tab:blue"
@@ -137,12 +137,12 @@ def load_execution(task_file: TaskFile, arm: str, step: str, run: str | Path = "
 
 def load_primitive(task_file: TaskFile, arm: str, step: str) -> LearnedStep:
     """The step's learned primitive, or a :class:`DmpctlError` saying which command makes it."""
-    from dmpctl.task import learning
+    from dmpctl.task import primitives_file
 
-    path = learning.primitives_path(task_file, arm, step)
+    path = primitives_file.primitives_path(task_file, arm, step)
     if not path.exists():
         raise DmpctlError(f"{path}: step {arm}.{step} is not learned yet: run `dmpctl learn {task_file.path}` first")
-    return learning.load(path, expect_task=task_file.task.name, expect_arm=arm, expect_step=step)
+    return primitives_file.load(path, expect_task=task_file.task.name, expect_arm=arm, expect_step=step)
 
 
 # --------------------------------------------------------------------------------------------

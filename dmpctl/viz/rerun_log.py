@@ -1,4 +1,5 @@
-"""Logging a simulated run to Rerun without slowing the 1 kHz loop.
+"""Logging a simulated run to Rerun without slowing the 1 kHz loop: :class:`RerunLogger`, its sinks
+(a spawned viewer, a viewer's URL, an ``.rrd`` file) and when it samples and sends.
 
 The scene's geoms are logged once, static, as Rerun primitives under one entity per body; on
 the sampled ticks only numbers are copied into preallocated numpy buffers (body poses, commanded
@@ -40,6 +41,10 @@ series: position, orientation, tracking_error, fingers, contact_force, dmp/phase
 dmp/forcing), ``task/cut_depth``, ``task/blade_force``, ``events`` (text log). Timeline
 ``sim_time`` (simulated seconds). ``.rrd`` files are written under a temporary name and renamed
 when the logger is closed (readers never see half a file).
+
+The parts: :mod:`dmpctl.viz.rerun_scene` (the model's geoms as Rerun entities),
+:mod:`dmpctl.viz.rerun_series` (the buffers and how they are sent as columns),
+:mod:`dmpctl.viz.rerun_blueprint` (the viewer's default layout).
 """
 
 from __future__ import annotations
@@ -52,62 +57,19 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from dmpctl.robot.contract import CONTROL_PERIOD, SIDES
 from dmpctl.errors import DmpctlError
+from dmpctl.robot.contract import CONTROL_PERIOD, SIDES
+from dmpctl.viz.rerun_blueprint import default_blueprint
+from dmpctl.viz.rerun_scene import VISUAL_GROUPS, log_scene, xyzw
+from dmpctl.viz.rerun_series import TIMELINE, BodyPoses, SeriesBuffer, log_series_lines, send_scalars
 
 if TYPE_CHECKING:
     import mujoco
 
-    from dmpctl.dmp import PoseDMP
     from dmpctl.sim import Simulation
 
-TIMELINE = "sim_time"
-FINGER_COLUMNS = [f"{finger}_j{j}" for finger in ("thumb", "index", "middle", "ring", "little") for j in range(3)]
-#: MuJoCo geom groups drawn by default (MuJoCo's viewer shows 0-2; Darias keeps collision geoms in 3).
-VISUAL_GROUPS = (0, 1, 2)
 #: Seconds ``close`` waits for the last data to reach the sink (a viewer that went away must not hang the run).
 FLUSH_TIMEOUT = 10.0
-#: Half extent (m) drawn for an infinite MuJoCo plane (size 0).
-PLANE_EXTENT = 2.0
-
-# Per-arm layout of one row of the series buffer.
-_ARM_FIELDS = {"commanded_position": 3, "actual_position": 3, "commanded_quaternion": 4, "actual_quaternion": 4,
-               "fingers": 15, "finger_targets": 15, "contact_force": 3}
-_ARM_WIDTH = sum(_ARM_FIELDS.values())
-
-
-def _arm_slices() -> dict[str, slice]:
-    out, start = {}, 0
-    for name, width in _ARM_FIELDS.items():
-        out[name] = slice(start, start + width)
-        start += width
-    return out
-
-
-_ARM_SLICES = _arm_slices()
-
-
-def xyzw(wxyz: np.ndarray) -> np.ndarray:
-    """MuJoCo's (w, x, y, z) quaternions as Rerun's (x, y, z, w)."""
-    wxyz = np.asarray(wxyz, dtype=float)
-    return np.concatenate((wxyz[..., 1:], wxyz[..., :1]), axis=-1)
-
-
-def dmp_terms(primitive: PoseDMP, motion: Any, stride: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Times (n,), the phase x(t) (n,) and the position part's forcing term f(x) (n, 3) of a
-    planned execution (:class:`dmpctl.task.planning.PlannedMotion` of ``primitive``), exactly as
-    its rollout computed them: same duration, same start and goal, same scale of the forcing.
-    ``stride``: every stride-th sample only (computed for those alone)."""
-    position = primitive.position
-    t_all = np.asarray(motion.t, dtype=float)
-    t = t_all[::stride]
-    phase = np.exp(-position.alpha_x * t / t_all[-1])
-    start = np.concatenate((motion.position[0], motion.fingers[0]))
-    goal = np.concatenate((motion.goal.position, motion.goal_fingers))
-    forcing = position.forcing(phase, position.forcing_scale(start, goal))  # the rollout's own scale
-    return t, phase, forcing[:, :3]
-
-
 class RerunLogger:
     """Buffered Rerun logging of a simulation; without a sink (the default) every call returns at once."""
 
@@ -125,17 +87,9 @@ class RerunLogger:
         self.scene_stride = self.scene_every * self.series_stride
         # Ticks until the next sample (1: the first tick is sampled); series samples until the scene's.
         self._countdown = self._scene_countdown = 1
-        self._series_n = 0
-        self._scene_n = 0
-        self._series_t = np.empty(0)
-        self._series_arm = np.empty((0, 2, _ARM_WIDTH))
-        self._series_task = np.empty((0, 2))
-        self._scene_t = np.empty(0)
-        self._scene_position = np.empty((0, 0, 3))
-        self._scene_quaternion = np.empty((0, 0, 4))
+        self._series = SeriesBuffer()  # empty until log_model
+        self._poses = BodyPoses()
         self._buffer_seconds = buffer_seconds
-        self._bodies: np.ndarray = np.empty(0, dtype=int)
-        self._body_paths: list[str] = []
         self._executed: dict[str, list[np.ndarray]] = {side: [] for side in SIDES}
         self._path_rows = 0  # rows of the series buffer already added to the executed paths
         self._closed = False
@@ -201,57 +155,13 @@ class RerunLogger:
         transform (from ``data``, or the model's default pose)."""
         if not self.enabled:
             return
-        import mujoco
-        import rerun as rr
-
-        rec = self.recording
-        if data is None:
-            data = mujoco.MjData(model)
-            mujoco.mj_forward(model, data)
-        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        names = [model.body(b).name or f"body_{b}" for b in range(model.nbody)]
-        self._body_paths = [f"world/bodies/{name}" for name in names]
-        moving = (model.body_weldid != 0) | (model.body_mocapid >= 0) | (model.body_mocapid[model.body_weldid] >= 0)
-        self._bodies = np.flatnonzero(moving)
-        for b in np.flatnonzero(~moving):
-            rec.log(self._body_paths[b], rr.Transform3D(translation=data.xpos[b], quaternion=xyzw(data.xquat[b])), static=True)
-        for g in range(model.ngeom):
-            if model.geom_group[g] not in groups:
-                continue
-            shape = _geom_shape(model, g)
-            if shape is None:
-                continue
-            rgba = model.mat_rgba[model.geom_matid[g]] if model.geom_matid[g] >= 0 else model.geom_rgba[g]
-            if rgba[3] <= 0:
-                continue
-            path = f"{self._body_paths[model.geom_bodyid[g]]}/{model.geom(g).name or f'geom_{g}'}"
-            rec.log(path, rr.Transform3D(translation=model.geom_pos[g], quaternion=xyzw(model.geom_quat[g])), static=True)
-            shape_kind, fields = shape
-            rec.log(path, getattr(rr, shape_kind)(colors=[np.round(rgba * 255).astype(np.uint8)], **fields), static=True)
+        body_paths, bodies = log_scene(self.recording, model, data, groups)
         self._timestep = float(model.opt.timestep)
-        self._allocate(model)
-
-    def _allocate(self, model: mujoco.MjModel) -> None:
         series_rows = int(self._buffer_seconds * 1000.0 / self.series_stride) + 1
         scene_rows = int(self._buffer_seconds * 1000.0 / self.scene_stride) + 1
-        self._series_t = np.empty(series_rows)
-        self._series_arm = np.empty((series_rows, 2, _ARM_WIDTH))
-        self._series_task = np.empty((series_rows, 2))
-        self._scene_t = np.empty(scene_rows)
-        self._scene_position = np.empty((scene_rows, len(self._bodies), 3))
-        self._scene_quaternion = np.empty((scene_rows, len(self._bodies), 4))
-        rr = _rerun()
-        for side in SIDES:
-            base = f"arms/{side}"
-            for entity, names in (("position/commanded", ["x", "y", "z"]), ("position/actual", ["x", "y", "z"]),
-                                  ("orientation/commanded", ["w", "x", "y", "z"]), ("orientation/actual", ["w", "x", "y", "z"]),
-                                  ("tracking_error", ["position (mm)", "orientation (deg)"]),
-                                  ("fingers/actual", FINGER_COLUMNS), ("fingers/target", FINGER_COLUMNS),
-                                  ("contact_force", ["x (N)", "y (N)", "z (N)"]), ("dmp/phase", ["phase"]),
-                                  ("dmp/forcing", ["f x", "f y", "f z"])):
-                self.recording.log(f"{base}/{entity}", rr.SeriesLines(names=[f"{side} {entity} {n}" for n in names]), static=True)
-        self.recording.log("task/cut_depth", rr.SeriesLines(names=["cut depth (mm)"]), static=True)
-        self.recording.log("task/blade_force", rr.SeriesLines(names=["blade normal force on the kerf (N)"]), static=True)
+        self._series = SeriesBuffer(series_rows)
+        self._poses = BodyPoses(scene_rows, bodies, [body_paths[b] for b in bodies])
+        log_series_lines(self.recording)
 
     def log_demonstration(self, side: str, step: str, positions: np.ndarray) -> None:
         """A demonstrated TCP path (static line strip ``world/paths/ARM/demonstrated/STEP``)."""
@@ -301,34 +211,18 @@ class RerunLogger:
         self._countdown, self._scene_countdown = self.series_stride, self.scene_every  # both hold this tick now
 
     def _sample_series(self, sim: Simulation) -> None:
-        k = self._series_n
-        if k == len(self._series_t):
-            if k == 0:
+        if self._series.n == self._series.capacity:
+            if self._series.capacity == 0:
                 raise RuntimeError("RerunLogger.tick before log_model: log the model first")
             self.flush()
-            k = 0
-        ctrl = sim.controller
-        # the controller measured these at the tick's start, before the integration advanced the time
-        self._series_t[k] = self.last_time = sim.data.time - self._timestep
-        np.concatenate((ctrl.position_target, ctrl.tcp_position, ctrl.quaternion_target, ctrl.tcp_quaternion,
-                        ctrl.fingers, ctrl.finger_target, ctrl.external_wrench[:, :3]), axis=1, out=self._series_arm[k])
-        task = self._series_task[k]
-        task[0] = sim.data.userdata[0]
-        task[1] = sim.cutting.last_normal_force
-        self._series_n = k + 1
+        self.last_time = self._series.add(sim, self._timestep)
 
     def _sample_scene(self, sim: Simulation) -> None:
-        k = self._scene_n
-        if k == len(self._scene_t):
-            if k == 0:
+        if self._poses.n == self._poses.capacity:
+            if self._poses.capacity == 0:
                 raise RuntimeError("RerunLogger.tick before log_model: log the model first")
             self.flush()
-            k = 0
-        data = sim.data
-        self._scene_t[k] = data.time - self._timestep  # kinematics of the tick's start (mj_step1)
-        np.take(data.xpos, self._bodies, axis=0, out=self._scene_position[k])
-        np.take(data.xquat, self._bodies, axis=0, out=self._scene_quaternion[k])
-        self._scene_n = k + 1
+        self._poses.add(sim.data, self._timestep)
 
     # -- per step ------------------------------------------------------------------------------
 
@@ -336,47 +230,23 @@ class RerunLogger:
         """Send what the buffers hold as columns (one ``send_columns`` per entity) and empty them."""
         if not self.enabled:
             return
-        rr = _rerun()
-        rec = self.recording
-        n = self._series_n
+        n, m = self._series.n, self._poses.n
         if n:
-            times = [rr.TimeColumn(TIMELINE, duration=self._series_t[:n].copy())]
-            arm = self._series_arm[:n]
-            from dmpctl.maths import quat_angle
-
             self._collect_paths()
-            for a, side in enumerate(SIDES):
-                values = {name: arm[:, a, sl] for name, sl in _ARM_SLICES.items()}
-                error = np.stack((1e3 * np.linalg.norm(values["commanded_position"] - values["actual_position"], axis=1),
-                                  np.degrees(quat_angle(values["commanded_quaternion"], values["actual_quaternion"]))), axis=1)
-                for entity, block in (("position/commanded", values["commanded_position"]),
-                                      ("position/actual", values["actual_position"]),
-                                      ("orientation/commanded", values["commanded_quaternion"]),
-                                      ("orientation/actual", values["actual_quaternion"]),
-                                      ("tracking_error", error), ("fingers/actual", values["fingers"]),
-                                      ("fingers/target", values["finger_targets"]), ("contact_force", values["contact_force"])):
-                    send_scalars(rec, f"arms/{side}/{entity}", times, block)
-            send_scalars(rec, "task/cut_depth", times, 1e3 * self._series_task[:n, :1])
-            send_scalars(rec, "task/blade_force", times, self._series_task[:n, 1:2])
+            self._series.send(self.recording)
             self.counts["series_samples"] += n
-        m = self._scene_n
         if m:
-            times = [rr.TimeColumn(TIMELINE, duration=self._scene_t[:m].copy())]
-            positions = self._scene_position[:m].astype(np.float32)
-            quaternions = xyzw(self._scene_quaternion[:m]).astype(np.float32)
-            for j, b in enumerate(self._bodies):
-                rec.send_columns(self._body_paths[b], indexes=times,
-                                 columns=rr.Transform3D.columns(translation=positions[:, j], quaternion=quaternions[:, j]))
+            self._poses.send(self.recording)
             self.counts["scene_samples"] += m
         if n or m:
             self.counts["flushes"] += 1
-        self._series_n = self._scene_n = self._path_rows = 0
+        self._path_rows = 0
 
     def _collect_paths(self) -> None:
         """Add the buffered actual TCP positions not yet in the executed paths."""
-        n, start = self._series_n, self._path_rows
+        n, start = self._series.n, self._path_rows
         if n > start:
-            actual = self._series_arm[start:n, :, _ARM_SLICES["actual_position"]].astype(np.float32)
+            actual = self._series.actual_positions(start)
             for a, side in enumerate(SIDES):
                 self._executed[side].append(actual[:, a])
         self._path_rows = n
@@ -524,68 +394,3 @@ def _rerun():
     import rerun
 
     return rerun
-
-
-def send_scalars(rec: Any, entity: str, times: list, block: np.ndarray) -> None:
-    """``block`` (n, k): k series of one entity at n times (one send_columns)."""
-    rr = _rerun()
-    n, k = block.shape
-    rec.send_columns(entity, indexes=times, columns=rr.Scalars.columns(scalars=np.ascontiguousarray(block).ravel()).partition([k] * n))
-
-
-def _geom_shape(model: mujoco.MjModel, g: int) -> tuple[str, dict[str, Any]] | None:
-    """The Rerun archetype and fields of a MuJoCo geom, in the geom's frame (None: not drawn)."""
-    import mujoco
-
-    kind = model.geom_type[g]
-    size = model.geom_size[g]
-    types = mujoco.mjtGeom
-    if kind == types.mjGEOM_BOX:
-        return "Boxes3D", {"half_sizes": [size]}
-    if kind == types.mjGEOM_SPHERE:
-        return "Ellipsoids3D", {"half_sizes": [[size[0]] * 3], "fill_mode": "solid"}
-    if kind == types.mjGEOM_ELLIPSOID:
-        return "Ellipsoids3D", {"half_sizes": [size], "fill_mode": "solid"}
-    if kind == types.mjGEOM_CAPSULE:  # MuJoCo: centred on the geom's z; Rerun: from the origin along +z
-        return "Capsules3D", {"lengths": [2 * size[1]], "radii": [size[0]], "translations": [[0.0, 0.0, -size[1]]]}
-    if kind == types.mjGEOM_CYLINDER:  # both centred on z
-        return "Cylinders3D", {"lengths": [2 * size[1]], "radii": [size[0]], "fill_mode": "solid"}
-    if kind == types.mjGEOM_PLANE:
-        half = [size[0] or PLANE_EXTENT, size[1] or PLANE_EXTENT, 0.0005]
-        return "Boxes3D", {"half_sizes": [half], "centers": [[0.0, 0.0, -0.0005]], "fill_mode": "solid"}
-    if kind == types.mjGEOM_MESH:
-        mesh = model.geom_dataid[g]
-        start, count = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
-        face_start, face_count = model.mesh_faceadr[mesh], model.mesh_facenum[mesh]
-        return "Mesh3D", {"vertex_positions": model.mesh_vert[start:start + count],
-                          "triangle_indices": model.mesh_face[face_start:face_start + face_count]}
-    return None  # height fields and SDFs are not drawn
-
-
-def default_blueprint() -> Any:
-    """A 3-D view of the scene, per-arm time series (tabs) and the task's numbers with the event log."""
-    import rerun.blueprint as rrb
-
-    def arm_tabs(side: str) -> Any:
-        base = f"arms/{side}"
-        return rrb.Tabs(
-            rrb.TimeSeriesView(origin=f"{base}/tracking_error", name=f"{side}: tracking error"),
-            rrb.TimeSeriesView(origin=f"{base}/position", name=f"{side}: TCP position (m)"),
-            rrb.TimeSeriesView(origin=f"{base}/orientation", name=f"{side}: TCP quaternion"),
-            rrb.TimeSeriesView(origin=f"{base}/fingers", name=f"{side}: fingers (rad)"),
-            rrb.TimeSeriesView(origin=f"{base}/dmp", name=f"{side}: DMP phase, forcing"),
-            rrb.TimeSeriesView(origin=f"{base}/contact_force", name=f"{side}: contact force (N)"),
-        )
-
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(origin="world", name="scene"),
-            rrb.Vertical(
-                arm_tabs("left"),
-                arm_tabs("right"),
-                rrb.Horizontal(rrb.TimeSeriesView(origin="task", name="cut"), rrb.TextLogView(origin="events", name="events")),
-            ),
-            column_shares=[3, 2],
-        ),
-        collapse_panels=True,
-    )
