@@ -2,7 +2,8 @@
 against bare ``mj_step`` on the same scene and the same torques, in one run, as a ratio.
 
 Both arms track slow circles (Cartesian impedance, the hands' servos holding their targets; the
-right hand holds the knife). The controlled run and a bare replay advance side by side in chunks
+right hand holds the knife: the shipped task's start, its cutting model on, both from
+``tasks/cut_eggplant.yaml``). The controlled run and a bare replay advance side by side in chunks
 of 20 ticks: a chunk of ``Simulation.step`` (controller, safety, commands, cutting, motion
 capture), then the same 20 ticks of bare ``mj_step`` with the ``ctrl`` rows the controller just
 wrote, from the same start state (``ctrl`` only enters ``mj_step2``, so both follow the same
@@ -19,15 +20,20 @@ import argparse
 import os
 import statistics
 import time
+from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the CLI runs (dmpctl.cli.single_threaded_blas)
 
 import mujoco
 import numpy as np
 
-from dmpctl.sim import ControllerConfig, ExecuteReference, Reference, Simulation
+from dmpctl.sim import ControllerConfig, ExecuteReference, Reference, Simulation, start_holding
+from dmpctl.task.initial_state import cutting_spec, grips
+from dmpctl.task.loading import load_task
 
 CHUNK = 20  # ticks
+TASK = load_task(Path(__file__).resolve().parents[1] / "tasks" / "cut_eggplant.yaml").task
+CUTTING = cutting_spec(TASK)
 
 
 def circles(sim: Simulation, seconds: float) -> dict[str, Reference]:
@@ -47,7 +53,7 @@ def circles(sim: Simulation, seconds: float) -> dict[str, Reference]:
 def paired_run(config: ControllerConfig, start: tuple, seconds: float) -> tuple[float, float, float]:
     """CPU s/tick of the controlled run and of the bare replay, alternating in chunks; and the
     largest difference of the two trajectories' qpos at the end (0: the same physics)."""
-    sim = Simulation.load(config=config)
+    sim = Simulation.load(config=config, cutting=CUTTING)
     sim.set_state(start[0], finger_targets=start[1])
     bare = Simulation.load()
     bare.set_state(start[0], finger_targets=start[1])
@@ -85,7 +91,8 @@ def main() -> None:
     args = parser.parse_args()
     default = ControllerConfig().dynamics_period
     periods = [int(p) for p in args.periods.split(",") if p] or list(dict.fromkeys([default, 4]))
-    sim = Simulation.load_task_start()
+    sim = Simulation.load(cutting=CUTTING)
+    start_holding(sim, grips(TASK))
     start = (sim.get_state(), sim.controller.finger_target.copy())
     print(f"full scene (nv {sim.model.nv}), both arms under control, knife in the right hand, "
           f"{args.seconds:.1f} s simulated per run, median of {args.repeats} paired runs, CPU time")

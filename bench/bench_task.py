@@ -93,13 +93,13 @@ def summary(rows: list[dict], what: str) -> None:
 
 
 def profile_run(rows: int = 18) -> None:
-    from dmpctl.task import learning
     from dmpctl.task.execution import execute
     from dmpctl.task.loading import load_task
+    from dmpctl.task.staleness import load_learned
     from dmpctl.task.teaching import initial_simulation
 
     task_file = load_task(TASK)
-    learned, _ = learning.load_learned(task_file)
+    learned, _ = load_learned(task_file)
     sim, _ = initial_simulation(task_file)
     profiler = cProfile.Profile()
     begun = time.perf_counter()
@@ -127,10 +127,10 @@ def main() -> None:
     if args.profile:
         profile_run(args.profile_rows)
         return
-    from dmpctl.task import learning
     from dmpctl.task.loading import load_task
+    from dmpctl.task.staleness import load_learned
 
-    learning.load_learned(load_task(TASK))  # learn once, before the workers read the primitives
+    load_learned(load_task(TASK))  # learn once, before the workers read the primitives
     jobs: list[tuple] = []
     if not args.no_fixed:
         jobs += [("demonstrated placement, 1x", 1.0), ("demonstrated placement, 2x", None)]

@@ -29,17 +29,26 @@ import statistics
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import mujoco
 import numpy as np
 
-from dmpctl.sim import SCENE_PATH, ExecuteReference, SetFingers, Simulation
+from dmpctl.sim import SCENE_PATH, ExecuteReference, SetFingers, Simulation, start_holding
 from dmpctl.sim.cutting import CuttingModel
 from dmpctl.sim.scripted import (
-    EGGPLANT_PRESHAPE, EGGPLANT_SQUEEZE, Cutter, concatenate, eggplant_grasp_pose, minimum_jerk_reference,
+    WRAP_PRESHAPE, WRAP_SQUEEZE, Cutter, concatenate, minimum_jerk_reference, top_grasp_pose,
 )
 from dmpctl.sim.commands import Reference
+from dmpctl.task.initial_state import cutting_spec, grips
+from dmpctl.task.loading import load_task
+
+#: The shipped task's cutting model and knife grip (the simulator knows no task).
+TASK = load_task(Path(__file__).resolve().parents[1] / "tasks" / "cut_eggplant.yaml").task
+CUTTING, GRIPS = cutting_spec(TASK), grips(TASK)
+#: Where on the blade scripted strokes cut, knife frame (mid-blade; = tests/shipped_scene.py).
+BLADE_POINT = np.array([0.15, 0.0, -0.05])
 
 T = mujoco.mjtTimer
 TABLE_TOP = 0.75
@@ -342,7 +351,7 @@ class Outcome:
 def run_sequence(model: mujoco.MjModel, start: tuple[np.ndarray, np.ndarray]) -> Outcome:
     """The scripted task sequence under the controller; see the module docstring."""
     data = mujoco.MjData(model)
-    sim = Simulation(model, data)
+    sim = Simulation(model, data, cutting=CUTTING)
     sim.set_state(start[0], finger_targets=start[1])
     rec = Recorder(sim)
     out = Outcome()
@@ -361,13 +370,13 @@ def run_sequence(model: mujoco.MjModel, start: tuple[np.ndarray, np.ndarray]) ->
         rec.ctrl = None
         # 2. left grasp of the eggplant on the table, knife over the cut (tests/test_cut.py fixture)
         eggplant = d.body("eggplant")
-        grasp_p, grasp_q = eggplant_grasp_pose(eggplant.xpos.copy(), eggplant.xmat.reshape(3, 3).copy())
-        sim.submit(SetFingers("left", EGGPLANT_PRESHAPE, 0.5))
+        grasp_p, grasp_q = top_grasp_pose(eggplant.xpos.copy(), eggplant.xmat.reshape(3, 3).copy())
+        sim.submit(SetFingers("left", WRAP_PRESHAPE, 0.5))
         rec.move("left", grasp_p + [0.0, 0.0, 0.10], grasp_q, 2.0)
         rec.move("left", grasp_p, grasp_q, 1.5)
-        sim.submit(SetFingers("left", EGGPLANT_SQUEEZE, 1.0))
+        sim.submit(SetFingers("left", WRAP_SQUEEZE, 1.0))
         rec.run(1.3)
-        cutter = Cutter(sim)
+        cutter = Cutter(sim, BLADE_POINT)
         cut_site = sim.model.site("eggplant_cut_plane").id
         rec.move("right", cutter.tcp_for(d.site_xpos[cut_site] + [0.0, 0.0, 0.05]), cutter.quaternion, 1.5)
         # 3. stroke: three pressing passes of 0.18 m toward 5 mm below the table top
@@ -401,18 +410,18 @@ def run_grasp_check(model: mujoco.MjModel) -> tuple[float, float, str]:
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
     mujoco.mj_forward(model, data)
-    sim = Simulation(model, data)
+    sim = Simulation(model, data, cutting=CUTTING)
     rec = Recorder(sim)
     rec.ctrl = None
     try:
         eggplant = data.body("eggplant")
         start = eggplant.xpos.copy()
-        grasp_p, grasp_q = eggplant_grasp_pose(start, eggplant.xmat.reshape(3, 3).copy())
-        sim.submit(SetFingers("left", EGGPLANT_PRESHAPE, 0.5))
+        grasp_p, grasp_q = top_grasp_pose(start, eggplant.xmat.reshape(3, 3).copy())
+        sim.submit(SetFingers("left", WRAP_PRESHAPE, 0.5))
         rec.run(0.5)
         rec.move("left", grasp_p + [0.0, 0.0, 0.10], grasp_q, 2.0)
         rec.move("left", grasp_p, grasp_q, 1.5)
-        sim.submit(SetFingers("left", EGGPLANT_SQUEEZE, 1.0))
+        sim.submit(SetFingers("left", WRAP_SQUEEZE, 1.0))
         rec.run(1.3)
         rec.move("left", grasp_p + [0.0, 0.0, 0.15], grasp_q, 1.5)
         lifted = float(eggplant.xpos[2] - start[2])
@@ -469,7 +478,7 @@ class Replay:
         self.data = mujoco.MjData(model)
         mujoco.mj_setState(model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
         mujoco.mj_forward(model, self.data)
-        self.cut = CuttingModel(model, self.data) if cutting else None
+        self.cut = CuttingModel(model, self.data, CUTTING) if cutting else None
         self.split = split
         self.tick = 0
         self.cpu = self.wall = 0.0
@@ -555,7 +564,7 @@ def profile_controller(start, repeats: int) -> None:
     clock = time.process_time
     results = []
     for _ in range(repeats):
-        sim = Simulation.load()
+        sim = Simulation.load(cutting=CUTTING)
         sim.set_state(start[0], finger_targets=start[1])
         parts = Counter()
         calls = Counter()
@@ -630,7 +639,8 @@ def main() -> None:
         for name, v in VARIANTS.items():
             print(f"{name:45s} {v.note}")
         return
-    sim = Simulation.load_task_start()
+    sim = Simulation.load(cutting=CUTTING)
+    start_holding(sim, GRIPS)
     start = (sim.get_state(), sim.controller.finger_target.copy())
     if args.controller:
         profile_controller(start, args.repeats)

@@ -237,6 +237,7 @@ def record(
     """Teach steps by kinesthetic teaching in the simulator, each from where the step before it ended."""
     from dmpctl.task.loading import load_task
     from dmpctl.robot.contract import SIDES
+    from dmpctl.task.feedback import report_recorded
     from dmpctl.task.teaching import record_steps, successors, teaching_order
 
     task_file = load_task(task)
@@ -261,6 +262,8 @@ def record(
             f"{rec.arm}.{rec.step}: {rec.duration:.2f} s, {rec.n_samples} samples{lag_text} -> {result.path} "
             f"({result.path.stat().st_size / 1e6:.1f} MB, {result.wall_seconds:.1f} s)" + (f"; safety: {events[0]}" if events else "")
         )
+        for line in report_recorded(task_file, rec):
+            typer.echo(line)
 
     from dmpctl.viz.hooks import RecordVisualizer
 
@@ -286,45 +289,40 @@ def learn(
     arm: Annotated[str | None, typer.Option(help="only this arm: left or right")] = None,
 ) -> None:
     """Learn each step's primitives from its recording; print the fit errors per step."""
-    from dmpctl.task import learning
+    from dmpctl.task.fit_table import fit_table, format_fit_table
+    from dmpctl.task.learning import learn as learn_steps
+    from dmpctl.task.learning import select_steps
     from dmpctl.task.loading import load_task
-
+    from dmpctl.task.outputs import check_replaceable_npz
+    from dmpctl.task.primitives_file import FORMAT, primitives_path, save
     from dmpctl.viz.hooks import progress_bar
 
     task_file = load_task(task)
-    selected = learning.select_steps(task_file, arm, step)
-    learned, problems = [], []
-    with progress_bar() as bar:  # learning.learn, step by step, with a bar on a terminal
-        for side, name in bar.track(selected, description=f"learning {task_file.task.name}"):
-            try:
-                learned.append(learning.learn_step(task_file, side, name))
-            except DmpctlError as error:
-                problems.append(str(error))
-    if problems:
-        raise DmpctlError("\n".join(problems))
-    from dmpctl.task.outputs import check_replaceable_npz
-
+    selected = select_steps(task_file, arm, step)  # a wrong --arm or --step is told before the bar
+    with progress_bar() as bar:
+        job = bar.add_task(f"learning {task_file.task.name}", total=len(selected))
+        learned = learn_steps(task_file, arm, step, write=False, progress=lambda *_: bar.advance(job))
     for item in learned:  # replace only primitives files, never another file at their place
-        check_replaceable_npz(learning.primitives_path(task_file, item.arm, item.step), learning.FORMAT, "dmpctl primitives file")
+        check_replaceable_npz(primitives_path(task_file, item.arm, item.step), FORMAT, "dmpctl primitives file")
     for item in learned:
-        learning.save(item, learning.primitives_path(task_file, item.arm, item.step))
+        save(item, primitives_path(task_file, item.arm, item.step))
+    table = fit_table(learned, task_file.task.name)
     if sys.stdout.isatty():
         from rich import box
         from rich.console import Console
         from rich.table import Table
 
-        rows = learning.fit_table_rows(learned)
-        table = Table(title=f"{task_file.task.name}: fit errors (RMSE over each demo; goal: at its end)", box=box.SIMPLE_HEAD, collapse_padding=True)
-        for k, column in enumerate(learning.TABLE_COLUMNS):
-            table.add_column(column.replace(" ", "\n"), justify="left" if k < 2 else "right", no_wrap=True)
-        for row in rows:
-            table.add_row(*row)
+        shown = Table(title=table.title, box=box.SIMPLE_HEAD, collapse_padding=True)
+        for column, justify in zip(table.columns, table.justify):
+            shown.add_column(column.replace(" ", "\n"), justify=justify, no_wrap=True)
+        for row in table.rows:
+            shown.add_row(*row)
         console = Console()
-        console.print(table)
-        if any(item.filled for item in learned):
-            console.print("* measured on values the recording filled in (not measured), e.g. a constant orientation")
+        console.print(shown)
+        if table.footnote is not None:
+            console.print(table.footnote)
     else:
-        typer.echo(learning.format_fit_table(learned))
+        typer.echo(format_fit_table(table))
     typer.echo(f"wrote {len(learned)} primitives file(s) to {task_file.directory / 'primitives'}")
 
 
@@ -380,6 +378,7 @@ def run(
     connect: RerunConnect = None,
     snapshots: Annotated[Path | None, typer.Option(help="save a picture of the scene (PNG) at the start and at every step's end in this directory")] = None,
     video: Annotated[Path | None, typer.Option(help="save an MP4 of the run (simulated time)")] = None,
+    camera: Annotated[str, typer.Option(help="the view of --snapshots and --video: overview, left_hand or right_hand (a close-up that follows the hand)")] = "overview",
 ) -> None:
     """Execute the task on the simulated robot; print each step and the outcome (exit 1 when it failed)."""
     if snapshots is not None or video is not None:
@@ -397,7 +396,7 @@ def run(
     task_file = load_task(task)
     from dmpctl.viz.hooks import RunVisualizer
 
-    viz = RunVisualizer(task_file, spawn=rerun, rrd=rrd, connect=connect, snapshots=snapshots, video=video)
+    viz = RunVisualizer(task_file, spawn=rerun, rrd=rrd, connect=connect, snapshots=snapshots, video=video, camera=camera)
 
     def progress(log) -> None:
         viz.on_step_end(log)

@@ -20,12 +20,33 @@ scene:
     knife:
       body: knife             # frame at the handle's centre, blade along +x, edge toward -z
       # never randomized: it starts in the right hand
+  # The cutting model: the knife's edge pressing and sliding on the eggplant's kerf cuts it.
+  cutting:
+    object: eggplant          # the part the left hand holds is kept
+    end_piece: eggplant_end   # MuJoCo body cut off, welded to it until the cut is through
+    weld: eggplant_cut
+    kerf: eggplant_kerf       # geom of the uncut flesh the blade presses on
+    sensor: blade_on_kerf     # contact sensor blade-kerf
+    tool: knife
+    edge: knife_edge          # site on the blade's edge
+    section: eggplant_neck    # geom whose radius sets the full depth
+    rate: 0.025               # depth per newton above the threshold per metre slid, 1/N
+    force_threshold: 2.0      # N
+    skin: 0.004               # m
 
-# The knife starts in the right hand (the simulator's knife-in-hand start, fingers included).
+# The knife starts in the right hand, held by friction (the simulator builds that start).
 initial_posture:
   keyframe: home
   left: {hand: open}
-  right: {hand: knife_grip, holding: knife}
+  right:
+    hand: knife_grip
+    holding: knife
+    grip:
+      tcp: {position: [0.45, -0.22, 0.95], quat: [0.5, -0.5, 0.5, 0.5]}         # palm down, fingers to the left
+      in_hand: {position: [-0.020, 0.0, -0.005], quat: [0.5, 0.5, -0.5, -0.5]}   # the handle under the palm, blade forward, edge down
+      closing: {thumb: [0, 1.5, 1.0], index: [0, 1.8, 1.5], middle: [0, 1.8, 1.5], ring: [0, 1.8, 1.5], little: [0, 1.8, 1.5]}
+      thumb_last: true        # the four fingers hook around the handle, then the thumb closes from below
+      squeeze: [0.35, 0.19]   # rad beyond where the handle stopped j1, j2: below the servos' torque limits
 
 # Absolute finger postures (rad): a finger sets j1 and j2 (j3 follows j2), or [j0, j1, j2].
 hand_shapes:
@@ -127,3 +148,18 @@ arms:
         waypoints:
           - {frame: eggplant, position: [0.046, -0.157, 0.136], duration: 4.0, dwell: 0.5}
           - {position: [0.55, -0.25, 0.95], quat: [0.5, -0.5, 0.5, 0.5], duration: 6.0, dwell: 1.5}
+
+# What success means (docs/task-files.md#checks); "no safety stop" is always checked.
+checks:
+  - name: grasped and lifted
+    lifted: {object: eggplant, during: left.place_on_board, height: 0.03, slip: 0.03}
+  - name: placed on the board
+    placed: {object: eggplant, frame: board, after: left.place_on_board, position: 0.03, yaw_deg: 20, height: 0.01}
+  - name: held still during the cut
+    still: {object: eggplant, frame: board, during: right.cut, position: 0.01, angle_deg: 10, resting_as_after: left.place_on_board}
+  - name: cut through
+    cut_through: {pull: true}
+  - name: knife still in hand
+    in_hand: {object: knife, arm: right, position: 0.02, angle_deg: 15}
+  - name: arms at the final posture
+    at_goal: {steps: [left.final, right.final], position: 0.02, angle_deg: 10}

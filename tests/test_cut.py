@@ -8,10 +8,18 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
+from shipped_scene import BLADE_POINT, load_shipped, shipped_cutting, task_start  # noqa: E402
+
 from dmpctl.sim import ExecuteReference, SetFingers, Simulation  # noqa: E402
-from dmpctl.sim.cutting import DEPTH_SLOT  # noqa: E402
+from dmpctl.sim.cutting import DEPTH_SLOT, CuttingModel  # noqa: E402
 from dmpctl.sim.scripted import (  # noqa: E402
-    EGGPLANT_PRESHAPE, EGGPLANT_SQUEEZE, Cutter, concatenate, eggplant_grasp_pose, minimum_jerk_reference, move_tcp,
+    WRAP_PRESHAPE,
+    WRAP_SQUEEZE,
+    Cutter,
+    concatenate,
+    minimum_jerk_reference,
+    move_tcp,
+    top_grasp_pose,
 )
 
 TABLE_TOP = 0.75
@@ -20,16 +28,16 @@ TABLE_TOP = 0.75
 @pytest.fixture(scope="module")
 def ready_to_cut():
     """Task start, the left hand holding the eggplant on the table, the knife above the cut."""
-    sim = Simulation.load_task_start()
+    sim = task_start()
     d = sim.data
     eggplant = d.body("eggplant")
-    grasp_p, grasp_q = eggplant_grasp_pose(eggplant.xpos.copy(), eggplant.xmat.reshape(3, 3).copy())
-    sim.submit(SetFingers("left", EGGPLANT_PRESHAPE, 0.5))
+    grasp_p, grasp_q = top_grasp_pose(eggplant.xpos.copy(), eggplant.xmat.reshape(3, 3).copy())
+    sim.submit(SetFingers("left", WRAP_PRESHAPE, 0.5))
     move_tcp(sim, "left", grasp_p + [0.0, 0.0, 0.10], grasp_q, 2.0)
     move_tcp(sim, "left", grasp_p, grasp_q, 1.5)
-    sim.submit(SetFingers("left", EGGPLANT_SQUEEZE, 1.0))
+    sim.submit(SetFingers("left", WRAP_SQUEEZE, 1.0))
     sim.run(1.3)
-    cutter = Cutter(sim)
+    cutter = Cutter(sim, BLADE_POINT)
     cut = d.site(sim.model.site("eggplant_cut_plane").id).xpos.copy()
     move_tcp(sim, "right", cutter.tcp_for(cut + [0.0, 0.0, 0.05]), cutter.quaternion, 1.5)
     assert not sim.events
@@ -83,9 +91,9 @@ def _lift_one_half(sim: Simulation, grasp_p: np.ndarray, grasp_q: np.ndarray) ->
 
 def _restore(sim_state) -> tuple[Simulation, Cutter]:
     state, fingers, *_ = sim_state
-    sim = Simulation.load()
+    sim = load_shipped()
     sim.set_state(state, finger_targets=fingers)
-    return sim, Cutter(sim)
+    return sim, Cutter(sim, BLADE_POINT)
 
 
 def _knife_in_hand(sim: Simulation) -> np.ndarray:
@@ -133,10 +141,10 @@ def test_repeated_strokes_deepen_the_cut_until_through(ready_to_cut):
 
 
 def test_cut_depth_and_weld_survive_a_state_restore():
-    sim = Simulation.load()
+    sim = load_shipped()
     state0 = sim.get_state()
     sim.data.userdata[DEPTH_SLOT] = 0.02
-    sim.run(0.01)  # the kerf floor follows the depth
+    sim.run(0.01)  # the kerf follows the depth
     kerf, kerf_body = sim.model.geom("eggplant_kerf").id, sim.model.body("eggplant_kerf").id
     z_cut = sim.model.body_pos[kerf_body, 2]
     saved = sim.get_state()
@@ -146,7 +154,7 @@ def test_cut_depth_and_weld_survive_a_state_restore():
     sim.set_state(saved)
     assert sim.cutting.depth == pytest.approx(0.02) and not sim.cutting.cut_through
     assert sim.model.body_pos[kerf_body, 2] == pytest.approx(z_cut)
-    # A full-depth state restores the released weld and a floor the blade no longer meets.
+    # A full-depth state restores the released weld and a kerf the blade no longer meets.
     sim.data.userdata[DEPTH_SLOT] = sim.cutting.full_depth
     sim.data.eq_active[sim.model.equality("eggplant_cut").id] = 0
     through = sim.get_state()
@@ -162,3 +170,27 @@ def test_the_cutting_cross_product_is_numpys_to_the_bit():
     for _ in range(2000):
         a, b = rng.normal(size=(2, 3)) * 10.0 ** rng.uniform(-4, 4, size=(2, 1))
         assert np.array_equal(_cross(a, b), np.cross(a, b))
+
+
+def test_without_a_cutting_spec_nothing_of_a_cut_is_required():
+    """A scene without a cuttable object (here: the shipped one, no spec) loads and steps;
+    ``sim.cutting`` is None and the blade on the kerf cuts nothing."""
+    sim = Simulation.load()
+    assert sim.cutting is None
+    state = sim.get_state()
+    sim.run(0.05)
+    sim.set_state(state)
+    assert sim.data.userdata[DEPTH_SLOT] == 0.0
+
+
+def test_a_spec_that_does_not_fit_the_scene_is_refused_by_name():
+    import dataclasses
+
+    spec = shipped_cutting()
+    model = load_shipped().model
+    for change, message in (({"kerf_geom": "nope"}, "kerf: the scene has no geom 'nope'"),
+                            ({"sensor": "right_tcp_pos"}, "must be a contact sensor"),
+                            ({"kerf_geom": "eggplant_body"}, "must be in a body of its own"),
+                            ({"edge_site": "nope"}, "edge: the scene has no site 'nope'")):
+        with pytest.raises(ValueError, match=message):
+            CuttingModel(model, mujoco.MjData(model), dataclasses.replace(spec, **change))

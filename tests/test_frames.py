@@ -166,14 +166,5 @@ def test_gravity_aligned_frame_keeps_position_and_heading_only() -> None:
     assert_same_pose(frame_pose("world", {"board": tilted}), IDENTITY)
 
 
-def test_gravity_aligned_agrees_with_the_scripted_teachers_frames() -> None:
-    teaching = pytest.importorskip("dmpctl.task.teaching")
-    rng = np.random.default_rng(5)
-    for _ in range(10):
-        pose = random_pose(rng)
-        position, quaternion = teaching.gravity_aligned(pose.position, pose.quaternion)
-        assert_same_pose(gravity_aligned(pose), Pose(position, quaternion))
-
-
 def rpy_to_quat_deg(roll: float, pitch: float, yaw_deg: float) -> np.ndarray:
     return Rotation.from_euler("xyz", [roll, pitch, yaw_deg], degrees=True).as_quat(scalar_first=True)

@@ -7,10 +7,10 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from dmpctl.sim import Reference, SetFingers, Simulation, ExecuteReference  # noqa: E402
-from dmpctl.sim.scripted import (  # noqa: E402
-    EGGPLANT_PRESHAPE, EGGPLANT_SQUEEZE, eggplant_grasp_pose, move_tcp,
-)
+from shipped_scene import task_start  # noqa: E402
+
+from dmpctl.sim import ExecuteReference, Reference, SetFingers, Simulation  # noqa: E402
+from dmpctl.sim.scripted import WRAP_PRESHAPE, WRAP_SQUEEZE, move_tcp, top_grasp_pose  # noqa: E402
 
 
 def _in_tcp_frame(sim: Simulation, side: str, body: str) -> np.ndarray:
@@ -38,12 +38,12 @@ def test_left_hand_grasps_the_eggplant_from_the_table_lifts_and_shakes_it():
     d = sim.data
     eggplant = d.body("eggplant")
     start = eggplant.xpos.copy()
-    grasp_p, grasp_q = eggplant_grasp_pose(start, eggplant.xmat.reshape(3, 3).copy())
-    sim.submit(SetFingers("left", EGGPLANT_PRESHAPE, 0.5))
+    grasp_p, grasp_q = top_grasp_pose(start, eggplant.xmat.reshape(3, 3).copy())
+    sim.submit(SetFingers("left", WRAP_PRESHAPE, 0.5))
     sim.run(0.5)
     move_tcp(sim, "left", grasp_p + [0.0, 0.0, 0.10], grasp_q, 2.0)
     move_tcp(sim, "left", grasp_p, grasp_q, 1.5)  # the goal lies below the reachable: it presses
-    sim.submit(SetFingers("left", EGGPLANT_SQUEEZE, 1.0))
+    sim.submit(SetFingers("left", WRAP_SQUEEZE, 1.0))
     sim.run(1.3)
     move_tcp(sim, "left", grasp_p + [0.0, 0.0, 0.15], grasp_q, 1.5)
     lifted = eggplant.xpos[2] - start[2]
@@ -70,7 +70,7 @@ def test_left_hand_grasps_the_eggplant_from_the_table_lifts_and_shakes_it():
 
 
 def test_right_hand_holds_the_knife_at_the_task_start_and_through_fast_moves():
-    sim = Simulation.load_task_start()
+    sim = task_start()
     m, d = sim.model, sim.data
     knife = m.body("knife").id
     assert d.xpos[knife][2] > 0.85  # in the air, in the hand

@@ -206,3 +206,12 @@ def test_a_run_whose_outcome_cannot_be_judged_keeps_what_it_executed(task_copy: 
     assert summary["succeeded"] is False and summary["error"] == "the outcome could not be judged"
     saved = sorted(p.name for p in out.glob("*.npz"))
     assert saved and saved == sorted(e["path"] for e in summary["executions"] if e["path"])
+
+
+def test_run_relearns_over_its_own_primitives_only(task_copy: Path, tmp_path: Path) -> None:
+    root = tmp_path / "copy"
+    shutil.copytree(task_copy.parent, root)
+    primitives = root / "cut_eggplant" / "primitives" / "left-final.npz"
+    primitives.write_text("my own file\n")
+    refused(["run", str(root / task_copy.name)], "is not a dmpctl file, not a dmpctl primitives file")
+    assert primitives.read_text() == "my own file\n"

@@ -41,8 +41,25 @@ with SceneRenderer(sim.model, 160, 120) as renderer:
     moved = renderer.render(sim.data)
 with SnapshotSeries(out + "/snapshots", sim.model, 160, 120) as snapshots:
     names = [snapshots.take(sim.data, label).name for label in ("start", "left grasp/end")]
+import mujoco
+from dmpctl.viz.render import DEFAULT_VIEW, HandView
+m = sim.model
+hand = m.body("left_hand").id
+def in_hand(body):
+    while body > 0 and body != hand:
+        body = m.body_parentid[body]
+    return body == hand
+hand_geoms = [g for g in range(m.ngeom) if in_hand(m.geom_bodyid[g])]
+shares = {}
+for name, view in (("overview", DEFAULT_VIEW), ("close-up", HandView("left"))):
+    with SceneRenderer(m, 160, 120, view) as renderer:  # which geom each pixel shows
+        renderer.renderer.enable_segmentation_rendering()
+        renderer.renderer.update_scene(sim.data, camera=renderer.camera)
+        segments = renderer.renderer.render()
+    shown = (segments[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & __import__("numpy").isin(segments[..., 0], hand_geoms)
+    shares[name] = float(shown.mean())
 print(json.dumps({"backend": backend, "frames": video.frames, "times": seen, "snapshots": names,
-                  "changed": float(abs(moved.astype(int) - first.astype(int)).mean())}))
+                  "changed": float(abs(moved.astype(int) - first.astype(int)).mean()), "hand_share": shares}))
 """
 
 
@@ -125,3 +142,16 @@ def test_wrong_suffixes_and_sizes_are_refused(tmp_path: Path) -> None:
         render.VideoWriter(tmp_path / "a.mp4", None, width=100, height=100)
     path = render.write_image(np.full((8, 12, 3), 200, np.uint8), tmp_path / "a.png")
     assert iio.imread(path).shape == (8, 12, 3)
+
+
+def test_the_close_up_camera_shows_the_hand_large_enough_to_see_its_fingers(rendered) -> None:
+    _, info = rendered
+    share = info["hand_share"]
+    assert share["overview"] < 0.03  # the whole scene: the hand is a small part of it
+    assert share["close-up"] > 0.08 and share["close-up"] > 5 * share["overview"]
+
+
+def test_named_views() -> None:
+    assert render.named_view("left_hand") == render.HandView("left")
+    with pytest.raises(DmpctlError, match="--camera 'top': expected one of overview, left_hand, right_hand"):
+        render.named_view("top")

@@ -80,9 +80,9 @@ def test_the_task_succeeds_at_eight_moved_placements_at_2x(task_copy, tmp_path) 
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    from dmpctl.task import learning
+    from dmpctl.task.staleness import load_learned
 
-    learning.load_learned(load_task(task_copy))  # learn once, before the workers read the primitives
+    load_learned(load_task(task_copy))  # learn once, before the workers read the primitives
     # two processes (CI has two cores); spawned, so no worker inherits a GL context of earlier tests
     with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
         outcomes = list(pool.map(_run_placed, [str(task_copy)] * len(MOVED), MOVED,

@@ -102,12 +102,13 @@ VIDEO_CHILD = """
 import json, sys
 from pathlib import Path
 from dmpctl.viz.hooks import RunVisualizer
-from dmpctl.task import execution, learning, placement
+from dmpctl.task import execution, placement
+from dmpctl.task.staleness import load_learned
 from dmpctl.task.loading import load_task
 from dmpctl.task.teaching import initial_simulation
 task_file, out = load_task(sys.argv[1]), Path(sys.argv[2])
 viz = RunVisualizer(task_file, video=out / "run.mp4", video_fps=20, video_size=(160, 112), show_progress=False)
-learned, _ = learning.load_learned(task_file)
+learned, _ = load_learned(task_file)
 sim, _ = initial_simulation(task_file)
 placement.prepare(task_file, learned, sim, {})
 with viz:  # what run_task does with the hooks dmpctl run passes, for the first 0.6 s of the run

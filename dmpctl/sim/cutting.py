@@ -1,34 +1,39 @@
-"""A deterministic cutting model for the eggplant (objects.xml).
+"""A deterministic cutting model: a tool's edge presses and slides on an object and cuts it.
 
-The eggplant is two bodies joined by the weld ``eggplant_cut``. The blade collides with nothing
-of the eggplant but a thin *kerf floor* at the cut plane (collision bits in objects.xml). While
-the blade presses on the floor (normal force F_n) and slides along it (speed |v_slide|), the cut
-deepens by
+A scene with a cuttable object names its parts in a :class:`CuttingSpec` (MJCF names; the
+task file's ``scene.cutting``): the object is two bodies, the part kept and the end piece,
+joined by a weld. The tool's blade collides with nothing of the object but a *kerf* block of
+the uncut flesh under the cut, a geom in a body of its own whose parent is the kept part (the
+shipped scene: the eggplant, ``robots/darias/objects.xml``). While the blade presses on the
+kerf (normal force F_n, read from a contact sensor between the two) and its edge slides along it
+(speed |v_slide|), the cut deepens by
 
     Δdepth = k · max(F_n − F_0, 0) · |v_slide| · dt,
 
-and the floor moves down with it (the block shrinks). At full depth (the eggplant's diameter) the weld is switched
-off and the floor stops colliding: the halves are then free to part.
+and the kerf's top moves down with it (the block shrinks). At full depth (the diameter of the
+object's cross-section less a skin) the weld is switched off and the kerf stops colliding: the
+halves are then free to part.
 
-The cut goes in from above: until it starts, the floor is kept on top of the eggplant however the
-eggplant has rolled (a roll angle about its axis); once it has started, that direction is fixed in
-the eggplant's material.
+The cut goes in from above, across the kept part's local x axis at the kerf body's x: until it
+starts, the kerf is kept on top of the object however the object has rolled (a roll angle about
+its x axis); once it has started, that direction is fixed in the object's material.
 
-State: the depth and the direction live in ``data.userdata[0:2]`` and the cut-through in
-``data.eq_active``, all part of ``mj_getState(..., mjSTATE_INTEGRATION)``, so a reset or restore
-carries them. The kerf floor's pose and collision bits are derived from them (``sync``).
+State: the depth and the direction live in ``data.userdata[0:2]`` (the scene needs
+``<size nuserdata="2"/>`` or more) and the cut-through in ``data.eq_active``, all part of
+``mj_getState(..., mjSTATE_INTEGRATION)``, so a reset or restore carries them. The kerf's pose
+and collision bits are derived from them (``sync``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
 DEPTH_SLOT = 0  # index in data.userdata: cut depth, m
-DIRECTION_SLOT = 1  # the cut's direction: roll angle of the floor about the eggplant's axis, rad
-#: Ticks between checks of the eggplant's roll before the cut starts (it rolls slowly, if at all).
+DIRECTION_SLOT = 1  # the cut's direction: roll angle of the kerf about the kept part's x, rad
+#: Ticks between checks of the object's roll before the cut starts (it rolls slowly, if at all).
 ROLL_CHECK_PERIOD = 10
 
 
@@ -38,35 +43,78 @@ class CuttingParameters:
     rate: float = 0.025
     #: Normal force below which the blade only rubs, N.
     force_threshold: float = 2.0
-    #: The cut is through when the floor is this close to the bottom of the eggplant: the blade
-    #: cannot go lower than the surface the eggplant lies on, the last skin tears, m.
+    #: The cut is through when the kerf's top is this close to the bottom of the object: the
+    #: blade cannot go lower than the surface the object lies on, the last skin tears, m.
     skin: float = 0.004
 
 
-class CuttingModel:
-    """Updates the cut once a tick from the blade–kerf contact sensor (after ``mj_step2``)."""
+@dataclass(frozen=True)
+class CuttingSpec:
+    """The parts of a scene the cutting model reads and moves, by MJCF name, and its parameters.
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData,
-                 parameters: CuttingParameters | None = None) -> None:
+    The shipped task's (``tasks/cut_eggplant.yaml``, ``scene.cutting``): kept ``eggplant``, end
+    piece ``eggplant_end``, weld ``eggplant_cut``, kerf ``eggplant_kerf``, sensor
+    ``blade_on_kerf``, tool ``knife`` with edge site ``knife_edge``, section ``eggplant_neck``.
+    """
+
+    #: Body of the part the cut keeps; the cut is across its local x axis.
+    kept_body: str
+    #: Body of the piece cut off, welded to the kept part until the cut is through.
+    end_body: str
+    #: The weld (an equality) between the two, switched off at full depth.
+    weld: str
+    #: Geom (a box) of the uncut flesh the blade presses on, in a body of its own whose parent is
+    #: ``kept_body``; that body's x is where the cut is. The model shrinks the box and moves the body.
+    kerf_geom: str
+    #: Contact sensor between the blade and the kerf, ``data="found force"`` (4 values).
+    sensor: str
+    #: Body of the tool and the site on its edge whose sliding cuts.
+    tool_body: str
+    edge_site: str
+    #: Geom whose radius (``size[0]``) is the object's at the cut: full depth = 2 r − skin.
+    radius_geom: str
+    parameters: CuttingParameters = field(default_factory=CuttingParameters)
+
+
+def _lookup(model: mujoco.MjModel, kind: str, name: str, role: str) -> int:
+    """The id of a named element of the scene, or a ValueError naming the role it plays."""
+    try:
+        return int(getattr(model, kind)(name).id)
+    except KeyError:
+        raise ValueError(f"the cutting model's {role}: the scene has no {kind} {name!r}") from None
+
+
+class CuttingModel:
+    """Updates the cut once a tick from the blade–kerf contact sensor (after ``mj_step2``).
+
+    ``kept_body``, ``end_body``, ``tool_body``, ``kerf_body``, ``kerf_geom``, ``weld`` and
+    ``edge_site`` are the ids of the spec's parts; ``spec`` is the spec itself."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, spec: CuttingSpec) -> None:
         if model.nuserdata <= DIRECTION_SLOT:
-            raise ValueError("the scene needs <size nuserdata> >= 2 for the cut state")
-        self.model, self.data = model, data
-        self.parameters = parameters or CuttingParameters()
-        self.kerf_geom = model.geom("eggplant_kerf").id
-        self.kerf_body = model.body("eggplant_kerf").id
-        self.weld = model.equality("eggplant_cut").id
-        self.kept_body = model.body("eggplant").id
-        sensor = model.sensor("blade_on_kerf")
+            raise ValueError("the cutting model keeps its state in userdata[0:2]: the scene needs <size nuserdata=\"2\"/> or more")
+        self.model, self.data, self.spec = model, data, spec
+        self.parameters = spec.parameters
+        self.kept_body = _lookup(model, "body", spec.kept_body, "kept part")
+        self.end_body = _lookup(model, "body", spec.end_body, "end piece")
+        self.weld = _lookup(model, "equality", spec.weld, "weld")
+        self.kerf_geom = _lookup(model, "geom", spec.kerf_geom, "kerf")
+        self.kerf_body = int(model.geom_bodyid[self.kerf_geom])
+        if self.kerf_body == self.kept_body or model.body_parentid[self.kerf_body] != self.kept_body:
+            raise ValueError(f"the cutting model's kerf {spec.kerf_geom!r} must be in a body of its own, a child of {spec.kept_body!r}")
+        sensor = model.sensor(_lookup(model, "sensor", spec.sensor, "contact sensor"))
+        if sensor.type[0] != mujoco.mjtSensor.mjSENS_CONTACT or sensor.dim[0] != 4:
+            raise ValueError(f"the cutting model's sensor {spec.sensor!r} must be a contact sensor with data=\"found force\"")
         self._sensor = slice(sensor.adr[0], sensor.adr[0] + sensor.dim[0])
         self._found = int(sensor.adr[0])
         # MuJoCo's arrays as views made once (an attribute of MjData builds a new view each time).
         self._userdata, self._sensordata = data.userdata, data.sensordata
         self._ticks = 0
-        self._edge_site = model.site("knife_edge").id
-        self._knife_body = model.body("knife").id
+        self.tool_body = _lookup(model, "body", spec.tool_body, "tool")
+        self.edge_site = self._edge_site = _lookup(model, "site", spec.edge_site, "edge")
         self._kerf_contype = int(model.geom_contype[self.kerf_geom])
-        # The floor starts at the top of the eggplant's cross-section and ends at its bottom.
-        self.radius = float(model.geom("eggplant_neck").size[0])
+        # The kerf's top starts at the top of the object's cross-section and ends at its bottom.
+        self.radius = float(model.geom_size[_lookup(model, "geom", spec.radius_geom, "section"), 0])
         self.full_depth = 2.0 * self.radius - self.parameters.skin
         self._cut_x = float(model.body_pos[self.kerf_body, 0])
         self._synced = (-1.0, 0.0)
@@ -85,13 +133,13 @@ class CuttingModel:
         return not bool(self.data.eq_active[self.weld])
 
     def sync(self) -> None:
-        """Put the kerf floor where the state says (call after restoring a state)."""
+        """Put the kerf where the state says (call after restoring a state)."""
         if self.depth == 0.0:
             self._roll_to_top()
         depth = self.depth
         roll = float(self.data.userdata[DIRECTION_SLOT])
         depth = min(depth, self.full_depth)
-        # The uncut block reaches from the cut's floor (radius - depth) to the bottom (-radius).
+        # The uncut block reaches from the cut's bottom (radius - depth) to the bottom (-radius).
         centre = -0.5 * depth
         m = self.model
         # The block shrinks inside its body's compiled bounding volume; the body moves and turns.
@@ -102,7 +150,7 @@ class CuttingModel:
         self._synced = (self.data.userdata[DEPTH_SLOT], self.data.userdata[DIRECTION_SLOT])
 
     def _roll_to_top(self) -> None:
-        """Before the cut starts, turn the floor to the top of the eggplant (it may have rolled)."""
+        """Before the cut starts, turn the kerf to the top of the object (it may have rolled)."""
         up_local = self.data.xmat[self.kept_body].reshape(3, 3)[2]  # world z in the body frame
         roll = float(np.arctan2(-up_local[1], up_local[2]))
         if abs(roll - self.data.userdata[DIRECTION_SLOT]) > 1e-3:
@@ -116,19 +164,19 @@ class CuttingModel:
         synced = self._synced
         if userdata[DEPTH_SLOT] != synced[0] or userdata[DIRECTION_SLOT] != synced[1]:
             self.sync()  # the cut advanced, turned, or the state was restored
-        if self._sensordata[self._found] == 0.0:  # no blade on the floor (none at all once through)
+        if self._sensordata[self._found] == 0.0:  # no blade on the kerf (none at all once through)
             self.last_normal_force = 0.0
             self.last_slide_speed = 0.0
             return
         d = self.data
         reading = d.sensordata[self._sensor]
         m = self.model
-        normal = d.geom_xmat[self.kerf_geom].reshape(3, 3)[:, 2]  # the floor's up, world frame
+        normal = d.geom_xmat[self.kerf_geom].reshape(3, 3)[:, 2]  # the kerf's up, world frame
         normal_force = abs(float(reading[1:4] @ normal))
-        # Velocity of the blade edge relative to the eggplant point under it, world frame.
+        # Velocity of the blade edge relative to the object's point under it, world frame.
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, self._edge_site, self._velocity, 0)
         point = d.site_xpos[self._edge_site]
-        # Velocity of the eggplant's material point under the edge (rigid-body transport).
+        # Velocity of the object's material point under the edge (rigid-body transport).
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self.kept_body, self._kerf_velocity, 0)
         omega, v_body = self._kerf_velocity[:3], self._kerf_velocity[3:]
         v_point = v_body + _cross(omega, point - d.xpos[self.kept_body])

@@ -70,15 +70,16 @@ def concatenate(references: list[Reference]) -> Reference:
     )
 
 
-# --- scripted grasps of the scene's objects ---------------------------------------------------
+# --- scripted grasps -----------------------------------------------------------------------------
 
-#: Left-hand grasp of the eggplant (from trials on the DLR-HIT model): palm down, fingers along
-#: the eggplant pointing toward its cut end, pitched 25 deg fingers-down so that the thumb's
-#: knuckle clears the table; the index and little fingers straddle it and close on its sides.
-EGGPLANT_GRASP_PITCH = np.deg2rad(25.0)
-#: Where along the eggplant (its local x) and how far above its axis (TCP frame x) the TCP goes.
-EGGPLANT_GRASP_ALONG = -0.085
-EGGPLANT_GRASP_ABOVE = -0.035
+#: Left-hand top grasp of a long round object lying on a surface (tuned in trials on the DLR-HIT
+#: model with the shipped scene's eggplant, 44 mm thick): palm down, fingers along the object's
+#: +x, pitched 25 deg fingers-down so that the thumb's knuckle clears the table; the index and
+#: little fingers straddle it and close on its sides.
+TOP_GRASP_PITCH = np.deg2rad(25.0)
+#: Where along the object (its local x) and how far above its axis (TCP frame x) the TCP goes.
+TOP_GRASP_ALONG = -0.085
+TOP_GRASP_ABOVE = -0.035
 
 
 def _rotation_x(angle: float) -> np.ndarray:
@@ -105,26 +106,29 @@ def left_hand_fingers(spread: float, flexion: float, thumb_flexion: float) -> np
     return fingers
 
 
-EGGPLANT_PRESHAPE = left_hand_fingers(0.26, 0.3, 0.6)
-EGGPLANT_SQUEEZE = left_hand_fingers(-0.15, 1.0, 0.7)
+#: The top grasp's finger targets: spread to straddle the object, then closed on it (a squeeze).
+WRAP_PRESHAPE = left_hand_fingers(0.26, 0.3, 0.6)
+WRAP_SQUEEZE = left_hand_fingers(-0.15, 1.0, 0.7)
 
 
-def eggplant_grasp_pose(eggplant_position: np.ndarray, eggplant_rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Left TCP pose (position, quaternion) that grasps an eggplant lying on a surface.
+def top_grasp_pose(object_position: np.ndarray, object_rotation: np.ndarray, along: float = TOP_GRASP_ALONG,
+                   above: float = TOP_GRASP_ABOVE, pitch: float = TOP_GRASP_PITCH) -> tuple[np.ndarray, np.ndarray]:
+    """Left TCP pose (position, quaternion) that grasps a long object lying on a surface from above.
 
-    The hand's fingers point along the eggplant's +x (its cut end); the pose follows the
-    eggplant's yaw (its x axis projected on the table).
+    The hand's fingers point along the object's +x; the pose follows the object's yaw (its x axis
+    projected on the table). The TCP is ``along`` the object's x from its frame and ``above``
+    its axis along the palm normal, fingers pitched down by ``pitch`` (rad).
     """
-    axis = eggplant_rotation[:, 0].copy()
+    axis = object_rotation[:, 0].copy()
     axis[2] = 0.0
     axis /= np.linalg.norm(axis)
     # Palm normal down, palm y = world direction 90 deg to the left of the fingers, fingers = axis.
     fingers = axis
     palm_y = np.cross(fingers, [0.0, 0.0, -1.0])
     base = np.column_stack([[0.0, 0.0, -1.0], palm_y, fingers])
-    rotation = _axis_angle_matrix(palm_y, EGGPLANT_GRASP_PITCH) @ base
-    point = eggplant_position + eggplant_rotation @ np.array([EGGPLANT_GRASP_ALONG, 0.0, 0.0])
-    position = point - rotation @ np.array([EGGPLANT_GRASP_ABOVE, 0.0, 0.0])
+    rotation = _axis_angle_matrix(palm_y, pitch) @ base
+    point = object_position + object_rotation @ np.array([along, 0.0, 0.0])
+    position = point - rotation @ np.array([above, 0.0, 0.0])
     return position, _quaternion(rotation)
 
 
@@ -156,26 +160,29 @@ def move_tcp(sim, side: str, position: np.ndarray, quaternion: np.ndarray | None
     return result.result() if record else None
 
 
-#: Where on the blade scripted strokes cut, knife frame (mid-blade: strokes slide ±0.09 m).
-BLADE_POINT = np.array([0.15, 0.0, -0.05])
-
-
 class Cutter:
-    """The right hand's knife, kept as it is now held (level along world x), positioned by a
-    point of its edge: scripted cutting strokes for tests and benchmarks."""
+    """A tool held by a hand, kept as it is now held (its frame aligned with the world's),
+    positioned by a point of it (``point``, in the tool's frame, e.g. on a blade's edge):
+    scripted cutting strokes for tests and benchmarks. ``tool``: the tool's body (default: the
+    cutting model's, ``sim.cutting.spec.tool_body``)."""
 
-    def __init__(self, sim) -> None:
+    def __init__(self, sim, point: np.ndarray, side: str = "right", tool: str | None = None) -> None:
         import mujoco
 
         d, m = sim.data, sim.model
-        tcp = sim.index.tcp_site[sim.index.side_index("right")]
+        if tool is None:
+            if sim.cutting is None:
+                raise ValueError("Cutter: name the tool's body (the simulation has no cutting model)")
+            tool = sim.cutting.spec.tool_body
+        self.point = np.asarray(point, float)
+        tcp = sim.index.tcp_site[sim.index.side_index(side)]
         R_tcp = d.site_xmat[tcp].reshape(3, 3)
-        knife = m.body("knife").id
-        self.knife_in_tcp = R_tcp.T @ (d.xpos[knife] - d.site_xpos[tcp])
-        self.rotation = (R_tcp.T @ d.xmat[knife].reshape(3, 3)).T  # TCP rotation for a level knife
+        body = m.body(tool).id
+        self.tool_in_tcp = R_tcp.T @ (d.xpos[body] - d.site_xpos[tcp])
+        self.rotation = (R_tcp.T @ d.xmat[body].reshape(3, 3)).T  # TCP rotation for a tool aligned with the world
         self.quaternion = np.zeros(4)
         mujoco.mju_mat2Quat(self.quaternion, self.rotation.ravel())
 
     def tcp_for(self, edge_point: np.ndarray) -> np.ndarray:
-        """The TCP position that puts ``BLADE_POINT`` at ``edge_point`` (world)."""
-        return edge_point - BLADE_POINT - self.rotation @ self.knife_in_tcp
+        """The TCP position that puts ``point`` at ``edge_point`` (world)."""
+        return edge_point - self.point - self.rotation @ self.tool_in_tcp

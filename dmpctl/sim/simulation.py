@@ -2,7 +2,12 @@
 
 One tick: take the queued commands, ``mj_step1`` (kinematics, mass matrix, bias forces), advance
 each arm's trajectory source, compute torques and safety, record, ``mj_step2`` (constraints and
-integration), update the cut, sample motion capture. Nothing here resets the state by itself.
+integration), update the cut (when the scene has a cutting model), sample motion capture.
+Nothing here resets the state by itself.
+
+A scene is the Darias plus whatever its author puts in it: nothing here needs an object of the
+shipped scene. Features of a task's physics are turned on by naming their parts: a cutting model
+(``cutting=CuttingSpec(...)``), objects held from the start (:mod:`dmpctl.sim.held_start`).
 
     sim = Simulation.load()
     sim.submit(ExecuteReference("left", reference, record=True, result=future))
@@ -15,6 +20,7 @@ from __future__ import annotations
 import logging
 import math
 import queue
+from collections.abc import Sequence
 from concurrent.futures import Future
 from pathlib import Path
 
@@ -37,7 +43,7 @@ from dmpctl.sim.commands import (
     Stop,
 )
 from dmpctl.sim.controller import ArmMode, ControllerConfig, ImpedanceController
-from dmpctl.sim.cutting import CuttingModel, CuttingParameters
+from dmpctl.sim.cutting import CuttingModel, CuttingSpec
 from dmpctl.sim.safety import SafetyEvent, SimulationDiverged
 from dmpctl.sim.tracking import MotionCapture, MotionCaptureSettings
 
@@ -47,6 +53,13 @@ SCENE_PATH = Path(__file__).resolve().parents[2] / "robots" / "darias" / "scene.
 #: Finger targets may lie a little beyond the joint range (the servos' ctrlrange): a closed hand
 #: then keeps squeezing (the paper's goal offsets), the joint limit stops the finger itself.
 _FINGER_TARGET_RANGE = (darias.hand_lower() - FINGER_TARGET_MARGIN, darias.hand_upper() + FINGER_TARGET_MARGIN)
+
+
+def free_bodies(model: mujoco.MjModel) -> tuple[str, ...]:
+    """The named bodies whose first joint is free (the loose objects of a scene), in model order."""
+    free = mujoco.mjtJoint.mjJNT_FREE
+    return tuple(model.body(b).name for b in range(1, model.nbody)
+                 if model.body_jntnum[b] and model.jnt_type[model.body_jntadr[b]] == free and model.body(b).name)
 
 
 def minimum_jerk(s: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
@@ -137,10 +150,17 @@ class _Interpolation:
 
 
 class Simulation:
-    """Physics + controller at 1 kHz, driven by command messages (``submit``)."""
+    """Physics + controller at 1 kHz, driven by command messages (``submit``).
+
+    ``cutting``: the scene's cuttable object and tool (``sim.cutting`` is then its
+    :class:`~dmpctl.sim.cutting.CuttingModel`, else None and nothing of a cut is required).
+    ``tracked``: the bodies motion capture follows (``sim.mocap``); default: every body of the
+    scene with a free joint.
+    """
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, config: ControllerConfig | None = None,
-                 cutting: CuttingParameters | None = None, mocap: MotionCaptureSettings | None = None) -> None:
+                 cutting: CuttingSpec | None = None, mocap: MotionCaptureSettings | None = None,
+                 tracked: Sequence[str] | None = None) -> None:
         if not model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET:
             raise ValueError("the scene must disable autoreset (<flag autoreset=\"disable\"/>)")
         if abs(model.opt.timestep - CONTROL_PERIOD) > 1e-12:
@@ -148,8 +168,9 @@ class Simulation:
         self.model, self.data = model, data
         self.index = RobotIndex.from_model(model)
         self.controller = ImpedanceController(model, data, self.index, config)
-        self.cutting = CuttingModel(model, data, cutting)
-        self.mocap = MotionCapture(model, data, settings=mocap)
+        self.cutting = None if cutting is None else CuttingModel(model, data, cutting)
+        self.mocap = MotionCapture(model, data, bodies=free_bodies(model) if tracked is None else tuple(tracked),
+                                   settings=mocap)
         self.commands: queue.Queue[Command] = queue.Queue()
         self.events: list[SafetyEvent] = []
         self.tick = 0
@@ -168,22 +189,14 @@ class Simulation:
 
     @classmethod
     def load(cls, scene: str | Path = SCENE_PATH, keyframe: str | None = "home", **kwargs) -> "Simulation":
-        """Load the scene (default ``robots/darias/scene.xml``), start from a keyframe."""
+        """Load the scene (default ``robots/darias/scene.xml``), start from a keyframe; ``kwargs``
+        as the constructor's (``config``, ``cutting``, ``mocap``, ``tracked``)."""
         model = mujoco.MjModel.from_xml_path(str(scene))
         data = mujoco.MjData(model)
         if keyframe is not None:
             mujoco.mj_resetDataKeyframe(model, data, model.key(keyframe).id)
         mujoco.mj_forward(model, data)
         return cls(model, data, **kwargs)
-
-    @classmethod
-    def load_task_start(cls, scene: str | Path = SCENE_PATH, **kwargs) -> "Simulation":
-        """The scene with the knife already held by the right hand (the task's start)."""
-        from dmpctl.sim.knife import start_with_knife_in_hand
-
-        sim = cls.load(scene, **kwargs)
-        start_with_knife_in_hand(sim)
-        return sim
 
     # --- state ----------------------------------------------------------------------------------
 
@@ -208,7 +221,7 @@ class Simulation:
         self._active_recorders = tuple(r for r in self._recorders if r is not None)
 
     def get_state(self) -> np.ndarray:
-        """The full integration state (incl. cut depth in userdata and the weld's eq_active)."""
+        """The full integration state (incl. userdata, where a cut keeps its depth, and eq_active)."""
         spec = mujoco.mjtState.mjSTATE_INTEGRATION
         state = np.empty(mujoco.mj_stateSize(self.model, spec))
         mujoco.mj_getState(self.model, self.data, state, spec)
@@ -225,7 +238,8 @@ class Simulation:
         self.mocap.reset()
         self._end_recordings()
         self._initialise_targets()  # runs mj_forward
-        self.cutting.sync()
+        if self.cutting is not None:
+            self.cutting.sync()
         if finger_targets is not None:
             self.controller.finger_target[:] = finger_targets
 
@@ -320,7 +334,7 @@ class Simulation:
     # --- the 1 kHz tick -------------------------------------------------------------------------
 
     def step(self) -> None:
-        """One control period: commands, physics, controller, cut, motion capture."""
+        """One control period: commands, physics, controller, cut (if any), motion capture."""
         m, d, ctrl = self.model, self.data, self.controller
         if self.commands.queue:  # unlocked peek; the get below takes the lock
             while True:
@@ -359,7 +373,9 @@ class Simulation:
             raise SimulationDiverged(
                 f"the physics diverged at t = {d.time:.3f} s (NaN/inf in qpos or qvel); "
                 "the state is left as it is, nothing was reset")
-        self.cutting.update()
+        cutting = self.cutting
+        if cutting is not None:
+            cutting.update()
         mocap = self.mocap
         if d.time + 1e-9 >= mocap.next_capture:  # (what capture() checks first, without the call)
             mocap.capture()

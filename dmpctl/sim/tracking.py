@@ -10,8 +10,6 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-TRACKED_BODIES: tuple[str, ...] = ("cutting_board", "eggplant", "knife")
-
 
 @dataclass(frozen=True)
 class TrackedPose:
@@ -36,7 +34,7 @@ class MotionCapture:
     ``data.time`` reaches ``next_capture``; read with ``pose``."""
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData,
-                 bodies: tuple[str, ...] = TRACKED_BODIES, settings: MotionCaptureSettings | None = None) -> None:
+                 bodies: tuple[str, ...], settings: MotionCaptureSettings | None = None) -> None:
         self.model, self.data = model, data
         self.settings = settings or MotionCaptureSettings()
         if self.settings.rate <= 0 or self.settings.latency < 0:

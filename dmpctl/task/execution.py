@@ -38,7 +38,7 @@ from dmpctl import __version__
 from dmpctl.errors import DmpctlError, OutputError
 from dmpctl.fileio import _umask, atomic_write_text
 from dmpctl.maths import quat_angle
-from dmpctl.task.learning import LearnedStep
+from dmpctl.task.learned import LearnedStep
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.objects import simulated_poses, tracked_poses
 from dmpctl.task.outcome import Outcome, evaluate_run
@@ -473,8 +473,10 @@ def run_task(
     ``on_start(sim)`` is called once the objects are placed, just before the arms move, and
     ``on_tick(sim)`` after every tick, ``on_step_start`` as in :func:`execute` (hooks for
     pictures, videos and Rerun logging)."""
-    from dmpctl.task import learning, placement
-    from dmpctl.task.teaching import initial_simulation
+    from dmpctl.task import placement
+    from dmpctl.task.footprints import footprints
+    from dmpctl.task.initial_state import initial_simulation
+    from dmpctl.task.staleness import load_learned
 
     say = notify or (lambda message: None)
     if speed is not None and not (0.05 < speed <= 5.0):
@@ -483,14 +485,14 @@ def run_task(
     target = check_run_output(task_file, run_directory(task_file, out))
     placements = placement.parse_placements(place, task_file.task)
     if learned is None:
-        learned, reasons = learning.load_learned(task_file)
+        learned, reasons = load_learned(task_file)
         for reason in reasons:
             say(f"learned again: {reason}")
     sim, _ = initial_simulation(task_file)
     if randomize_seed is not None:
         placements = placement.random_placements(
             task_file.task, randomize_seed, fixed=placements,
-            footprints=placement.footprints(task_file.task, sim), scene_poses=simulated_poses(task_file.task, sim))
+            footprints=footprints(task_file.task, sim), scene_poses=simulated_poses(task_file.task, sim))
     for p in placements.values():
         say(f"placing {p}")
     placement.prepare(task_file, learned, sim, placements, speed)

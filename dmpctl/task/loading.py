@@ -457,7 +457,83 @@ def _scene_problems(task: Task, model: mujoco.MjModel) -> list[tuple[Loc, str]]:
     robot = _robot_problem(model)
     if robot is not None:
         problems.append((("scene", "model"), robot))
+    problems += _held_problems(task, model)
+    if task.scene.cutting is not None:
+        problems += _cutting_problems(task, model)
     return problems
+
+
+def _held_problems(task: Task, model: mujoco.MjModel) -> list[tuple[Loc, str]]:
+    """An object held from the start is a loose body: its first joint is free."""
+    import mujoco
+
+    problems: list[tuple[Loc, str]] = []
+    for side in SIDES:
+        name = getattr(task.initial_posture, side).holding
+        if name is None or name not in task.scene.objects:
+            continue
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, task.scene.objects[name].body)
+        if body < 0:
+            continue  # reported at its scene.objects entry
+        if model.body_jntnum[body] < 1 or model.jnt_type[model.body_jntadr[body]] != mujoco.mjtJoint.mjJNT_FREE:
+            problems.append((("initial_posture", side, "holding"),
+                             f"{name!r} (body {task.scene.objects[name].body!r}) has no free joint: a hand can hold only a loose object"))
+    return problems
+
+
+#: The MuJoCo kind of each name of ``scene.cutting`` (``object`` and ``tool`` are objects of the task).
+_CUTTING_KINDS = {"end_piece": "body", "weld": "equality", "kerf": "geom", "sensor": "sensor", "edge": "site", "section": "geom"}
+_KIND_OBJECT = {"body": "mjOBJ_BODY", "equality": "mjOBJ_EQUALITY", "geom": "mjOBJ_GEOM", "sensor": "mjOBJ_SENSOR", "site": "mjOBJ_SITE"}
+
+
+def _cutting_problems(task: Task, model: mujoco.MjModel) -> list[tuple[Loc, str]]:
+    """Every part ``scene.cutting`` names is in the scene and plays its part (``dmpctl.sim.cutting``)."""
+    import mujoco
+
+    cutting = task.scene.cutting
+    assert cutting is not None
+    problems: list[tuple[Loc, str]] = []
+    loc: Loc = ("scene", "cutting")
+    ids: dict[str, int] = {}
+    for key, kind in _CUTTING_KINDS.items():
+        name = getattr(cutting, key)
+        ids[key] = mujoco.mj_name2id(model, getattr(mujoco.mjtObj, _KIND_OBJECT[kind]), name)
+        if ids[key] < 0:
+            known = [mujoco.mj_id2name(model, getattr(mujoco.mjtObj, _KIND_OBJECT[kind]), i) or "" for i in range(_count(model, kind))]
+            close = difflib.get_close_matches(name, known, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            problems.append((loc + (key,), f"the scene has no {kind} {name!r}{hint}"))
+    for key in ("object", "tool"):
+        name = getattr(cutting, key)
+        body_name = task.scene.objects[name].body if name in task.scene.objects else None
+        ids[key] = -1 if body_name is None else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body_name)
+    if model.nuserdata < 2:
+        problems.append((loc, f'the cutting model keeps its state in userdata[0:2]: the scene needs <size nuserdata="2"/> or more '
+                              f"(it has {model.nuserdata})"))
+    kept, end, tool = ids["object"], ids["end_piece"], ids["tool"]
+    if ids["weld"] >= 0 and kept >= 0 and end >= 0:
+        weld = ids["weld"]
+        joined = {int(model.eq_obj1id[weld]), int(model.eq_obj2id[weld])}
+        if model.eq_type[weld] != mujoco.mjtEq.mjEQ_WELD or joined != {kept, end}:
+            problems.append((loc + ("weld",), f"{cutting.weld!r} must be a weld between the bodies of {cutting.object!r} and {cutting.end_piece!r}"))
+    if end >= 0 and end == kept:
+        problems.append((loc + ("end_piece",), f"{cutting.end_piece!r} is the body of {cutting.object!r}: the end piece is a body of its own"))
+    if ids["kerf"] >= 0 and kept >= 0:
+        kerf_body = int(model.geom_bodyid[ids["kerf"]])
+        if kerf_body == kept or model.body_parentid[kerf_body] != kept or model.geom_type[ids["kerf"]] != mujoco.mjtGeom.mjGEOM_BOX:
+            problems.append((loc + ("kerf",), f"{cutting.kerf!r} must be a box geom in a body of its own whose parent is the body of "
+                                              f"{cutting.object!r} (the cutting model moves that body)"))
+    if ids["sensor"] >= 0:
+        sensor = ids["sensor"]
+        if model.sensor_type[sensor] != mujoco.mjtSensor.mjSENS_CONTACT or model.sensor_dim[sensor] != 4:
+            problems.append((loc + ("sensor",), f'{cutting.sensor!r} must be a contact sensor between the blade and the kerf with data="found force"'))
+    if ids["edge"] >= 0 and tool >= 0 and model.site_bodyid[ids["edge"]] != tool:
+        problems.append((loc + ("edge",), f"the site {cutting.edge!r} is not on the body of {cutting.tool!r}"))
+    return problems
+
+
+def _count(model: mujoco.MjModel, kind: str) -> int:
+    return {"body": model.nbody, "equality": model.neq, "geom": model.ngeom, "sensor": model.nsensor, "site": model.nsite}[kind]
 
 
 def _robot_problem(model: mujoco.MjModel) -> str | None:

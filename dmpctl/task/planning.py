@@ -14,7 +14,7 @@ imports MuJoCo, so it is imported only there.
 
 How ``run`` uses it, per execution of a step (each repeat plans again from where the arm is)::
 
-    learned, relearned = learning.load_learned(task_file)      # learns stale steps again
+    learned, relearned = staleness.load_learned(task_file)     # learns stale steps again
     settings = ExecutionSettings.of_step(task, arm, step, speed=None)   # or run's --speed
     objects = {name: sim.mocap.pose(obj.body) for name, obj in task.scene.objects.items()}
     state = ArmState(position=..., quaternion=..., fingers=..., velocity=..., finger_velocity=...)
@@ -40,7 +40,7 @@ from dmpctl.robot.contract import CONTROL_PERIOD
 from dmpctl.errors import DmpctlError
 from dmpctl.maths import matrix_from_quat
 from dmpctl.task.frames import IDENTITY, WORLD, Pose, as_pose, compose, frame_pose, inverse, offset_fingers, place_goal
-from dmpctl.task.learning import N_FINGERS, LearnedStep
+from dmpctl.task.learned import N_FINGERS, LearnedStep
 from dmpctl.task.schema import Task
 
 

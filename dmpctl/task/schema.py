@@ -41,6 +41,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from dmpctl.robot.contract import ARM_JOINT_LIMIT_DEG, ARM_JOINTS, FINGER_JOINT_RANGE, FINGER_JOINT_ROLE, FINGERS, HAND_JOINTS, SIDES
+from dmpctl.robot.darias import FINGER_TARGET_MARGIN
 
 TASK_FORMAT_VERSION = 1
 WORLD = "world"
@@ -216,6 +217,27 @@ class TrackedObject(StrictModel):
     randomize: Placement | None = Field(None, description="bounds for --randomize; absent: never moved at random")
 
 
+class Cutting(StrictModel):
+    """The cutting model (``dmpctl.sim.cutting``) turned on: the parts of the scene it reads and
+    moves. ``object`` and ``tool`` are names of ``scene.objects``; the others MuJoCo names.
+    ``validate`` looks each one up in the compiled scene. Absent: nothing is cut."""
+
+    object: Name = Field(description="the object that is cut (of scene.objects): its body is the part kept, cut across its x axis")
+    end_piece: BodyName = Field(description="MuJoCo body of the piece cut off, welded to the object until the cut is through")
+    weld: BodyName = Field(description="MuJoCo weld (an equality) joining the object's body and the end piece; off at full depth")
+    kerf: BodyName = Field(
+        description="MuJoCo geom (a box) of the uncut flesh the tool presses on, in a body of its own whose parent is the "
+        "object's body (at the cut's x); the model shrinks it and moves that body"
+    )
+    sensor: BodyName = Field(description='MuJoCo contact sensor between the blade and the kerf, data="found force"')
+    tool: Name = Field(description="the object that cuts (of scene.objects)")
+    edge: BodyName = Field(description="MuJoCo site on the tool's edge, in its body: its sliding along the kerf cuts")
+    section: BodyName = Field(description="MuJoCo geom whose radius is the object's at the cut: full depth = its diameter - skin")
+    rate: Number | None = Field(None, gt=0.0, le=10.0, description="depth per newton above the threshold per metre slid (1/N); absent: 0.025")
+    force_threshold: Number | None = Field(None, ge=0.0, le=100.0, description="normal force below which the blade only rubs (N); absent: 2")
+    skin: Number | None = Field(None, ge=0.0, le=0.05, description="the cut is through this close to the object's bottom (m); absent: 0.004")
+
+
 class Scene(StrictModel):
     model: str | None = Field(
         None, description="MuJoCo scene file, relative to the task file; absent: the Darias scene dmpctl ships"
@@ -223,10 +245,54 @@ class Scene(StrictModel):
     table_height: Number = Field(0.75, ge=0.0, le=2.0, description="world z of the table top (m)")
     workspace: Workspace = Workspace()
     objects: dict[Name, TrackedObject] = Field(min_length=1)
+    cutting: Cutting | None = Field(None, description="the cutting model's parts; absent: nothing is cut")
 
 
 # --------------------------------------------------------------------------------------------
 # Postures
+
+
+class GripPose(StrictModel):
+    """A pose: ``position`` (m) and an orientation, ``rpy_deg`` or ``quat`` (neither: the frame's own)."""
+
+    position: Vec3
+    rpy_deg: Vec3 | None = Field(None, description="fixed-axis roll, pitch, yaw (deg)")
+    quat: Quat | None = None
+
+    @field_validator("quat")
+    @classmethod
+    def _unit(cls, quat: tuple[float, float, float, float] | None) -> tuple[float, float, float, float] | None:
+        if quat is None:
+            return None
+        norm = math.sqrt(sum(c * c for c in quat))
+        if abs(norm - 1.0) > 0.01:
+            raise ValueError(f"{list(quat)} is not a unit quaternion (norm {norm:.3f})")
+        return tuple(c / norm for c in quat)  # type: ignore[return-value]
+
+    def quaternion(self) -> np.ndarray:
+        """The orientation as (w, x, y, z)."""
+        if self.quat is not None:
+            return np.array(self.quat)
+        return np.array([1.0, 0.0, 0.0, 0.0]) if self.rpy_deg is None else rpy_to_quat(self.rpy_deg)
+
+
+class HeldGrip(StrictModel):
+    """How the hand takes the object it holds at the start (``holding``); the simulator builds
+    that state (``dmpctl.sim.held_start``). A key left out takes the generic default grip's value
+    (the right hand's; the left hand's mirrors it in y)."""
+
+    tcp: GripPose | None = Field(None, description="where the TCP goes, hand open (world)")
+    in_hand: GripPose | None = Field(
+        None, description="the object's frame in the TCP frame (position where the TCP came to rest; orientation from tcp's)"
+    )
+    closing: FingerMap | None = Field(
+        None, description=f"finger targets the hand closes toward (rad, absolute; up to {FINGER_TARGET_MARGIN} beyond the range: "
+        "the object stops the fingers)"
+    )
+    thumb_last: StrictBool | None = Field(None, description="the four fingers close first, then the thumb (default true)")
+    squeeze: tuple[Number, Number] | None = Field(
+        None, description="rad beyond where the object stopped each finger's proximal and medial joint, to hold it (default [0.35, 0.19])"
+    )
 
 
 class ArmPosture(StrictModel):
@@ -235,8 +301,9 @@ class ArmPosture(StrictModel):
     joints: dict[str, Number] = Field(default_factory=dict, description="a1 … a7 (or left_a1 …) in rad")
     hand: Name | None = Field(None, description="a name of hand_shapes (or 'open')")
     holding: Name | None = Field(
-        None, description="an object of scene.objects that starts in this hand (the knife), held by friction only"
+        None, description="an object of scene.objects that starts in this hand (e.g. a knife), held by friction only"
     )
+    grip: HeldGrip | None = Field(None, description="how the hand takes what it holds; absent: the generic default grip")
 
 
 class InitialPosture(StrictModel):
@@ -381,6 +448,155 @@ class TeacherSettings(StrictModel):
 
 
 # --------------------------------------------------------------------------------------------
+# Checks: what success means (evaluated by dmpctl.task.checks)
+
+StepRef = Annotated[
+    str,
+    StringConstraints(pattern=r"^(left|right)\.[a-z][a-z0-9_]*$", max_length=60),
+    Field(description="a step as ARM.STEP, e.g. left.place_on_board"),
+]
+Length = Annotated[Number, Field(ge=0.0, le=1.0, description="m")]
+AngleDeg = Annotated[Number, Field(ge=0.0, le=180.0, description="deg")]
+
+
+class LiftedCheck(StrictModel):
+    """During a step the object rises at least ``height`` above where it lay (measured where the
+    step's hand carries it highest) and moves less than ``slip`` relative to that hand."""
+
+    object: Name
+    during: StepRef
+    height: Length = 0.03
+    slip: Length = 0.03
+
+
+class PlacedCheck(StrictModel):
+    """At the end of a step the object's pose in ``frame`` (an object's gravity-aligned frame, or
+    world) is within tolerance of where the step's demonstration left it."""
+
+    object: Name
+    frame: str
+    after: StepRef
+    position: Length = 0.03
+    yaw_deg: AngleDeg = 20.0
+    height: Length = 0.01
+
+
+class StillCheck(StrictModel):
+    """While the steps of ``during`` run, the object moves less than ``position`` and turns less
+    than ``angle_deg`` relative to ``frame``; with ``resting_as_after``, it also lies where that
+    step's demonstration left it (within ``rest_height`` and ``rest_distance``) when they start."""
+
+    object: Name
+    frame: str
+    during: StepRef | Annotated[list[StepRef], Field(min_length=1)] = Field(description="a step, or a list of steps")
+    position: Length = 0.01
+    angle_deg: AngleDeg = 10.0
+    resting_as_after: StepRef | None = None
+    rest_height: Length = 0.02
+    rest_distance: Length = 0.10
+
+    @field_validator("during", mode="after")
+    @classmethod
+    def _as_list(cls, value: str | list[str]) -> list[str]:
+        return [value] if isinstance(value, str) else value
+
+
+class CutThroughCheck(StrictModel):
+    """The cutting model (``scene.cutting``) cut through; with ``pull``, the end piece also leaves
+    the rest when pulled on a copy of the final state."""
+
+    pull: StrictBool = True
+
+
+class InHandCheck(StrictModel):
+    """The object's pose in the arm's hand (its TCP frame) drifts less than ``position`` and
+    ``angle_deg`` from the arm's first sample of the run to its last; with ``contact``, the hand
+    still touches it at the end."""
+
+    object: Name
+    arm: Literal["left", "right"]
+    position: Length = 0.02
+    angle_deg: AngleDeg = 15.0
+    contact: StrictBool = True
+
+
+class AtGoalCheck(StrictModel):
+    """Each step's last execution ends within ``position`` and ``angle_deg`` of its goal."""
+
+    steps: list[StepRef] = Field(min_length=1)
+    position: Length = 0.02
+    angle_deg: AngleDeg = 10.0
+
+
+class RestingOnCheck(StrictModel):
+    """At the end the object touches ``support`` (an object) and lies above it."""
+
+    object: Name
+    support: Name
+
+
+class InsideCheck(StrictModel):
+    """At the end the object's frame lies inside ``container``'s bounding box (all its geoms, in
+    the container's frame), shrunk by ``margin``."""
+
+    object: Name
+    container: Name
+    margin: Length = 0.0
+
+
+class ContactCheck(StrictModel):
+    """At the end the two (objects, or ``left_hand`` / ``right_hand``) touch, or, with
+    ``touching: false``, do not."""
+
+    between: tuple[str, str]
+    touching: StrictBool = True
+
+
+CHECK_KINDS: dict[str, type[StrictModel]] = {
+    "lifted": LiftedCheck, "placed": PlacedCheck, "still": StillCheck, "cut_through": CutThroughCheck,
+    "in_hand": InHandCheck, "at_goal": AtGoalCheck, "resting_on": RestingOnCheck, "inside": InsideCheck,
+    "contact": ContactCheck,
+}
+
+
+class CheckEntry(StrictModel):
+    """One check of ``checks:``: a ``name`` (what the outcome table prints) and exactly one kind."""
+
+    name: str = Field("", max_length=60, description="shown in the outcome; default: the kind")
+    lifted: LiftedCheck | None = None
+    placed: PlacedCheck | None = None
+    still: StillCheck | None = None
+    cut_through: CutThroughCheck | None = None
+    in_hand: InHandCheck | None = None
+    at_goal: AtGoalCheck | None = None
+    resting_on: RestingOnCheck | None = None
+    inside: InsideCheck | None = None
+    contact: ContactCheck | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _exactly_one_kind(cls, value: Any) -> Any:
+        if isinstance(value, dict):
+            kinds = [k for k in value if k in CHECK_KINDS]
+            if len(kinds) != 1:
+                given = f"got {', '.join(kinds)}" if kinds else "got none"
+                raise ValueError(f"a check names exactly one kind ({', '.join(CHECK_KINDS)}); {given}")
+        return value
+
+    @property
+    def kind(self) -> str:
+        return next(k for k in CHECK_KINDS if getattr(self, k) is not None)
+
+    @property
+    def spec(self) -> StrictModel:
+        return getattr(self, self.kind)
+
+    @property
+    def title(self) -> str:
+        return self.name or self.kind.replace("_", " ")
+
+
+# --------------------------------------------------------------------------------------------
 # The task
 
 
@@ -398,6 +614,9 @@ class Task(StrictModel):
     defaults: Defaults = Defaults()
     teacher: TeacherSettings = TeacherSettings()
     arms: Arms
+    checks: list[CheckEntry] | None = Field(
+        None, description="what success means; absent: the generic verdict (every step at its goal, no object off the table, no safety stop)"
+    )
 
     # -- queries used by record / learn / run ----------------------------------------------
 
@@ -431,6 +650,7 @@ class Task(StrictModel):
         self._check_posture(problems)
         for side in SIDES:
             self._check_arm(side, problems)
+        self._check_checks(problems)
         if not self.arms.left and not self.arms.right:
             problems.append((("arms",), "no steps: give at least one step to the left or the right arm"))
         if not problems:
@@ -466,6 +686,14 @@ class Task(StrictModel):
                     problems.append(
                         (("scene", "objects", name, "randomize", "yaw_deg"), "yaw bounds must lie within [-180, 180] deg")
                     )
+        cutting = self.scene.cutting
+        if cutting is not None:
+            for key in ("object", "tool"):
+                name = getattr(cutting, key)
+                if name not in self.scene.objects:
+                    problems.append((("scene", "cutting", key), f"unknown object {name!r} (known: {', '.join(self.scene.objects)})"))
+            if cutting.tool == cutting.object:
+                problems.append((("scene", "cutting", "tool"), f"{cutting.tool!r} is the object that is cut: the tool is another object"))
 
     def _known_frames(self) -> str:
         return ", ".join([WORLD, *self.scene.objects])
@@ -479,8 +707,10 @@ class Task(StrictModel):
             known = ", ".join(["open", *(n for n in self.hand_shapes if n != "open")])
             problems.append((loc, f"unknown hand shape {name!r} (known: {known})"))
 
-    def _check_fingers(self, fingers: dict, loc: tuple, side: str | None, absolute: bool, problems: list) -> None:
-        """Side prefixes must match the arm; shapes within the hand's ranges; offsets small."""
+    def _check_fingers(self, fingers: dict, loc: tuple, side: str | None, absolute: bool, problems: list,
+                       margin: float = 0.0) -> None:
+        """Side prefixes must match the arm; shapes within the hand's ranges (widened by ``margin``
+        for targets that may lie beyond them); offsets small."""
         for key, value in fingers.items():
             match = _FINGER_KEY.match(key)
             if match["side"] is not None and match["side"] != side:
@@ -496,12 +726,13 @@ class Task(StrictModel):
             for joint, number, label in entries:
                 if absolute:
                     low, high = FINGER_JOINT_RANGE[joint]
-                    if not low - 1e-9 <= number <= high + 1e-9:
+                    if not low - margin - 1e-9 <= number <= high + margin + 1e-9:
+                        beyond = f" by more than {margin:g} rad" if margin else ""
                         problems.append(
                             (
                                 loc + (key,),
                                 f"{label} = {number:g} rad is outside the {FINGER_JOINT_ROLE[joint]} range "
-                                f"[{low:.3f}, {high:.3f}] rad ({math.degrees(low):.0f}..{math.degrees(high):.0f} deg)",
+                                f"[{low:.3f}, {high:.3f}] rad ({math.degrees(low):.0f}..{math.degrees(high):.0f} deg){beyond}",
                             )
                         )
                         break
@@ -547,6 +778,7 @@ class Task(StrictModel):
                         )
                     )
                 held.setdefault(posture.holding, side)
+            self._check_grip(side, posture, problems)
             for joint, value in posture.joints.items():
                 short = joint.removeprefix(f"{side}_")
                 if short not in ARM_JOINTS:
@@ -556,6 +788,25 @@ class Task(StrictModel):
                 elif abs(value) > math.radians(ARM_JOINT_LIMIT_DEG[ARM_JOINTS.index(short)]):
                     limit = ARM_JOINT_LIMIT_DEG[ARM_JOINTS.index(short)]
                     problems.append((("initial_posture", side, "joints", joint), f"{value:g} rad is beyond the LWR's ±{limit:g} deg of {short}"))
+
+    def _check_grip(self, side: str, posture: ArmPosture, problems: list) -> None:
+        grip, loc = posture.grip, ("initial_posture", side, "grip")
+        if grip is None:
+            return
+        if posture.holding is None:
+            problems.append((loc, "a grip needs an object to hold: give holding too"))
+        for key in ("tcp", "in_hand"):
+            pose = getattr(grip, key)
+            if pose is not None and pose.rpy_deg is not None and pose.quat is not None:
+                problems.append((loc + (key, "quat"), "give the orientation either as rpy_deg or as quat, not both"))
+        if grip.tcp is not None and grip.tcp.position[2] < self.scene.table_height:
+            problems.append((loc + ("tcp", "position"), f"z = {grip.tcp.position[2]:g} m is below the table top ({self.scene.table_height:g} m)"))
+        if grip.in_hand is not None and any(abs(c) > 0.3 for c in grip.in_hand.position):
+            problems.append((loc + ("in_hand", "position"), "more than 0.3 m from the TCP: the hand cannot close on it"))
+        if grip.closing is not None:
+            self._check_fingers(grip.closing, loc + ("closing",), side, True, problems, margin=FINGER_TARGET_MARGIN)
+        if grip.squeeze is not None and not all(0.0 <= v <= FINGER_TARGET_MARGIN for v in grip.squeeze):
+            problems.append((loc + ("squeeze",), f"each squeeze must lie within [0, {FINGER_TARGET_MARGIN:g}] rad"))
 
     def _check_arm(self, side: str, problems: list) -> None:
         steps = self.arms.of(side)
@@ -597,6 +848,39 @@ class Task(StrictModel):
                         )
                     if frame != WORLD and any(abs(c) > 1.0 for c in waypoint.position):
                         problems.append((wloc + ("position",), "more than 1 m from its object: is the frame right?"))
+
+    def _check_checks(self, problems: list) -> None:
+        """Every object, frame and step a check names exists; names are unique."""
+        steps = {f"{side}.{step.name}" for side in SIDES for step in self.arms.of(side)}
+        hands = {f"{side}_hand" for side in SIDES}
+        seen: dict[str, int] = {}
+        for k, entry in enumerate(self.checks or []):
+            loc = ("checks", k, entry.kind)
+            if entry.title in seen or entry.title == "no safety stop":
+                why = "is always checked" if entry.title == "no safety stop" else f"is also checks[{seen[entry.title]}]"
+                problems.append((("checks", k, "name"), f"the check {entry.title!r} {why}: name it otherwise"))
+            seen.setdefault(entry.title, k)
+            spec = entry.spec
+            for key in ("object", "support", "container"):
+                name = getattr(spec, key, None)
+                if name is not None and name not in self.scene.objects:
+                    problems.append((loc + (key,), f"unknown object {name!r} (known: {', '.join(self.scene.objects)})"))
+            frame = getattr(spec, "frame", None)
+            if frame is not None:
+                self._check_frame(frame, loc + ("frame",), problems)
+            for key in ("during", "after", "resting_as_after", "steps"):
+                value = getattr(spec, key, None)
+                for i, ref in enumerate([value] if isinstance(value, str) else value or []):
+                    if ref not in steps:
+                        where = loc + (key,) + ((i,) if isinstance(value, list) else ())
+                        problems.append((where, f"unknown step {ref!r} (known: {', '.join(sorted(steps))})"))
+            if entry.kind == "contact":
+                for i, name in enumerate(spec.between):
+                    if name not in self.scene.objects and name not in hands:
+                        problems.append((loc + ("between", i), f"unknown object or hand {name!r} "
+                                         f"(known: {', '.join([*self.scene.objects, *sorted(hands)])})"))
+            if entry.kind == "cut_through" and "cutting" in type(self.scene).model_fields and self.scene.cutting is None:
+                problems.append((loc, "needs the cutting model: declare scene.cutting"))
 
     def _check_deadlock(self, problems: list) -> None:
         """A step starts after its predecessor in its arm and after the steps it waits for.

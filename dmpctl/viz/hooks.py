@@ -32,7 +32,7 @@ if TYPE_CHECKING:
     from dmpctl.sim import Simulation
     from dmpctl.task.execution import RunResult
     from dmpctl.task.runlog import ExecutionLog
-    from dmpctl.task.learning import LearnedStep
+    from dmpctl.task.learned import LearnedStep
     from dmpctl.task.loading import TaskFile
     from dmpctl.task.planning import PlannedMotion
     from dmpctl.task.teaching import StepResult
@@ -87,9 +87,12 @@ class RunVisualizer:
     def __init__(self, task_file: TaskFile, *, spawn: bool = False, rrd: str | Path | None = None,
                  connect: str | None = None, snapshots: str | Path | None = None,
                  video: str | Path | None = None, show_progress: bool | None = None,
-                 video_fps: float = 30.0, video_size: tuple[int, int] = (640, 480)) -> None:
+                 video_fps: float = 30.0, video_size: tuple[int, int] = (640, 480), camera: str = "overview") -> None:
         self.task_file = task_file
         self.video_fps, self.video_size = video_fps, video_size
+        from dmpctl.viz.render import named_view
+
+        self.view = named_view(camera)  # checked before anything runs
         from dmpctl.task.outputs import check_snapshot_folder, check_video_file
 
         self.snapshot_directory = check_snapshot_folder(snapshots) if snapshots is not None else None
@@ -131,13 +134,13 @@ class RunVisualizer:
         if self.snapshot_directory is not None:
             from dmpctl.viz.render import SnapshotSeries
 
-            self.snapshots = SnapshotSeries(self.snapshot_directory, sim.model)
+            self.snapshots = SnapshotSeries(self.snapshot_directory, sim.model, view=self.view)
             self.snapshots.take(sim.data, "start")
         if self.video_path is not None:
             from dmpctl.viz.render import VideoWriter
 
             self.video = VideoWriter(self.video_path, sim.model, fps=self.video_fps, width=self.video_size[0],
-                                     height=self.video_size[1])
+                                     height=self.video_size[1], view=self.view)
             self.video.add(sim.data)
             self._ticks.append(lambda s: self.video.add(s.data))
         if not self.bar.disable:
@@ -165,7 +168,7 @@ class RunVisualizer:
         if not logger.enabled:
             return
         from dmpctl.task.objects import tracked_poses
-        from dmpctl.viz.rerun_log import dmp_terms
+        from dmpctl.viz.rerun_series import dmp_terms
 
         if log.waited_from is not None:
             logger.event(log.waited_from, f"{log.arm} waits before {log.step}")
@@ -255,7 +258,7 @@ class RecordVisualizer:
         if self.logger.enabled:
             import rerun as rr
 
-            from dmpctl.viz.rerun_log import FINGER_COLUMNS
+            from dmpctl.viz.rerun_series import FINGER_COLUMNS
 
             self.logger.recording.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
             for side in ("left", "right"):
@@ -272,7 +275,8 @@ class RecordVisualizer:
             return
         import rerun as rr
 
-        from dmpctl.viz.rerun_log import TIMELINE, send_scalars, xyzw
+        from dmpctl.viz.rerun_scene import xyzw
+        from dmpctl.viz.rerun_series import TIMELINE, send_scalars
 
         rec, recording = self.logger.recording, result.recording
         start = float(recording.extra.get("sim_time_start", 0.0))

@@ -90,11 +90,48 @@ class CameraView:
 DEFAULT_VIEW = CameraView()
 
 
+@dataclass(frozen=True)
+class HandView:
+    """A close-up that follows one hand (its body ``{side}_hand``): MuJoCo's tracking camera, at
+    ``distance`` m, looking at the hand from ``azimuth`` / ``elevation`` (deg), near enough to
+    see the fingers on what they grasp."""
+
+    side: str
+    distance: float = 0.40
+    azimuth: float = 180.0
+    elevation: float = -30.0
+
+    def camera(self, model: mujoco.MjModel) -> mujoco.MjvCamera:
+        import mujoco
+
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{self.side}_hand")
+        if body < 0:
+            raise DmpctlError(f"the scene has no body '{self.side}_hand' for the close-up camera")
+        camera = mujoco.MjvCamera()
+        camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+        camera.trackbodyid = body
+        camera.distance = self.distance
+        camera.azimuth = self.azimuth
+        camera.elevation = self.elevation
+        return camera
+
+
+#: The views ``--camera`` names.
+VIEWS = {"overview": DEFAULT_VIEW, "left_hand": HandView("left"), "right_hand": HandView("right")}
+
+
+def named_view(name: str) -> CameraView | HandView:
+    """A view of :data:`VIEWS` by name, or a :class:`DmpctlError` listing them."""
+    if name not in VIEWS:
+        raise DmpctlError(f"--camera {name!r}: expected one of {', '.join(VIEWS)}")
+    return VIEWS[name]
+
+
 class SceneRenderer:
     """An offscreen ``mujoco.Renderer`` at a fixed camera; close it (or use ``with``)."""
 
     def __init__(self, model: mujoco.MjModel, width: int = 640, height: int = 480,
-                 view: CameraView | str = DEFAULT_VIEW) -> None:
+                 view: CameraView | HandView | str = DEFAULT_VIEW) -> None:
         configure_gl()
         import mujoco
 
@@ -111,7 +148,8 @@ class SceneRenderer:
                 f"cannot create MuJoCo's offscreen renderer ({type(error).__name__}: {error}); without a display "
                 "set MUJOCO_GL=egl, or MUJOCO_GL=osmesa after `apt-get install libosmesa6`"
             ) from None
-        self.camera: mujoco.MjvCamera | str | int = view if isinstance(view, str) else view.camera()
+        self.camera: mujoco.MjvCamera | str | int = (view if isinstance(view, str) else
+                                                     view.camera(model) if isinstance(view, HandView) else view.camera())
         self.width, self.height = width, height
 
     def render(self, data: mujoco.MjData) -> np.ndarray:
@@ -152,7 +190,7 @@ def write_image(image: np.ndarray, path: str | Path) -> Path:
 
 
 def save_snapshot(model: mujoco.MjModel, data: mujoco.MjData, path: str | Path, width: int = 640, height: int = 480,
-                  view: CameraView | str = DEFAULT_VIEW) -> Path:
+                  view: CameraView | HandView | str = DEFAULT_VIEW) -> Path:
     """Render the scene once from a fixed camera and save it (opens and closes a renderer; for
     many pictures keep one :class:`SceneRenderer` and call :func:`write_image`)."""
     with SceneRenderer(model, width, height, view) as renderer:
@@ -165,7 +203,7 @@ class SnapshotSeries:
     ``DIR/00-start.png``, ``DIR/01-left-grasp_eggplant-end.png``, ... numbered in the order taken."""
 
     def __init__(self, directory: str | Path, model: mujoco.MjModel, width: int = 640, height: int = 480,
-                 view: CameraView | str = DEFAULT_VIEW) -> None:
+                 view: CameraView | HandView | str = DEFAULT_VIEW) -> None:
         self.directory = Path(directory)
         self.renderer = SceneRenderer(model, width, height, view)
         self.paths: list[Path] = []
@@ -196,7 +234,7 @@ class VideoWriter:
     """
 
     def __init__(self, path: str | Path, model: mujoco.MjModel, fps: float = 30.0, width: int = 640, height: int = 480,
-                 view: CameraView | str = DEFAULT_VIEW, speed: float = 1.0) -> None:
+                 view: CameraView | HandView | str = DEFAULT_VIEW, speed: float = 1.0) -> None:
         self.path = Path(path)
         if self.path.suffix.lower() != ".mp4":
             raise DmpctlError(f"{self.path}: a video is saved as .mp4")
