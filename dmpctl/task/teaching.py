@@ -28,8 +28,6 @@ the waypoints). Their orientations turn with the frame when the step's goal does
 
 from __future__ import annotations
 
-import math
-import queue
 import time as wallclock
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -39,15 +37,17 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dmpctl import __version__
-from dmpctl.errors import DmpctlError, SafetyStop
+from dmpctl.errors import DmpctlError
 from dmpctl.maths.rotations import matrix_from_quat, quat_multiply
+from dmpctl.robot.contract import CONTROL_RATE_HZ, SIDES
 from dmpctl.task.frames import gravity_aligned
-from dmpctl.task.objects import tracked_poses
+from dmpctl.task.initial_state import initial_simulation, load_simulation
 from dmpctl.task.loading import TaskFile
+from dmpctl.task.objects import tracked_poses
 from dmpctl.task.recording import Recording, load, save
 from dmpctl.task.scheduler import completion_order, step_orders
-from dmpctl.robot.contract import CONTROL_RATE_HZ, SIDES
 from dmpctl.task.schema import TEACH_DURATION_RANGE, WORLD, Step, Task
+from dmpctl.task.viewer_teacher import require_display, teach_in_viewer
 
 if TYPE_CHECKING:  # MuJoCo is imported by the functions that simulate
     from dmpctl.sim import Simulation
@@ -89,68 +89,6 @@ class StartState:
     state: np.ndarray | None  # None: build the task's initial posture
     finger_targets: dict[str, np.ndarray]
     origin: str  # for messages: "initial posture" or "end of right.cut (path)"
-
-
-def initial_simulation(task_file: TaskFile) -> tuple[Simulation, dict[str, np.ndarray]]:
-    """The task's scene in its initial posture: the simulator's task start (the knife held by
-    the right hand through friction, section 5.2) when the right hand holds the knife, else the
-    keyframe; then the arm joint overrides and the hand shapes of the hands that hold nothing.
-
-    Returns the simulation and the finger targets of both hands (a holding hand keeps the
-    simulator's grip targets, which squeeze beyond the joint range).
-    """
-    from dmpctl.sim import SCENE_PATH, GoToPosture, SetFingers, Simulation
-
-    task = task_file.task
-    posture = task.initial_posture
-    scene = task_file.scene_model_path() or SCENE_PATH
-    for side in SIDES:
-        held = getattr(posture, side).holding
-        if held is not None and (side, task.scene.objects[held].body) != ("right", "knife"):
-            raise DmpctlError(
-                f"{task_file.where(('initial_posture', side, 'holding'))}: the simulator can start with the knife "
-                f"in the right hand only, not {held!r} in the {side} hand"
-            )
-    try:
-        if posture.right.holding is not None:
-            if posture.keyframe != "home":
-                raise DmpctlError(f"{task_file.where(('initial_posture', 'keyframe'))}: the knife-in-hand start is built from 'home'")
-            sim = Simulation.load_task_start(scene)
-        else:
-            sim = Simulation.load(scene, keyframe=posture.keyframe)
-    except KeyError:
-        raise DmpctlError(f"{task_file.where(('initial_posture', 'keyframe'))}: the scene has no keyframe {posture.keyframe!r}") from None
-    _check_tracked(task_file, sim)
-    targets: dict[str, np.ndarray] = {}
-    moved = False
-    for side in SIDES:
-        arm_posture = getattr(posture, side)
-        arm = sim.index.side_index(side)
-        if arm_posture.joints:
-            q = sim.controller.q[arm].copy()
-            for joint, value in arm_posture.joints.items():
-                q[int(joint.removeprefix(f"{side}_")[1:]) - 1] = value
-            sim.submit(GoToPosture(side, q, duration=2.0))
-            moved = True
-        if arm_posture.holding is not None or arm_posture.hand is None:
-            targets[side] = sim.controller.finger_target[arm].copy()
-        else:
-            targets[side] = task.hand_shape(arm_posture.hand)
-            sim.submit(SetFingers(side, targets[side], 0.5))
-            moved = True
-    if moved:
-        sim.run(2.5 if any(getattr(posture, s).joints for s in SIDES) else 1.0)
-    if sim.events:
-        raise SafetyStop(f"{task_file.path}: the initial posture does not hold: {sim.events[0]}")
-    return sim, targets
-
-
-def _check_tracked(task_file: TaskFile, sim: Simulation) -> None:
-    import mujoco
-
-    for name, obj in task_file.task.scene.objects.items():
-        if mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, obj.body) < 0:
-            raise DmpctlError(f"{task_file.where(('scene', 'objects', name, 'body'))}: the scene has no body {obj.body!r}")
 
 
 def resolve_waypoints(task: Task, side: str, step: Step, poses: dict[str, tuple[np.ndarray, np.ndarray]],
@@ -301,9 +239,7 @@ def prepare_simulation(task_file: TaskFile, start: StartState, sim: Simulation |
     if start.state is None:
         return initial_simulation(task_file)
     if sim is None:
-        from dmpctl.sim import SCENE_PATH, Simulation
-
-        sim = Simulation.load(task_file.scene_model_path() or SCENE_PATH, keyframe=None)
+        sim = load_simulation(task_file, keyframe=None)
     if start.state.shape != sim.get_state().shape:
         raise DmpctlError(f"the recorded end state of {start.origin} does not fit this scene (another model?): record it again")
     sim.set_state(start.state, finger_targets=np.stack([start.finger_targets[side] for side in sim.index.sides]))
@@ -337,7 +273,9 @@ def record_step(
     if teacher == "scripted":
         recorder, final_fingers, lag, extra = _teach_scripted(task, sim, side, step, finger_targets, step_seed(seed, side, step_name, task))
     elif teacher == "viewer":
-        recorder, final_fingers, lag, extra = _teach_in_viewer(task, sim, side, step, finger_targets)
+        bodies = {n: o.body for n, o in task.scene.objects.items()}
+        recorder, final_fingers, lag, extra = teach_in_viewer(task, sim, side, step, finger_targets,
+                                                              new_recorder=lambda: StepRecorder(sim, side, bodies))
     else:
         raise DmpctlError(f"--teacher {teacher!r}: expected scripted or viewer")
     finger_targets = {**finger_targets, side: final_fingers}
@@ -389,81 +327,6 @@ def _teach_scripted(task: Task, sim: Simulation, side: str, step: Step, finger_t
                          "segments": [[round(a, 4), round(b, 4)] for a, b in plan.durations],
                          "reference_end": [float(v) for v in plan.position[-1]]}}
     return recorder, np.asarray(fingers, float), drag.lag.summary(), extra
-
-
-# --------------------------------------------------------------------------------------------
-# The viewer: a person teaches
-
-
-VIEWER_KEYS = "Space start/stop recording, Enter finish, 6 open the hand, 7-9 the task's first hand shapes, Up/Down close/open a little"
-
-
-def require_display() -> None:
-    """The viewer needs a display: say so in one line before anything is simulated."""
-    import os
-
-    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-        raise DmpctlError("--teacher viewer needs a display (DISPLAY is not set): use --teacher scripted, or run under Xvfb")
-
-
-def _teach_in_viewer(task: Task, sim: Simulation, side: str, step: Step,
-                     finger_targets: dict[str, np.ndarray]) -> tuple[StepRecorder, np.ndarray, dict, dict]:
-    """The person drags the hand with Ctrl + right-drag in MuJoCo's passive viewer; keys only
-    queue commands (the callback runs on the render thread), the loop below acts on them."""
-    from dmpctl.sim import GravityCompensation, SetFingers
-
-    require_display()
-    try:
-        import mujoco.viewer
-    except ImportError as error:
-        raise DmpctlError(f"--teacher viewer: the MuJoCo viewer is not available ({error})") from None
-
-    keys: queue.Queue[int] = queue.Queue()
-    shapes = [task.hand_shape("open"), *(task.hand_shape(n) for n in task.hand_shapes if n != "open")]
-    fingers = finger_targets[side].copy()
-    recorder: StepRecorder | None = None
-    bodies = {n: o.body for n, o in task.scene.objects.items()}
-    sim.submit(GravityCompensation(side, record=False))
-    try:
-        viewer = mujoco.viewer.launch_passive(sim.model, sim.data, key_callback=keys.put)
-    except Exception as error:  # no GL context, display refused: one line, no traceback
-        raise DmpctlError(f"--teacher viewer: cannot open the viewer ({error})") from None
-    print(f"teaching {side}.{step.name}: {VIEWER_KEYS}; drag the hand with Ctrl + right mouse button")
-    recording, finished = False, False
-    with viewer:
-        while viewer.is_running() and not finished:
-            frame_start = wallclock.perf_counter()
-            while not keys.empty():
-                key = keys.get()
-                if key == 32:  # Space
-                    recording = not recording
-                    if recording and recorder is None:
-                        recorder = StepRecorder(sim, side, bodies)
-                elif key == 257:  # Enter
-                    finished = True
-                elif 54 <= key <= 57 and key - 54 < len(shapes):  # digits 6-9
-                    fingers = shapes[key - 54]
-                    sim.submit(SetFingers(side, fingers, 0.8))
-                elif key in (264, 265):  # Down opens, Up closes: the flexion joints by 0.1 rad
-                    fingers = fingers.copy()
-                    flexion = np.r_[1:15:3, 2:15:3]
-                    fingers[flexion] = np.clip(fingers[flexion] + (0.1 if key == 265 else -0.1), 0.0, 1.4)
-                    sim.submit(SetFingers(side, fingers, 0.3))
-            for _ in range(16):  # 16 ms of physics per frame, paced to real time
-                if recording and recorder is not None:
-                    recorder.before_tick()
-                sim.step()
-                if recording and recorder is not None:
-                    recorder.after_tick()
-            viewer.sync()
-            wallclock.sleep(max(0.0, 0.016 - (wallclock.perf_counter() - frame_start)))
-    if recorder is None:
-        raise DmpctlError(f"{side}.{step.name}: the viewer was closed before anything was recorded (Space starts recording)")
-    duration = recorder.n / CONTROL_RATE_HZ
-    low, high = TEACH_DURATION_RANGE
-    if not low <= duration <= high:
-        print(f"note: the demonstration lasted {duration:.1f} s; the paper's were {low:g}-{high:g} s")
-    return recorder, fingers, {}, {"teacher": {"person": True}}
 
 
 # --------------------------------------------------------------------------------------------
