@@ -323,7 +323,7 @@ def learn(
             console.print(table.footnote)
     else:
         typer.echo(format_fit_table(table))
-    typer.echo(f"wrote {len(learned)} primitives file(s) to {task_file.directory / 'primitives'}")
+    typer.echo(f"wrote {len(learned)} primitives file(s) to {task_file.paths.primitives}")
 
 
 @app.command()

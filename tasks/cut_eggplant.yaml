@@ -2,6 +2,7 @@
 
 version: 1
 name: cut_eggplant
+recordings: ../recordings/cut_eggplant   # the demonstrations (primitives and runs: cut_eggplant/)
 description: Grasp an eggplant, place it on the cutting board and hold it; cut it with the knife.
 
 scene:

@@ -32,17 +32,41 @@ def shared() -> Path:
     return path
 
 
+SHIPPED_TASK = REPO_ROOT / "tasks" / "cut_eggplant.yaml"
+SHIPPED_RECORDINGS = REPO_ROOT / "recordings" / "cut_eggplant"
+SHIPPED_PRIMITIVES = REPO_ROOT / "tasks" / "cut_eggplant" / "primitives"
+
+
+def shipped_task_here(directory: Path) -> Path:
+    """The shipped task file alone in ``directory``, with its data beside it (the version-1
+    layout: ``directory/cut_eggplant/recordings``), for tests that write their own recordings."""
+    text = SHIPPED_TASK.read_text()
+    line = next(line for line in text.splitlines(keepends=True) if line.startswith("recordings:"))
+    path = directory / SHIPPED_TASK.name
+    path.write_text(text.replace(line, "", 1))
+    return path
+
+
+def copy_shipped_task(root: Path, recordings: bool = True, primitives: bool = True) -> Path:
+    """The shipped task laid out as in the project (``root/tasks/cut_eggplant.yaml``, its
+    demonstrations in ``root/recordings/cut_eggplant/``, its primitives in
+    ``root/tasks/cut_eggplant/primitives/``); returns the task file's path."""
+    tasks = root / "tasks"
+    tasks.mkdir(parents=True, exist_ok=True)
+    shutil.copy(SHIPPED_TASK, tasks / SHIPPED_TASK.name)
+    (root / "recordings").mkdir(exist_ok=True)
+    if recordings:
+        shutil.copytree(SHIPPED_RECORDINGS, root / "recordings" / "cut_eggplant")
+    else:
+        (root / "recordings" / "cut_eggplant").mkdir()
+    if primitives and SHIPPED_PRIMITIVES.is_dir():
+        shutil.copytree(SHIPPED_PRIMITIVES, tasks / "cut_eggplant" / "primitives")
+    return tasks / SHIPPED_TASK.name
+
+
 @pytest.fixture(scope="module")
 def task_copy(tmp_path_factory) -> Path:
     """The shipped task, its recordings and primitives in a scratch folder (runs go there)."""
-    task = REPO_ROOT / "tasks" / "cut_eggplant.yaml"
-    recordings = REPO_ROOT / "tasks" / "cut_eggplant" / "recordings"
-    if not recordings.is_dir():
+    if not SHIPPED_RECORDINGS.is_dir():
         pytest.skip("no shipped recordings")
-    root = tmp_path_factory.mktemp("task")
-    shutil.copy(task, root / task.name)
-    shutil.copytree(recordings, root / "cut_eggplant" / "recordings")
-    primitives = REPO_ROOT / "tasks" / "cut_eggplant" / "primitives"
-    if primitives.is_dir():
-        shutil.copytree(primitives, root / "cut_eggplant" / "primitives")  # stale ones are learned again
-    return root / task.name
+    return copy_shipped_task(tmp_path_factory.mktemp("task"))

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, copy_shipped_task
 from typer.testing import CliRunner
 
 from dmpctl import dmp
@@ -38,7 +38,7 @@ from dmpctl.task.importing import read_csv
 from dmpctl.task.loading import load_task
 
 SHIPPED = REPO_ROOT / "tasks" / "cut_eggplant"
-RECORDING = SHIPPED / "recordings" / "left-final.npz"  # the shortest shipped demonstration
+RECORDING = REPO_ROOT / "recordings" / "cut_eggplant" / "left-final.npz"  # the shortest shipped demonstration
 PRIMITIVES = SHIPPED / "primitives" / "left-final.npz"
 
 pytestmark = pytest.mark.skipif(not (RECORDING.is_file() and PRIMITIVES.is_file()), reason="no shipped recordings/primitives")
@@ -115,13 +115,12 @@ def npy_bytes(array: np.ndarray) -> bytes:
 
 def task_with(tmp_path: Path, recordings: dict[str, Path] | None = None, primitives: dict[str, Path] | None = None):
     """A copy of the shipped task in tmp_path with the given recordings / primitives (arm-step: file)."""
-    tmp_path.mkdir(parents=True, exist_ok=True)
-    shutil.copy(REPO_ROOT / "tasks" / "cut_eggplant.yaml", tmp_path / "cut_eggplant.yaml")
-    for folder, files in (("recordings", recordings or {}), ("primitives", primitives or {})):
-        (tmp_path / "cut_eggplant" / folder).mkdir(parents=True, exist_ok=True)
+    task_file = load_task(copy_shipped_task(tmp_path, recordings=False, primitives=False))
+    for folder, files in ((task_file.paths.recordings, recordings or {}), (task_file.paths.primitives, primitives or {})):
+        folder.mkdir(parents=True, exist_ok=True)
         for name, source in files.items():
-            shutil.copy(source, tmp_path / "cut_eggplant" / folder / f"{name}.npz")
-    return load_task(tmp_path / "cut_eggplant.yaml")
+            shutil.copy(source, folder / f"{name}.npz")
+    return task_file
 
 
 def cli(*args) -> tuple[int, str]:
@@ -481,7 +480,7 @@ def test_the_dmp_library_refuses_by_valueerror_and_keeps_filenotfounderror(tmp_p
 
 
 def test_the_shipped_files_load_unchanged() -> None:
-    for path in sorted((SHIPPED / "recordings").glob("*.npz")):
+    for path in sorted((REPO_ROOT / "recordings" / "cut_eggplant").glob("*.npz")):
         before = path.read_bytes()
         arm, step = path.stem.split("-", 1)
         rec = recording.load(path, expect_task="cut_eggplant", expect_arm=arm, expect_step=step)

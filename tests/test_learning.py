@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, SHIPPED_RECORDINGS, copy_shipped_task, shipped_task_here
 from dmpctl.errors import DmpctlError
 from dmpctl.maths import quat_angle, quat_exp, quat_log, quat_multiply, quat_conjugate
 from dmpctl.task import learning, primitives_file
@@ -101,11 +101,9 @@ def synthetic_recording(
 def copy_task(directory: Path, edit: Callable[[dict], None] | None = None) -> TaskFile:
     """The example task in ``directory`` (so its recordings and primitives go there), optionally
     changed by ``edit`` on its parsed YAML (structurally: the tests follow the shipped file)."""
-    path = directory / "cut_eggplant.yaml"
-    if edit is None:
-        shutil.copy(EXAMPLE, path)
-    else:
-        data = yaml.safe_load(EXAMPLE.read_text())
+    path = shipped_task_here(directory)
+    if edit is not None:
+        data = yaml.safe_load(path.read_text())
         edit(data)
         path.write_text(yaml.safe_dump(data, sort_keys=False))
     return load_task(path)
@@ -513,11 +511,9 @@ DEMO_EGGPLANT_30 = np.array([0.5, 0.25, 0.78, *rpy_to_quat((0.0, 0.0, 30.0))])
 
 def test_shipped_recordings_are_learned(tmp_path: Path) -> None:
     # The scripted teacher's recordings shipped with the task (when present): learned on a copy.
-    shipped = REPO_ROOT / "tasks" / "cut_eggplant" / "recordings"
-    if not shipped.is_dir():
-        pytest.skip("tasks/cut_eggplant/recordings is not there (yet)")
-    task_file = copy_task(tmp_path)
-    shutil.copytree(shipped, task_file.directory / "recordings")
+    if not SHIPPED_RECORDINGS.is_dir():
+        pytest.skip("recordings/cut_eggplant is not there (yet)")
+    task_file = load_task(copy_shipped_task(tmp_path, primitives=False))
     learned = learn(task_file)
     assert len(learned) == 7
     for item in learned:  # a teacher's 0.5 mm tremor is smoothed away: RMSE below 2 mm

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from conftest import copy_shipped_task
 from dmpctl.cli import app
 from dmpctl.errors import DmpctlError, OutputError
 from dmpctl.task import execution
@@ -55,8 +56,9 @@ def test_run_out_into_a_folder_of_the_users_is_refused_and_nothing_changes(task_
     ("{tasks}", "is the folder holding the task file"),
     ("{tasks}/..", "holds the folder holding the task file"),
     ("{tasks}/cut_eggplant", "is the task's data folder"),
-    ("{tasks}/cut_eggplant/recordings", "is the task's recordings"),
-    ("{tasks}/cut_eggplant/recordings/run", "is inside the task's recordings"),
+    ("{tasks}/../recordings/cut_eggplant", "is the task's recordings"),
+    ("{tasks}/../recordings/cut_eggplant/run", "is inside the task's recordings"),
+    ("{tasks}/../recordings", "holds the task's recordings"),
     ("{tasks}/cut_eggplant/primitives", "is the task's primitives"),
 ])
 def test_run_out_never_touches_the_tasks_files(task_copy: Path, where: str, message: str) -> None:
@@ -158,14 +160,13 @@ def test_import_output_and_force_replace_only_recordings(task_copy: Path, tmp_pa
 
 
 def test_learn_and_record_replace_only_their_own_files(task_copy: Path, tmp_path: Path) -> None:
-    root = tmp_path / "copy"
-    shutil.copytree(task_copy.parent, root)
+    root = copy_shipped_task(tmp_path / "copy").parent  # the tasks folder
     task = root / task_copy.name
     primitives = root / "cut_eggplant" / "primitives" / "left-release.npz"
     primitives.write_text("my own file\n")
     refused(["learn", str(task), "--arm", "left", "--step", "release"], "is not a dmpctl file, not a dmpctl primitives file")
     assert primitives.read_text() == "my own file\n"
-    recording = root / "cut_eggplant" / "recordings" / "left-release.npz"
+    recording = root.parent / "recordings" / "cut_eggplant" / "left-release.npz"
     recording.unlink()
     recording.mkdir()
     (recording / "keep.txt").write_text("keep")
@@ -209,8 +210,7 @@ def test_a_run_whose_outcome_cannot_be_judged_keeps_what_it_executed(task_copy: 
 
 
 def test_run_relearns_over_its_own_primitives_only(task_copy: Path, tmp_path: Path) -> None:
-    root = tmp_path / "copy"
-    shutil.copytree(task_copy.parent, root)
+    root = copy_shipped_task(tmp_path / "copy").parent
     primitives = root / "cut_eggplant" / "primitives" / "left-final.npz"
     primitives.write_text("my own file\n")
     refused(["run", str(root / task_copy.name)], "is not a dmpctl file, not a dmpctl primitives file")

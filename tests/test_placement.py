@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import copy_shipped_task
 from dmpctl.errors import DmpctlError
 from dmpctl.task import placement as P
 from dmpctl.task.footprints import footprints
@@ -17,7 +18,7 @@ from dmpctl.task.reach import ArmReach, poses_at_steps
 
 REPO = Path(__file__).resolve().parents[1]
 TASK = REPO / "tasks" / "cut_eggplant.yaml"
-RECORDINGS = REPO / "tasks" / "cut_eggplant" / "recordings"
+RECORDINGS = REPO / "recordings" / "cut_eggplant"
 
 
 @pytest.fixture(scope="module")
@@ -33,10 +34,7 @@ def scene(tmp_path_factory, task_file):
     from dmpctl.task.staleness import load_learned
     from dmpctl.task.teaching import initial_simulation
 
-    root = tmp_path_factory.mktemp("task")
-    shutil.copy(TASK, root / TASK.name)
-    shutil.copytree(RECORDINGS, root / "cut_eggplant" / "recordings")
-    copy = load_task(root / TASK.name)
+    copy = load_task(copy_shipped_task(tmp_path_factory.mktemp("task"), primitives=False))
     learned, _ = load_learned(copy)
     sim, _ = initial_simulation(copy)
     return copy, learned, sim

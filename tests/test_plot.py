@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, shipped_task_here
 from dmpctl.cli import app
 from dmpctl.errors import DmpctlError
 from dmpctl.maths import quat_exp
@@ -47,8 +47,7 @@ def synthetic(task_file: TaskFile, arm: str, step: str, *, duration: float = 2.0
 
 
 def copy_task(directory: Path) -> TaskFile:
-    shutil.copy(EXAMPLE, directory / "cut_eggplant.yaml")
-    return load_task(directory / "cut_eggplant.yaml")
+    return load_task(shipped_task_here(directory))
 
 
 def every_step(task_file: TaskFile) -> list[tuple[str, str]]:

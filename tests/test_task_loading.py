@@ -72,7 +72,12 @@ def test_example_task_is_valid_and_resolves_defaults(path: Path) -> None:
 
 def test_paths_of_recordings_and_messages_about_keys() -> None:
     task_file = load_task(EXAMPLE)
+    # a task file without `recordings:` keeps the version-1 layout: NAME/recordings next to it
     assert task_file.recording_path("right", "cut") == EXAMPLE.parent / "cut_eggplant" / "recordings" / "right-cut.npz"
+    assert task_file.paths.primitive("right", "cut") == EXAMPLE.parent / "cut_eggplant" / "primitives" / "right-cut.npz"
+    shipped = load_task(REPO_ROOT / "tasks" / "cut_eggplant.yaml")  # the shipped one: recordings/ at the top
+    assert shipped.recording_path("right", "cut").resolve() == REPO_ROOT / "recordings" / "cut_eggplant" / "right-cut.npz"
+    assert shipped.recording_path("right", "cut").is_file()
     line = EXAMPLE_TEXT[: EXAMPLE_TEXT.index("    - name: cut")].count("\n") + 1
     assert task_file.where(("arms", "right", 1)) == f"{EXAMPLE}:{line}: arms.right[1]"
 

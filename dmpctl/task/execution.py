@@ -523,8 +523,8 @@ def check_run_output(task_file: TaskFile, target: str | Path) -> Path:
     from dmpctl.task.outputs import check_run_folder
 
     holds = [(task_file.path.parent, "the folder holding the task file"), (task_file.directory, "the task's data folder")]
-    keep_out = [(task_file.directory / "recordings", "the task's recordings"),
-                (task_file.directory / "primitives", "the task's primitives")]
+    keep_out = [(task_file.paths.recordings, "the task's recordings"),
+                (task_file.paths.primitives, "the task's primitives")]
     return check_run_folder(target, holds=holds, keep_out=keep_out)
 
 

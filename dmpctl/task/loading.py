@@ -60,7 +60,7 @@ class TaskFile:
     @property
     def paths(self) -> TaskPaths:
         """Where this task's recordings, primitives and runs live (:mod:`dmpctl.task.paths`)."""
-        return TaskPaths(self.path, self.task.name)
+        return TaskPaths(self.path, self.task.name, self.task.recordings)
 
     @property
     def directory(self) -> Path:

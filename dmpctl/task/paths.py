@@ -1,9 +1,11 @@
 """Where a task's files live: the one place that knows the layout.
 
-Next to a task file ``DIR/NAME.yaml`` its data live in ``DIR/NAME/``:
-``recordings/ARM-STEP.npz`` (demonstrations), ``primitives/ARM-STEP.npz`` (learned steps),
-``runs/RUN/`` (a run's executed recordings ``ARM-STEP[-k].npz`` and ``run.json``; ``latest`` by
-default) and ``figures/``.
+Next to a task file ``DIR/NAME.yaml`` its working data live in ``DIR/NAME/``:
+``primitives/ARM-STEP.npz`` (learned steps), ``runs/RUN/`` (a run's executed recordings
+``ARM-STEP[-k].npz`` and ``run.json``; ``latest`` by default) and ``figures/``. The
+demonstrations, ``ARM-STEP.npz``, live where the task file's ``recordings:`` says (the shipped
+tasks: ``recordings/NAME/`` at the project's top, beside ``tasks/``), else in
+``DIR/NAME/recordings/`` (the version-1 layout).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ class TaskPaths:
 
     task_path: Path
     name: str
+    recordings_folder: str | None = None  # the task file's ``recordings:``, relative to it
 
     @property
     def data(self) -> Path:
@@ -37,6 +40,8 @@ class TaskPaths:
 
     @property
     def recordings(self) -> Path:
+        if self.recordings_folder is not None:
+            return self.task_path.parent / self.recordings_folder
         return self.data / "recordings"
 
     @property

@@ -605,6 +605,11 @@ class Task(StrictModel):
 
     version: Annotated[Literal[1], BeforeValidator(_format_version)] = Field(description="format version of the task file")
     name: Name = Field(description="the task's name; recordings and primitives carry it")
+    recordings: str | None = Field(
+        None, max_length=500,
+        description="the folder of the demonstrations, relative to the task file (e.g. ../recordings/NAME); "
+        "absent: NAME/recordings next to the task file",
+    )
     description: str = ""
     scene: Scene
     initial_posture: InitialPosture = InitialPosture()
