@@ -1,6 +1,7 @@
-"""The whole cutting task on the simulator: outcome per placement, success rate, speed vs real time.
+"""A whole shipped task on the simulator: outcome per placement, success rate, speed vs real time.
 
-    python bench/bench_task.py                      # demonstrated placement at 1x and 2x, 8 moved ones, 50 random
+    python bench/bench_task.py                      # the cutting task: demonstrated placement at 1x and 2x, 10 moved ones, 50 random
+    python bench/bench_task.py --task tasks/box_in_tray.yaml --jobs 2   # another task (its moved placements: --place)
     python bench/bench_task.py --random 10 --no-fixed --jobs 2
     python bench/bench_task.py --profile            # one 2x run under cProfile: where the time goes
 
@@ -30,7 +31,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 TASK = REPO / "tasks" / "cut_eggplant.yaml"
-#: Moved placements at 2x: eggplant and board by up to +-10 cm, the eggplant turned by up to +-45 deg.
+#: Moved placements of the cutting task at 2x: eggplant and board by up to +-10 cm, the eggplant turned by up to +-45 deg.
 MOVED = [
     ("eggplant=0.55,0.25,0deg",),
     ("eggplant=0.45,0.25,-20deg",),
@@ -45,12 +46,12 @@ MOVED = [
 ]
 
 
-def one_run(label: str, speed: float | None, place: tuple[str, ...] = (), seed: int | None = None) -> dict:
+def one_run(task: Path, label: str, speed: float | None, place: tuple[str, ...] = (), seed: int | None = None) -> dict:
     from dmpctl.errors import DmpctlError
     from dmpctl.task.execution import run_task
     from dmpctl.task.loading import load_task
 
-    task_file = load_task(TASK)
+    task_file = load_task(task)
     with tempfile.TemporaryDirectory() as scratch:
         begun, cpu = time.perf_counter(), time.process_time()
         try:
@@ -92,13 +93,13 @@ def summary(rows: list[dict], what: str) -> None:
     print(f"{what}: {ok}/{len(ran)} succeeded ({100 * ok / max(len(ran), 1):.0f} %), {refused} refused before moving")
 
 
-def profile_run(rows: int = 18) -> None:
+def profile_run(task: Path, rows: int = 18) -> None:
     from dmpctl.task.execution import execute
     from dmpctl.task.loading import load_task
     from dmpctl.task.staleness import load_learned
     from dmpctl.task.teaching import initial_simulation
 
-    task_file = load_task(TASK)
+    task_file = load_task(task)
     learned, _ = load_learned(task_file)
     sim, _ = initial_simulation(task_file)
     profiler = cProfile.Profile()
@@ -123,19 +124,29 @@ def main() -> None:
     parser.add_argument("--profile", action="store_true", help="profile one 2x run and stop")
     parser.add_argument("--profile-rows", type=int, default=18, help="functions the profile lists")
     parser.add_argument("--verbose", action="store_true", help="every check's detail")
+    parser.add_argument("--task", type=Path, default=TASK, help="the task file (default: the cutting task)")
+    parser.add_argument("--place", action="append", default=[],
+                        help="a moved placement to run at 2x, e.g. 'box=0.5,0.2,10deg tray=0.6,-0.1,0deg' (repeatable; "
+                             "default for the cutting task: its ten)")
     args = parser.parse_args()
+    task = args.task.resolve()
     if args.profile:
-        profile_run(args.profile_rows)
+        profile_run(task, args.profile_rows)
         return
     from dmpctl.task.loading import load_task
     from dmpctl.task.staleness import load_learned
+    from dmpctl.task.workspace import randomized_area
 
-    load_learned(load_task(TASK))  # learn once, before the workers read the primitives
+    task_file = load_task(task)
+    load_learned(task_file)  # learn once, before the workers read the primitives
+    moved = [tuple(p.split()) for p in args.place] or (MOVED if task == TASK else [])
     jobs: list[tuple] = []
     if not args.no_fixed:
-        jobs += [("demonstrated placement, 1x", 1.0), ("demonstrated placement, 2x", None)]
-        jobs += [(" ".join(p), None, p) for p in MOVED]
-    jobs += [(f"--randomize --seed {s}", None, (), s) for s in range(args.first_seed, args.first_seed + args.random)]
+        jobs += [(task, "demonstrated placement, 1x", 1.0), (task, "demonstrated placement, 2x", None)]
+        jobs += [(task, " ".join(p), None, p) for p in moved]
+    jobs += [(task, f"--randomize --seed {s}", None, (), s) for s in range(args.first_seed, args.first_seed + args.random)]
+    for name, fraction in randomized_area(task_file.task).items():
+        print(f"{name}: randomized over {fraction * 100:.0f} % of the workspace's area")
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         rows = []
         for row in pool.map(_run, jobs):
@@ -147,7 +158,8 @@ def main() -> None:
     print()
     if not args.no_fixed:
         summary(rows[:2], "demonstrated placement (1x, 2x)")
-        summary(rows[2:2 + len(MOVED)], "moved placements at 2x")
+        if moved:
+            summary(rows[2:2 + len(moved)], "moved placements at 2x")
     randoms = [r for r in rows if r["label"].startswith("--randomize")]
     if randoms:
         summary(randoms, f"{len(randoms)} random placements at 2x")
