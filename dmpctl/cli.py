@@ -369,7 +369,7 @@ def run(
     task: Annotated[Path, typer.Argument(help="the task file (YAML)", show_default=False)],
     speed: Annotated[float | None, typer.Option(help="execution speed relative to the demonstrations (default: the task's, 2)")] = None,
     place: Annotated[list[str] | None, typer.Option(help="move an object before the start: OBJ=x,y[,z],YAWdeg "
-                                                    "(yaw relative to the scene's pose), e.g. eggplant=0.55,0.10,30deg")] = None,
+                                                    "(yaw relative to the scene's pose), e.g. eggplant=0.55,0.22,20deg")] = None,
     randomize: Annotated[bool, typer.Option(help="place the objects at random within the task's randomize bounds")] = False,
     seed: Annotated[int | None, typer.Option(help="with --randomize: the seed of the draw")] = None,
     out: Annotated[Path | None, typer.Option(help="where the executed recordings go (default: the task's runs/latest)")] = None,

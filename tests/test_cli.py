@@ -45,3 +45,22 @@ def test_commands_run_openblas_single_threaded_unless_the_user_says_otherwise(mo
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "4")
     single_threaded_blas()
     assert os.environ["OPENBLAS_NUM_THREADS"] == "4"
+
+
+def test_run_helps_example_placement_is_accepted(task_copy) -> None:
+    """The placement `dmpctl run --help` shows is one the task runs from (not refused)."""
+    import re
+
+    from dmpctl.task.execution import run_directory
+    from dmpctl.task.loading import load_task
+    from dmpctl.task.placement import parse_placements, prepare
+    from dmpctl.task.staleness import load_learned
+    from dmpctl.task.teaching import initial_simulation
+
+    result = CliRunner().invoke(app, ["run", "--help"])
+    example = re.search(r"e\.g\.\s+(\S+=\S+)", " ".join(result.output.split())).group(1)
+    task_file = load_task(task_copy)
+    learned, _ = load_learned(task_file)
+    sim, _ = initial_simulation(task_file)
+    prepare(task_file, learned, sim, parse_placements([example], task_file.task))  # raises when refused
+    assert run_directory(task_file).name == "latest"

@@ -13,6 +13,7 @@ from dmpctl.errors import DmpctlError
 from dmpctl.task import placement as P
 from dmpctl.task.footprints import footprints
 from dmpctl.task.loading import load_task
+from dmpctl.task.frames import Pose
 from dmpctl.task.objects import simulated_poses
 from dmpctl.task.reach import ArmReach, poses_at_steps
 
@@ -195,3 +196,52 @@ def test_a_step_relative_to_a_carried_object_is_checked_where_it_will_lie(scene)
     assert np.linalg.norm(cut.position[:2] - board.position[:2]) < 0.15  # on the board, wherever it is
     assert abs(cut.position[2] - (board.position[2] + 0.032)) < 0.01  # resting on it (board top + radius)
     np.testing.assert_allclose(expected[("right", "cut")]["board"].position, board.position)
+
+
+def _draws(task, n: int, **kwargs) -> dict[str, np.ndarray]:
+    """n seeded draws: name -> (n, 3) of x, y, yaw_deg."""
+    draws = [P.random_placements(task, seed, **kwargs) for seed in range(n)]
+    return {name: np.array([[d[name].x, d[name].y, d[name].yaw_deg] for d in draws]) for name in draws[0]}
+
+
+def test_random_draws_cover_their_bounds_uniformly_and_independently(task_file) -> None:
+    """Each of x, y and yaw is drawn over its whole interval: the extremes come within 3 % of the
+    bounds, the mean sits in the middle and the spread is a uniform one's; the coordinates and
+    the objects are drawn independently (no coordinate tied to another)."""
+    task = task_file.task
+    draws = _draws(task, 600)
+    columns = {}
+    for name, values in draws.items():
+        bounds = task.scene.objects[name].randomize
+        for k, (low, high) in enumerate((bounds.x, bounds.y, bounds.yaw_deg)):
+            column, span = values[:, k], high - low
+            assert span > 0, f"{name}: a randomized coordinate with no range"
+            assert low <= column.min() <= low + 0.03 * span and high - 0.03 * span <= column.max() <= high, (name, k)
+            assert abs(column.mean() - (low + high) / 2) < 0.05 * span, (name, k)
+            assert abs(column.std() - span / np.sqrt(12)) < 0.06 * span, (name, k)  # a uniform draw's spread
+            columns[(name, k)] = column
+    keys = list(columns)
+    correlation = np.corrcoef(np.array([columns[k] for k in keys]))
+    off = correlation[~np.eye(len(keys), dtype=bool)]
+    assert np.abs(off).max() < 0.15, dict(zip(keys, correlation.round(2)))
+
+
+def test_an_overlapping_draw_is_drawn_again(task_file, monkeypatch) -> None:
+    """With footprints the objects never overlap: a draw that would is drawn again (here two
+    40 cm squares in bounds where most draws overlap), and the draws differ from the ones
+    without the check, where overlaps are left in."""
+    from dmpctl.task.footprints import Footprint, overlaps
+
+    task = task_file.task
+    square = Footprint(np.array([-0.2, -0.2]), np.array([0.2, 0.2]))
+    prints = {name: square for name in ("eggplant", "board")}
+    poses = {name: Pose(np.array([0.5, 0.0, 0.77]), np.array([1.0, 0.0, 0.0, 0.0])) for name in prints}
+
+    def placed(draw):
+        return {name: P.placed_pose(p, poses[name]) for name, p in draw.items()}
+
+    free = [P.random_placements(task, seed) for seed in range(40)]
+    assert sum(overlaps(placed(d), prints) is not None for d in free) > 5  # the bounds make overlaps likely
+    checked = [P.random_placements(task, seed, footprints=prints, scene_poses=poses) for seed in range(40)]
+    assert all(overlaps(placed(d), prints) is None for d in checked)
+    assert checked != free

@@ -1,8 +1,8 @@
 """Where the objects are when a run starts: ``--place`` and ``--randomize`` (``dmpctl run``).
 
 A placement puts an object's frame at a world x, y (and optionally z) and turns it about the
-vertical by a yaw *relative to the pose the scene gives it*: ``eggplant=0.55,0.10,30deg`` puts
-the eggplant's frame at x 0.55, y 0.10, turned 30° from how the scene lays it (0° is the
+vertical by a yaw *relative to the pose the scene gives it*: ``eggplant=0.55,0.22,20deg`` puts
+the eggplant's frame at x 0.55, y 0.22, turned 20° from how the scene lays it (0° is the
 demonstrated orientation, so "turned by up to ±45°" is ``yaw_deg: [-45, 45]``). Without z the
 object keeps its resting height on the table. ``--randomize --seed N`` draws x, y and yaw
 uniformly within each object's ``randomize`` bounds of the task file (objects without bounds
@@ -71,7 +71,7 @@ class ObjectPlacement:
 def parse_placement(text: str, known: Iterable[str]) -> ObjectPlacement:
     """``OBJ=x,y[,z][,YAWdeg]`` (the yaw carries ``deg``; a plain 3rd number is z)."""
     known = list(known)
-    usage = f"--place {text!r}: expected OBJ=x,y[,z],YAWdeg, e.g. eggplant=0.55,0.10,30deg"
+    usage = f"--place {text!r}: expected OBJ=x,y[,z],YAWdeg, e.g. eggplant=0.55,0.22,20deg"
     name, sep, values = text.partition("=")
     name = name.strip()
     if not sep or not values.strip():
