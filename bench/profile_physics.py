@@ -28,19 +28,24 @@ import itertools
 import statistics
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import mujoco
 import numpy as np
 
 from dmpctl.sim import SCENE_PATH, ExecuteReference, SetFingers, Simulation, start_holding
+from dmpctl.sim.commands import Reference
 from dmpctl.sim.cutting import CuttingModel
 from dmpctl.sim.scripted import (
-    WRAP_PRESHAPE, WRAP_SQUEEZE, Cutter, concatenate, minimum_jerk_reference, top_grasp_pose,
+    WRAP_PRESHAPE,
+    WRAP_SQUEEZE,
+    Cutter,
+    concatenate,
+    minimum_jerk_reference,
+    top_grasp_pose,
 )
-from dmpctl.sim.commands import Reference
 from dmpctl.task.initial_state import cutting_spec, grips
 from dmpctl.task.loading import load_task
 
@@ -85,7 +90,7 @@ class Variant:
             edit(model)
         return model
 
-    def __add__(self, other: "Variant") -> "Variant":
+    def __add__(self, other: Variant) -> Variant:
         return Variant(f"{self.name} + {other.name}", self.spec_edits + other.spec_edits,
                        self.model_edits + other.model_edits)
 

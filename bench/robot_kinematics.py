@@ -14,9 +14,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import mujoco  # noqa: E402
+import mujoco
 
-from dmpctl.robot import SIDES, Darias  # noqa: E402
+from dmpctl.robot import SIDES, Darias
 
 
 def per_call_us(fn, repeats: int) -> float:

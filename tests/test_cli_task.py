@@ -10,12 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import REPO_ROOT
 from typer.testing import CliRunner
 
 from dmpctl.cli import app
 from dmpctl.task.recording import load
-
-from conftest import REPO_ROOT
 
 EXAMPLE = REPO_ROOT / "tasks" / "cut_eggplant.yaml"
 

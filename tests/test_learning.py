@@ -5,17 +5,16 @@ by name, primitives files are atomic, versioned and know when they are stale."""
 from __future__ import annotations
 
 import os
-import shutil
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-
 from conftest import REPO_ROOT, SHIPPED_RECORDINGS, copy_shipped_task, shipped_task_here
+
 from dmpctl.errors import DmpctlError
-from dmpctl.maths import quat_angle, quat_exp, quat_log, quat_multiply, quat_conjugate
+from dmpctl.maths import quat_angle, quat_conjugate, quat_exp, quat_log, quat_multiply
 from dmpctl.task import learning, primitives_file
 from dmpctl.task.fit_table import fit_table, format_fit_table
 from dmpctl.task.frames import Pose, as_pose, from_frame, to_frame

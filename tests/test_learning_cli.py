@@ -7,13 +7,13 @@ import sys
 from pathlib import Path
 
 import pytest
+from test_learning import copy_task, record_all, synthetic_recording
 from typer.testing import CliRunner
 
 from dmpctl.cli import app
 from dmpctl.task import primitives_file
 from dmpctl.task.primitives_file import load, primitives_path
 from dmpctl.task.recording import save
-from test_learning import copy_task, record_all, synthetic_recording
 
 
 def run(*args):

@@ -6,13 +6,12 @@ from __future__ import annotations
 import functools
 import json
 import os
-import shutil
 from pathlib import Path
 
 import pytest
+from conftest import copy_shipped_task
 from typer.testing import CliRunner
 
-from conftest import copy_shipped_task
 from dmpctl.cli import app
 from dmpctl.errors import DmpctlError, OutputError
 from dmpctl.task import execution

@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import copy_shipped_task
+
 from dmpctl.errors import DmpctlError
 from dmpctl.task import placement as P
 from dmpctl.task.footprints import footprints
-from dmpctl.task.loading import load_task
 from dmpctl.task.frames import Pose
+from dmpctl.task.loading import load_task
 from dmpctl.task.objects import simulated_poses
 from dmpctl.task.reach import ArmReach, poses_at_steps
 

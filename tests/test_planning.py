@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_learning import DEMO_OBJECTS, copy_task, set_default_dmp, step_entry, synthetic_recording
 
 from dmpctl.errors import DmpctlError
 from dmpctl.maths import angular_velocity_from_quats, matrix_from_quat, quat_angle
@@ -17,7 +18,6 @@ from dmpctl.task.loading import TaskFile
 from dmpctl.task.planning import CONTROL_PERIOD, ArmState, ExecutionSettings, plan_step, step_goal
 from dmpctl.task.recording import save
 from dmpctl.task.schema import rpy_to_quat
-from test_learning import DEMO_OBJECTS, copy_task, set_default_dmp, step_entry, synthetic_recording
 
 STEPS = (("left", "grasp_eggplant"), ("left", "place_on_board"), ("right", "cut"), ("left", "final"))
 MOVED = {

@@ -5,14 +5,13 @@ makes it, and figures are written as PNG/SVG/PDF by suffix."""
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO_ROOT, shipped_task_here
 from typer.testing import CliRunner
 
-from conftest import REPO_ROOT, shipped_task_here
 from dmpctl.cli import app
 from dmpctl.errors import DmpctlError
 from dmpctl.maths import quat_exp

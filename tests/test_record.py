@@ -14,11 +14,12 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from conftest import REPO_ROOT  # noqa: E402
-from dmpctl.errors import DmpctlError  # noqa: E402
-from dmpctl.task.loading import load_task  # noqa: E402
-from dmpctl.task.recording import load  # noqa: E402
-from dmpctl.task.teaching import predecessor, record_steps, teaching_order  # noqa: E402
+from conftest import REPO_ROOT
+
+from dmpctl.errors import DmpctlError
+from dmpctl.task.loading import load_task
+from dmpctl.task.recording import load
+from dmpctl.task.teaching import predecessor, record_steps, teaching_order
 
 # Two short steps (10 s each, the shortest demonstration the schema allows) in free space: the
 # left hand moves over the table, then the right one, which waits for it.

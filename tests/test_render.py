@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import REPO_ROOT
+
 from dmpctl.errors import DmpctlError
 from dmpctl.viz import render
 

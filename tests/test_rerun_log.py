@@ -74,7 +74,7 @@ def test_finger_series_follow_the_robot_contract() -> None:
     from dmpctl.robot.contract import HAND_JOINTS
     from dmpctl.viz.rerun_series import FINGER_COLUMNS
 
-    assert FINGER_COLUMNS == list(HAND_JOINTS)
+    assert list(HAND_JOINTS) == FINGER_COLUMNS
 
 
 def read_rrd(path: Path) -> dict[str, list]:
@@ -105,7 +105,7 @@ def scalars_of(chunks: list, width: int) -> tuple[np.ndarray, np.ndarray]:
             continue
         batch = chunk.to_record_batch()
         times.append(batch.column(batch.schema.names.index("sim_time")).cast(pa.int64()).to_numpy() / 1e9)
-        column = batch.column([n for n in batch.schema.names if n.endswith("scalars")][0])
+        column = batch.column(next(n for n in batch.schema.names if n.endswith("scalars")))
         values.append(column.flatten().to_numpy().reshape(-1, width))
     t, v = np.concatenate(times), np.concatenate(values)
     order = np.argsort(t, kind="stable")

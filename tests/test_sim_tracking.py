@@ -10,7 +10,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from dmpctl.sim import MotionCaptureSettings, Simulation, Stop, GravityCompensation  # noqa: E402
+from dmpctl.sim import GravityCompensation, MotionCaptureSettings, Simulation, Stop  # noqa: E402
 
 
 def test_motion_capture_reports_the_board_and_eggplant_poses():

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import REPO_ROOT
 from typer.testing import CliRunner
 
 from dmpctl.cli import app
@@ -23,8 +24,6 @@ from dmpctl.errors import DmpctlError, TaskFileError, UsageError
 from dmpctl.task.loading import DEFAULT_SCENE, MAX_NESTING, load_task
 from dmpctl.task.placement import parse_placements, random_placements
 from dmpctl.task.schema import Placement
-
-from conftest import REPO_ROOT
 
 EXAMPLE = REPO_ROOT / "tests" / "data" / "validation_task.yaml"
 EXAMPLE_TEXT = EXAMPLE.read_text()
@@ -247,10 +246,9 @@ def test_the_scene_is_compiled_once_and_kept(monkeypatch: pytest.MonkeyPatch) ->
 def test_loading_mirrors_the_simulators_constants() -> None:
     from dmpctl.sim import SCENE_PATH
     from dmpctl.sim.commands import CONTROL_PERIOD
-
     from dmpctl.task import loading
 
-    assert DEFAULT_SCENE == SCENE_PATH.resolve() and loading.CONTROL_PERIOD == CONTROL_PERIOD
+    assert SCENE_PATH.resolve() == DEFAULT_SCENE and loading.CONTROL_PERIOD == CONTROL_PERIOD
 
 
 FIFO_SCRIPT = """

@@ -7,13 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO_ROOT
 
 from dmpctl.errors import DmpctlError
-from dmpctl.task.loading import format_loc, load_task
 from dmpctl.robot.contract import FINGERS, HAND_JOINTS
+from dmpctl.task.loading import format_loc, load_task
 from dmpctl.task.schema import rpy_to_quat
-
-from conftest import REPO_ROOT
 
 # A frozen task file whose exact text the tests mutate (the shipped example is re-tuned).
 EXAMPLE = REPO_ROOT / "tests" / "data" / "validation_task.yaml"
@@ -104,7 +103,7 @@ def test_rpy_convention_is_fixed_axis_roll_pitch_yaw() -> None:
 
 def test_finger_names_follow_the_robot_contract() -> None:
     darias = pytest.importorskip("dmpctl.robot.darias")
-    assert FINGERS == tuple(darias.FINGERS)
+    assert tuple(darias.FINGERS) == FINGERS
     assert [f"left_{j}" for j in HAND_JOINTS] == darias.finger_joint_names("left")
 
 
