@@ -13,7 +13,7 @@ import sys
 from collections.abc import Callable
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, TypeVar
+from typing import Annotated, TypeVar, cast
 
 import typer
 
@@ -153,12 +153,12 @@ def import_command(
     force: Annotated[bool, typer.Option(help="overwrite an existing recording")] = False,
 ) -> None:
     """Turn a CSV of a real robot's demonstration into a recording of one step of one arm."""
+    from dmpctl.robot.contract import SIDES
     from dmpctl.task.importing import import_csv
     from dmpctl.task.loading import load_task
     from dmpctl.task.outputs import check_replaceable_npz
     from dmpctl.task.recording import FORMAT as RECORDING_FORMAT
     from dmpctl.task.recording import save
-    from dmpctl.robot.contract import SIDES
 
     task_file = load_task(task)
     spec = task_file.task
@@ -188,11 +188,11 @@ def import_command(
         task=spec.name,
         step=step,
         arm=arm,
-        quat=_numbers(quat, 4, "--quat"),
+        quat=cast(tuple[float, float, float, float], _numbers(quat, 4, "--quat")),  # _numbers checked the count
         hand=spec.hand_shape(hand),
         hand_name=hand,
-        origin=_numbers(origin, 3, "--origin"),
-        rpy_deg=_numbers(rpy, 3, "--rpy"),
+        origin=cast(tuple[float, float, float], _numbers(origin, 3, "--origin")),
+        rpy_deg=cast(tuple[float, float, float], _numbers(rpy, 3, "--rpy")),
         objects=poses,
         gaps=gaps.value,
         max_speed=max_speed,
@@ -235,9 +235,9 @@ def record(
     connect: RerunConnect = None,
 ) -> None:
     """Teach steps by kinesthetic teaching in the simulator, each from where the step before it ended."""
-    from dmpctl.task.loading import load_task
     from dmpctl.robot.contract import SIDES
     from dmpctl.task.feedback import report_recorded
+    from dmpctl.task.loading import load_task
     from dmpctl.task.teaching import record_steps, successors, teaching_order
 
     task_file = load_task(task)
@@ -252,6 +252,7 @@ def record(
         if (arm, step) not in order:
             known = ", ".join(s.name for s in task_file.task.steps(arm)) or "none"
             raise DmpctlError(f"--step {step!r}: no such step of the {arm} arm (known: {known})")
+        assert arm is not None and step is not None  # both given without --all
         chosen = [(arm, step)]
 
     def progress(result) -> None:
@@ -276,6 +277,7 @@ def record(
     if rrd is not None:
         typer.echo(f"wrote {rrd}")
     if not all_steps and results:
+        assert arm is not None and step is not None  # both given without --all
         stale = [f"{a}.{n}" for a, n in successors(task_file.task, arm, step) if task_file.recording_path(a, n).exists()]
         if stale:
             typer.echo(f"note: {', '.join(stale)} started from the old end of {arm}.{step}: record them again (or use --all --force)")
@@ -413,6 +415,7 @@ def run(
     if result.stop is not None:
         typer.echo(f"run stopped: {result.stop}", err=True)
     typer.echo("")
+    assert result.outcome is not None  # run_task judged the run (or raised)
     typer.echo(result.outcome.table())
     typer.echo(f"simulated {result.simulated_seconds:.1f} s in {result.wall_seconds:.1f} s of wall time "
                f"({result.simulated_seconds / max(result.wall_seconds, 1e-9):.1f}x real time); recordings in {result.directory}")

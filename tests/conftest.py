@@ -1,9 +1,14 @@
-"""Shared test fixtures: where the read-only ../shared material lives (tests skip without it)."""
+"""Shared test fixtures: where the read-only ../shared material lives (tests skip without it), copies of
+the shipped task as the project lays it out, and the one whole run of it the tests share."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -69,3 +74,39 @@ def task_copy(tmp_path_factory) -> Path:
     if not SHIPPED_RECORDINGS.is_dir():
         pytest.skip("no shipped recordings")
     return copy_shipped_task(tmp_path_factory.mktemp("task"))
+
+
+@dataclass
+class ShippedRun:
+    """The one whole run of the shipped task that every test reading a run shares."""
+
+    task: Path
+    completed: subprocess.CompletedProcess
+    directory: Path  # the run folder (runs/latest)
+    summary: dict  # its run.json
+    rrd: Path
+    snapshots: Path
+
+    @property
+    def output(self) -> str:
+        return self.completed.stdout + self.completed.stderr
+
+
+@pytest.fixture(scope="session")
+def shipped_run(tmp_path_factory) -> ShippedRun:
+    """`dmpctl run` of the shipped task at its speed (2x) with --rrd and --snapshots, through the
+    CLI in a child process, in a copy of the task: run once for the whole session."""
+    if not SHIPPED_RECORDINGS.is_dir():
+        pytest.skip("no shipped recordings")
+    pytest.importorskip("rerun")
+    pytest.importorskip("imageio")
+    task = copy_shipped_task(tmp_path_factory.mktemp("shipped_run"))
+    root = task.parent
+    rrd, snapshots = root / "run.rrd", root / "pictures"
+    completed = subprocess.run(
+        [sys.executable, "-m", "dmpctl.cli", "run", str(task), "--rrd", str(rrd), "--snapshots", str(snapshots)],
+        capture_output=True, text=True, cwd=REPO_ROOT, timeout=900,
+    )
+    directory = root / "cut_eggplant" / "runs" / "latest"
+    assert (directory / "run.json").exists(), completed.stdout + completed.stderr
+    return ShippedRun(task, completed, directory, json.loads((directory / "run.json").read_text()), rrd, snapshots)

@@ -20,6 +20,8 @@ from dmpctl.cli import app
 from dmpctl.errors import TaskFileError
 from dmpctl.task.loading import load_task
 
+pytestmark = pytest.mark.slow  # whole task runs or a simulated teaching (deselect: -m 'not slow')
+
 DATA = REPO_ROOT / "tests" / "data"
 BOX_TASK = DATA / "box_task.yaml"
 SHIPPED = REPO_ROOT / "tasks" / "cut_eggplant.yaml"

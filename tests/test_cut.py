@@ -194,3 +194,16 @@ def test_a_spec_that_does_not_fit_the_scene_is_refused_by_name():
                             ({"edge_site": "nope"}, "edge: the scene has no site 'nope'")):
         with pytest.raises(ValueError, match=message):
             CuttingModel(model, mujoco.MjData(model), dataclasses.replace(spec, **change))
+
+
+def test_only_the_sliding_part_of_the_edges_motion_cuts() -> None:
+    """|v_slide| drops the velocity's normal component: pressing straight in slides (and cuts)
+    nothing, sawing along the surface slides at its full speed, an oblique motion at its
+    tangential part."""
+    from dmpctl.sim.cutting import sliding_speed
+
+    normal = np.array([0.0, 0.6, 0.8])
+    tangent = np.array([1.0, 0.0, 0.0])
+    assert sliding_speed(-0.3 * normal, normal) == pytest.approx(0.0, abs=1e-15)
+    assert sliding_speed(0.25 * tangent, normal) == pytest.approx(0.25)
+    assert sliding_speed(0.3 * tangent - 0.4 * normal, normal) == pytest.approx(0.3)

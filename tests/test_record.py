@@ -21,6 +21,8 @@ from dmpctl.task.loading import load_task
 from dmpctl.task.recording import load
 from dmpctl.task.teaching import predecessor, record_steps, teaching_order
 
+pytestmark = pytest.mark.slow  # whole task runs or a simulated teaching (deselect: -m 'not slow')
+
 # Two short steps (10 s each, the shortest demonstration the schema allows) in free space: the
 # left hand moves over the table, then the right one, which waits for it.
 TASK = """\

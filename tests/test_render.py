@@ -155,3 +155,5 @@ def test_named_views() -> None:
     assert render.named_view("left_hand") == render.HandView("left")
     with pytest.raises(DmpctlError, match="--camera 'top': expected one of overview, left_hand, right_hand"):
         render.named_view("top")
+
+pytestmark = pytest.mark.slow  # whole task runs or a simulated teaching (deselect: -m 'not slow')

@@ -14,6 +14,8 @@ from dmpctl.cli import app
 from dmpctl.task.loading import load_task
 from dmpctl.task.recording import load
 
+pytestmark = pytest.mark.slow  # whole task runs or a simulated teaching (deselect: -m 'not slow')
+
 REPO = Path(__file__).resolve().parents[1]
 TASK = REPO / "tasks" / "cut_eggplant.yaml"
 #: A placement the IK accepts (eggplant turned -38°, board moved 15 cm), drawn by --randomize --seed 1.
@@ -22,29 +24,28 @@ SEED = 1
 
 
 @pytest.fixture(scope="module")
-def full_run(task_copy: Path):
-    """One run of the whole task at the task's speed (2x) through the CLI."""
-    result = CliRunner().invoke(app, ["run", str(task_copy)])
-    return result, task_copy.parent / "cut_eggplant" / "runs" / "latest"
+def full_run(shipped_run):
+    """The session's one run of the whole task at the task's speed (2x) through the CLI."""
+    return shipped_run, shipped_run.directory
 
 
 def test_full_run_prints_steps_and_outcome_and_exit_code_follows_it(full_run) -> None:
-    result, directory = full_run
-    assert result.exception is None or isinstance(result.exception, SystemExit), result.output
+    run, directory = full_run
+    assert "Traceback" not in run.output
     summary = json.loads((directory / "run.json").read_text())
-    assert result.exit_code == (0 if summary["succeeded"] else 1), result.output
-    assert "right.cut [3/3]" in result.output
-    assert ("task succeeded" if summary["succeeded"] else "task FAILED") in result.output
+    assert run.completed.returncode == (0 if summary["succeeded"] else 1), run.output
+    assert "right.cut [3/3]" in run.output
+    assert ("task succeeded" if summary["succeeded"] else "task FAILED") in run.output
     for name in ("grasped and lifted", "placed on the board", "held still during the cut", "cut through",
                  "knife still in hand", "arms at the final posture", "no safety stop"):
-        assert name in result.output
+        assert name in run.output
     assert summary["speed"] is None and summary["stop"] is None
 
 
 def test_the_task_succeeds_at_the_demonstrated_placement_at_2x(full_run) -> None:
-    result, directory = full_run
+    run, directory = full_run
     summary = json.loads((directory / "run.json").read_text())
-    assert summary["succeeded"] and result.exit_code == 0, result.output
+    assert summary["succeeded"] and run.completed.returncode == 0, run.output
 
 
 def test_the_task_succeeds_at_the_demonstrated_placement_at_1x(task_copy, tmp_path) -> None:
@@ -91,8 +92,9 @@ def test_the_task_succeeds_at_eight_moved_placements_at_2x(task_copy, tmp_path) 
     assert not failed, "\n".join(failed)
 
 
-def test_every_execution_is_recorded_like_a_demonstration(full_run, task_copy) -> None:
-    _, directory = full_run
+def test_every_execution_is_recorded_like_a_demonstration(full_run) -> None:
+    run, directory = full_run
+    task_copy = run.task
     from dmpctl.viz.figures import execution_path, load_execution
 
     task_file = load_task(task_copy)

@@ -223,3 +223,5 @@ def test_a_person_teaches_a_step_in_the_viewer_with_the_mouse(display: dict[str,
     assert log["stop"] is None, ran.stdout + ran.stderr
     executed = load(run_dir / log["executions"][0]["path"])
     assert np.linalg.norm(executed.tcp_pos[-1] - rec.tcp_pos[-1]) < 0.03, (executed.tcp_pos[-1], rec.tcp_pos[-1])
+
+pytestmark = pytest.mark.slow  # whole task runs or a simulated teaching (deselect: -m 'not slow')

@@ -23,21 +23,11 @@ TASK = REPO / "tasks" / "cut_eggplant.yaml"
 
 
 @pytest.fixture(scope="module")
-def viewed_run(task_copy: Path):
-    """One run of the whole task with --rrd and --snapshots, through the CLI in a child process."""
-    pytest.importorskip("rerun")
-    pytest.importorskip("imageio")
-    root = task_copy.parent
-    rrd, snapshots = root / "run.rrd", root / "pictures"
-    completed = subprocess.run(
-        [sys.executable, "-m", "dmpctl.cli", "run", str(task_copy), "--rrd", str(rrd), "--snapshots", str(snapshots)],
-        capture_output=True, text=True, cwd=REPO, timeout=900,
-    )
-    summary_path = root / "cut_eggplant" / "runs" / "latest" / "run.json"
-    assert summary_path.exists(), completed.stdout + completed.stderr
-    summary = json.loads(summary_path.read_text())
-    assert completed.returncode == (0 if summary["succeeded"] else 1), completed.stdout + completed.stderr
-    return completed, summary, rrd, snapshots
+def viewed_run(shipped_run):
+    """The session's run of the whole task with --rrd and --snapshots (conftest.shipped_run)."""
+    completed, summary = shipped_run.completed, shipped_run.summary
+    assert completed.returncode == (0 if summary["succeeded"] else 1), shipped_run.output
+    return completed, summary, shipped_run.rrd, shipped_run.snapshots
 
 
 def _events_and_end(path: Path, series: str = "/arms/left/position/actual") -> tuple[list[str], float, set[str]]:
@@ -204,3 +194,5 @@ def test_record_logs_each_saved_recording(task_copy: Path, tmp_path) -> None:
     assert "/arms/right/position/actual" in entities
     assert series_end <= recording.extra["sim_time_start"] + recording.t[-1] + 1e-9
     assert series_end >= recording.extra["sim_time_start"] + recording.t[-1] - 5e-3  # the whole demonstration
+
+pytestmark = pytest.mark.slow  # whole task runs or a simulated teaching (deselect: -m 'not slow')

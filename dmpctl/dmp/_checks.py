@@ -133,7 +133,7 @@ def end_estimates(t: NDArray, y: NDArray) -> tuple[NDArray, NDArray, NDArray, ND
     n = len(t)
     window = int(min(n, max(7, n // 50)))
     deg = 3 if window >= 7 else 1
-    out = []
+    out: list[NDArray] = []
     for sl, t_ref in ((slice(0, window), t[0]), (slice(n - window, n), t[-1])):
         tau = t[sl] - t_ref
         scale = max(np.abs(tau).max(), 1e-300)

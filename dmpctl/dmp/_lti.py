@@ -27,7 +27,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 
 @lru_cache(maxsize=1)
@@ -44,6 +44,7 @@ def _linear_filter_kernel():
             path = folder / f"_sigtools{suffix}"
             if path.is_file():
                 spec = importlib.util.spec_from_file_location(name, path)
+                assert spec is not None and spec.loader is not None  # an extension module's file always has both
                 module = importlib.util.module_from_spec(spec)
                 spec.loader.exec_module(module)
                 break
@@ -80,7 +81,7 @@ def step_state(
 
 
 def simulate(
-    alpha_z: float, beta_z: float, h: float, e0: NDArray, z0: NDArray, forcing: NDArray
+    alpha_z: float, beta_z: float, h: float, e0: ArrayLike, z0: ArrayLike, forcing: NDArray
 ) -> tuple[NDArray, NDArray]:
     """States ``(e, z)`` at n uniform samples (spacing ``h`` in normalized time).
 

@@ -16,6 +16,7 @@ the phase is 0.01 at the end of the duration, kernel centres equally spaced in t
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -181,7 +182,7 @@ class DMP(Storable):
         max_jump_speed: float = DEFAULT_MAX_JUMP_SPEED,
         goal: ArrayLike | None = None,
         hold: bool | None = None,
-    ) -> "DMP":
+    ) -> DMP:
         """Learn a DMP from one demonstration: times ``t`` (n,), positions ``Y`` (n, D).
 
         ``method="rollout"`` (default) chooses the weights so the DMP's own rollout matches
@@ -215,7 +216,7 @@ class DMP(Storable):
     @classmethod
     def fit_many(
         cls,
-        demos: list[tuple[ArrayLike, ArrayLike]],
+        demos: Sequence[tuple[ArrayLike, ArrayLike]],
         n_basis: int = 50,
         *,
         method: str = "rollout",
@@ -229,7 +230,7 @@ class DMP(Storable):
         max_jump_speed: float = DEFAULT_MAX_JUMP_SPEED,
         goal: ArrayLike | None = None,
         hold: bool | None = None,
-    ) -> "DMP":
+    ) -> DMP:
         """Learn one DMP from several demonstrations ``[(t, Y), ...]`` of the same step.
 
         Each demonstration is normalized to its own duration; the weights minimize the summed
@@ -412,7 +413,7 @@ class DMP(Storable):
         n = int(math.floor(end / dt + 1e-9)) + 1
         if n > 50_000_000:
             raise ValueError(f"rollout of {n} samples refused: dt = {dt} is too small for {end} s")
-        t = np.arange(n) * dt
+        t = np.arange(n, dtype=np.float64) * dt
         scale = self.forcing_scale(y0, g)
         x = np.exp(-self.alpha_x * t / tau)
         f = self.forcing(x, scale)
@@ -510,7 +511,7 @@ class DMP(Storable):
         return params, arrays
 
     @classmethod
-    def from_arrays(cls, params: dict, arrays: dict[str, NDArray]) -> "DMP":
+    def from_arrays(cls, params: dict, arrays: dict[str, NDArray]) -> DMP:
         return cls(
             arrays["weights"],
             arrays["start"],

@@ -29,7 +29,7 @@ import stat
 import zipfile
 import zlib
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -157,10 +157,10 @@ KINDS = ("DMP", "QuaternionDMP", "RhythmicDMP", "PoseDMP")
 #: Each kind's class. The classes fill it in as they are defined (:meth:`Storable.__init_subclass__`),
 #: so that this module never imports them: they import it (for :class:`Storable`), and an import
 #: back would be a cycle. Importing any of them imports :mod:`dmpctl.dmp` first, which defines all.
-_CLASSES: dict[str, type] = {}
+_CLASSES: dict[str, type[Storable]] = {}
 
 
-def _kinds() -> dict[str, type]:
+def _kinds() -> dict[str, type[Storable]]:
     return {kind: _CLASSES[kind] for kind in KINDS if kind in _CLASSES}
 
 
@@ -171,6 +171,11 @@ class Storable:
     back as (the first one defined); a subclass that inherits its ``kind`` is saved as that kind."""
 
     kind: ClassVar[str]
+
+    if TYPE_CHECKING:  # every kind's class defines it (load reads the file back with it)
+
+        @classmethod
+        def from_arrays(cls, params: dict, arrays: dict[str, np.ndarray]) -> Storable: ...
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -205,7 +210,7 @@ def save(primitive, path: str | os.PathLike) -> None:
     }
     payload = {name: np.asarray(value, dtype=np.float64) for name, value in arrays.items()}
     with atomic_open(path, "wb") as handle:
-        np.savez(handle, header=np.array(json.dumps(header, sort_keys=True)), **payload)
+        np.savez(handle, header=np.array(json.dumps(header, sort_keys=True)), **payload)  # type: ignore[arg-type]  # mypy matches **payload against allow_pickle: bool too
 
 
 def load(path: str | os.PathLike):

@@ -15,8 +15,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from dmpctl.dmp._checks import as_demo
 from dmpctl.dmp.discrete import DMP
-from dmpctl.dmp.quaternion import QuaternionDMP
 from dmpctl.dmp.io import Storable
+from dmpctl.dmp.quaternion import QuaternionDMP
 from dmpctl.maths.rotations import quat_angle
 
 
@@ -84,12 +84,12 @@ class PoseDMP(Storable):
         return np.concatenate((p[:3], self.orientation.goal, p[3:]))
 
     @classmethod
-    def fit(cls, t: ArrayLike, Y: ArrayLike, n_basis: int = 50, *, orientation_mode: str = "so3", **options) -> "PoseDMP":
+    def fit(cls, t: ArrayLike, Y: ArrayLike, n_basis: int = 50, *, orientation_mode: str = "so3", **options) -> PoseDMP:
         """Learn from one demonstration ``Y`` (n, 7 + k); ``options`` go to both fits."""
         return cls.fit_many([(t, Y)], n_basis, orientation_mode=orientation_mode, **options)
 
     @classmethod
-    def fit_many(cls, demos, n_basis: int = 50, *, orientation_mode: str = "so3", **options) -> "PoseDMP":
+    def fit_many(cls, demos, n_basis: int = 50, *, orientation_mode: str = "so3", **options) -> PoseDMP:
         """Learn from several demonstrations ``[(t, Y), ...]`` of the same step."""
         checked = []
         for j, (t, Y) in enumerate(demos):
@@ -146,6 +146,7 @@ class PoseDMP(Storable):
         lag = 0.0
         if actual is not None and self.position.phase_stop_gain > 0.0:
             pa, qa = _split(actual, self.n_extra, "actual")
+            assert pa is not None and qa is not None  # actual is not None
             angle = float(quat_angle(qa, self.orientation.q))
             lag = float(np.hypot(np.linalg.norm(pa - self.position.y), angle))
         p, pd, _ = self.position.advance(dt, lag)
@@ -159,7 +160,7 @@ class PoseDMP(Storable):
         return {"position": pp, "orientation": op}, arrays
 
     @classmethod
-    def from_arrays(cls, params: dict, arrays: dict[str, NDArray]) -> "PoseDMP":
+    def from_arrays(cls, params: dict, arrays: dict[str, NDArray]) -> PoseDMP:
         def part(prefix):
             return {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
 

@@ -26,10 +26,10 @@ from dmpctl.maths.rotations import (
     left_jacobian,
     left_jacobian_inverse,
     make_sign_continuous,
+    quat_angle,
     quat_conjugate,
     quat_exp,
     quat_log,
-    quat_angle,
     quat_multiply,
     quat_normalize,
 )
@@ -98,7 +98,7 @@ class QuaternionDMP(Storable):
 
     # ------------------------------------------------------------------ learning
     @classmethod
-    def fit(cls, t: ArrayLike, Q: ArrayLike, n_basis: int = 50, *, mode: str = "so3", **options) -> "QuaternionDMP":
+    def fit(cls, t: ArrayLike, Q: ArrayLike, n_basis: int = 50, *, mode: str = "so3", **options) -> QuaternionDMP:
         """Learn from one demonstration: times ``t`` (n,), quaternions ``Q`` (n, 4) as (w, x, y, z).
 
         The signs of the samples do not matter (q and -q are one rotation). ``options`` go to
@@ -108,7 +108,7 @@ class QuaternionDMP(Storable):
         return cls.fit_many([(t, Q)], n_basis, mode=mode, **options)
 
     @classmethod
-    def fit_many(cls, demos, n_basis: int = 50, *, mode: str = "so3", **options) -> "QuaternionDMP":
+    def fit_many(cls, demos, n_basis: int = 50, *, mode: str = "so3", **options) -> QuaternionDMP:
         """Learn one orientation primitive from several demonstrations ``[(t, Q), ...]``."""
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -259,7 +259,7 @@ class QuaternionDMP(Storable):
         return params, arrays
 
     @classmethod
-    def from_arrays(cls, params: dict, arrays: dict[str, NDArray]) -> "QuaternionDMP":
+    def from_arrays(cls, params: dict, arrays: dict[str, NDArray]) -> QuaternionDMP:
         inner = DMP.from_arrays(params["inner"], {k[6:]: v for k, v in arrays.items() if k.startswith("inner.")})
         return cls(inner, params["mode"], arrays["q_start"], arrays["q_goal"])
 

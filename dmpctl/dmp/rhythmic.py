@@ -93,7 +93,7 @@ class RhythmicDMP(Storable):
         regularization: float = 1e-9,
         allow_jumps: bool = False,
         max_jump_speed: float = DEFAULT_MAX_JUMP_SPEED,
-    ) -> "RhythmicDMP":
+    ) -> RhythmicDMP:
         """Learn from one period: ``t`` (n,), ``Y`` (n, D).
 
         Without ``period`` the demonstration spans exactly one period (its last sample is at
@@ -185,7 +185,7 @@ class RhythmicDMP(Storable):
         default_v0 = r * self.cycle_start_velocity * (self.period / period) if start is None else np.zeros(self.n_dims)
         v0 = as_vector(start_velocity, default_v0, "start_velocity")
         n = int(math.floor(duration / dt + 1e-9)) + 1
-        t = np.arange(n) * dt
+        t = np.arange(n, dtype=np.float64) * dt
         f = self.forcing(t / tau, r)
         e, z = _lti.simulate(self.alpha_z, self.beta_z, dt / tau, y0 - g, tau * v0, f)
         ydd = (self.alpha_z * (-self.beta_z * e - z) + f) / tau**2
@@ -217,7 +217,7 @@ class RhythmicDMP(Storable):
         tau = self.run_period / TWO_PI
         slow = 1.0
         if actual is not None and self.phase_stop_gain > 0.0:
-            slow = 1.0 + self.phase_stop_gain * np.linalg.norm(as_vector(actual, self.y, "actual") - self.y)
+            slow = 1.0 + self.phase_stop_gain * float(np.linalg.norm(as_vector(actual, self.y, "actual") - self.y))
         phi1 = self.phase + dt / (tau * slow)
         f = self.forcing(np.array([self.phase, phi1]), self.amplitude)
         e, z = _lti.step_state(self.alpha_z, self.beta_z, dt / tau, self.y - self.run_goal, tau * self.yd, f[0], f[1])
@@ -238,7 +238,7 @@ class RhythmicDMP(Storable):
         return params, arrays
 
     @classmethod
-    def from_arrays(cls, params: dict, arrays: dict[str, NDArray]) -> "RhythmicDMP":
+    def from_arrays(cls, params: dict, arrays: dict[str, NDArray]) -> RhythmicDMP:
         return cls(
             arrays["weights"],
             arrays["goal"],

@@ -50,7 +50,7 @@ class RobotIndex:
     finger_upper: np.ndarray  # (15,)
 
     @classmethod
-    def from_model(cls, model: mujoco.MjModel, sides: tuple[str, ...] = SIDES) -> "RobotIndex":
+    def from_model(cls, model: mujoco.MjModel, sides: tuple[str, ...] = SIDES) -> RobotIndex:
         J, A, S = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_ACTUATOR, mujoco.mjtObj.mjOBJ_SITE
         arm_joints = [_ids(model, J, darias.arm_joint_names(s)) for s in sides]
         hand_joints = [_ids(model, J, darias.finger_joint_names(s)) for s in sides]

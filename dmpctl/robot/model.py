@@ -173,7 +173,7 @@ class Darias:
     # --- construction ---------------------------------------------------------------------
     @classmethod
     def load(cls, scene: str | Path | None = None, robot: str | Path | None = None,
-             backend: str = "pinocchio") -> "Darias":
+             backend: str = "pinocchio") -> Darias:
         """Load the scene into MuJoCo and the robot file into Pinocchio.
 
         ``scene`` defaults to ``robots/darias/scene.xml`` (the robot alone, ``darias.xml``, if

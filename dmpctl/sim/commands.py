@@ -11,10 +11,14 @@ from __future__ import annotations
 
 from concurrent.futures import Future
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dmpctl.robot.contract import CONTROL_PERIOD  # every reference is sampled at it
+
+if TYPE_CHECKING:
+    from dmpctl.sim.controller import CartesianGains
 
 __all__ = ["CONTROL_PERIOD", "ArmRecording", "Command", "ExecuteReference", "GoToPosture", "GravityCompensation",
            "Reference", "SetFingers", "Stop"]
@@ -129,7 +133,7 @@ class ExecuteReference:
     nullspace_posture: np.ndarray | None = None
     record: bool = False
     result: Future | None = field(default=None, repr=False)
-    gains: object | None = None
+    gains: CartesianGains | None = None
 
 
 @dataclass

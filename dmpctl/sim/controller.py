@@ -57,6 +57,7 @@ def _quaternion_error_tensor() -> np.ndarray:
 _QUAT_ERROR_TENSOR = _quaternion_error_tensor()
 
 
+_lapack_inverse: np.ufunc | None
 try:
     from numpy.linalg._umath_linalg import inv as _lapack_inverse
 except ImportError:  # a numpy that moved it: the public function below

@@ -84,6 +84,14 @@ def _lookup(model: mujoco.MjModel, kind: str, name: str, role: str) -> int:
         raise ValueError(f"the cutting model's {role}: the scene has no {kind} {name!r}") from None
 
 
+def sliding_speed(relative_velocity: np.ndarray, normal: np.ndarray) -> float:
+    """|v_slide|: the speed of the edge along the kerf's surface (unit ``normal``): the relative
+    velocity with its normal component removed. Pressing straight in slides nothing, so it cuts
+    nothing however hard it presses; only sawing along the surface cuts."""
+    slide = relative_velocity - (relative_velocity @ normal) * normal
+    return float(np.sqrt(slide @ slide))
+
+
 class CuttingModel:
     """Updates the cut once a tick from the blade–kerf contact sensor (after ``mj_step2``).
 
@@ -180,9 +188,7 @@ class CuttingModel:
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, self.kept_body, self._kerf_velocity, 0)
         omega, v_body = self._kerf_velocity[:3], self._kerf_velocity[3:]
         v_point = v_body + _cross(omega, point - d.xpos[self.kept_body])
-        relative = self._velocity[3:] - v_point
-        slide = relative - (relative @ normal) * normal
-        slide_speed = float(np.sqrt(slide @ slide))
+        slide_speed = sliding_speed(self._velocity[3:] - v_point, normal)
         self.last_normal_force = normal_force
         self.last_slide_speed = slide_speed
         p = self.parameters

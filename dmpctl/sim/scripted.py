@@ -154,10 +154,10 @@ def move_tcp(sim, side: str, position: np.ndarray, quaternion: np.ndarray | None
     f0 = sim.controller.finger_target[arm].copy()
     reference = minimum_jerk_reference(p0, q0, position, q0 if quaternion is None else quaternion, duration,
                                        f0, f0 if fingers is None else fingers)
-    result = Future() if record else None
+    result: Future | None = Future() if record else None
     sim.submit(ExecuteReference(side, reference, record=record, result=result))
     sim.run(duration + settle)
-    return result.result() if record else None
+    return result.result() if result is not None else None
 
 
 class Cutter:

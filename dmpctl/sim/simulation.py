@@ -23,6 +23,7 @@ import queue
 from collections.abc import Sequence
 from concurrent.futures import Future
 from pathlib import Path
+from typing import cast
 
 import mujoco
 import numpy as np
@@ -107,6 +108,7 @@ class _ReferencePlayer:
     def __init__(self, reference: Reference, start_tick: int, ctrl: ImpedanceController, arm: int) -> None:
         self.reference, self.start_tick, self.arm = reference, start_tick, arm
         self.last = len(reference) - 1
+        assert reference.velocity is not None  # Reference.__post_init__ fills it in
         parts = [reference.quaternion, reference.position, reference.velocity]
         if reference.fingers is not None:
             parts.insert(0, np.clip(reference.fingers, *_FINGER_TARGET_RANGE))
@@ -188,7 +190,7 @@ class Simulation:
         self._initialise_targets()
 
     @classmethod
-    def load(cls, scene: str | Path = SCENE_PATH, keyframe: str | None = "home", **kwargs) -> "Simulation":
+    def load(cls, scene: str | Path = SCENE_PATH, keyframe: str | None = "home", **kwargs) -> Simulation:
         """Load the scene (default ``robots/darias/scene.xml``), start from a keyframe; ``kwargs``
         as the constructor's (``config``, ``cutting``, ``mocap``, ``tracked``)."""
         model = mujoco.MjModel.from_xml_path(str(scene))
@@ -267,7 +269,8 @@ class Simulation:
 
     def _apply_command(self, command: Command) -> None:
         ctrl = self.controller
-        sides = self.index.sides if isinstance(command, Stop) and command.side is None else (command.side,)
+        # Only a Stop's side may be None (every arm); side_index refuses any other that names no arm.
+        sides = self.index.sides if isinstance(command, Stop) and command.side is None else (cast(str, command.side),)
         arms = [self.index.side_index(s) for s in sides]
         arm = arms[0]
         if isinstance(command, Stop):

@@ -246,8 +246,8 @@ class VirtualTeacher:
         rotation_error = quat_log(canonical(quat_multiply(plan.quaternion[k], quat_conjugate(quaternion))))
         force = g.stiffness * error + g.damping * (plan.velocity[k, :3] - linear)
         torque = g.rotational_stiffness * rotation_error + g.rotational_damping * (plan.velocity[k, 3:] - omega)
-        force *= min(1.0, g.max_force / max(np.linalg.norm(force), 1e-12))
-        torque *= min(1.0, g.max_torque / max(np.linalg.norm(torque), 1e-12))
+        force *= min(1.0, g.max_force / max(float(np.linalg.norm(force)), 1e-12))
+        torque *= min(1.0, g.max_torque / max(float(np.linalg.norm(torque)), 1e-12))
         self._new[:] = 0.0
         mujoco.mj_applyFT(m, d, force, torque, position.copy(), self._body, self._new)
         d.qfrc_applied += self._new - self._applied

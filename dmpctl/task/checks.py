@@ -16,7 +16,7 @@ relative rotation. Every run also gets ``no safety stop``. A task without ``chec
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -307,8 +307,10 @@ def contact(name: str, spec: ContactCheck, facts: RunFacts) -> Check:
     return Check(name, bool(ok), f"{a} and {b} {'touch' if touching else 'do not touch'} ({force:.2f} N)", {"force": force})
 
 
-KINDS = {"lifted": lifted, "placed": placed, "still": still, "cut_through": cut_through, "in_hand": in_hand,
-         "at_goal": at_goal, "resting_on": resting_on, "inside": inside, "contact": contact}
+#: Each kind's check; the spec is the entry's model of that kind (``CheckEntry.spec``).
+KINDS: dict[str, Callable[[str, Any, RunFacts], Check]] = {
+    "lifted": lifted, "placed": placed, "still": still, "cut_through": cut_through, "in_hand": in_hand,
+    "at_goal": at_goal, "resting_on": resting_on, "inside": inside, "contact": contact}
 
 
 def no_safety_stop(facts: RunFacts) -> Check:
@@ -331,8 +333,8 @@ def generic_checks(task: Task, facts: RunFacts) -> Outcome:
     presses past the goal on purpose, and :data:`GENERIC_GOAL_ANGLE_DEG`), no tracked object
     ended more than :data:`FALLEN_BELOW_TABLE` below the table top, and no safety stop."""
     last: dict[tuple[str, str], ExecutionLog] = {}
-    for e in facts.executions:
-        last[(e.arm, e.step)] = e
+    for execution in facts.executions:
+        last[(execution.arm, execution.step)] = execution
     checks = []
     expected = [(side, step) for side in ("left", "right") for step in task.steps(side)]
     far = []

@@ -38,16 +38,16 @@ from dmpctl import __version__
 from dmpctl.errors import DmpctlError, OutputError
 from dmpctl.fileio import _umask, atomic_write_text
 from dmpctl.maths import quat_angle
+from dmpctl.robot.contract import CONTROL_RATE_HZ, SIDES
 from dmpctl.task.learned import LearnedStep
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.objects import simulated_poses, tracked_poses
 from dmpctl.task.outcome import Outcome, evaluate_run
-from dmpctl.task.planning import ArmState, ExecutionSettings, PlannedMotion, execution_duration, plan_step
 from dmpctl.task.paths import execution_file
+from dmpctl.task.planning import ArmState, ExecutionSettings, PlannedMotion, execution_duration, plan_step
 from dmpctl.task.recording import Recording, save
 from dmpctl.task.runlog import ExecutionLog, RunStop
 from dmpctl.task.scheduler import PlannedExecution, StepScheduler, step_orders
-from dmpctl.robot.contract import CONTROL_RATE_HZ, SIDES
 
 if TYPE_CHECKING:
     from dmpctl.sim import Simulation
@@ -112,6 +112,12 @@ class RunSamples:
     copies the controller's measured rows (joints, fingers, TCP pose of both arms: one block of
     MuJoCo's sensor data), the finger targets and the objects' poses: four copies, no per-arm or
     per-execution Python. Each execution's recording is a slice (:class:`ExecutionRecorder`)."""
+
+    # The sample buffers, (capacity, *row shape) each; _allocate sets (and grows) them.
+    measured: np.ndarray
+    targets: np.ndarray
+    body_position: np.ndarray
+    body_quaternion: np.ndarray
 
     def __init__(self, sim: Simulation, bodies: dict[str, int], capacity: int = 30_000) -> None:
         ctrl, d = sim.controller, sim.data
@@ -361,6 +367,7 @@ def execute(
         current = running[side]
         running[side] = None
         scheduler.finish(side, complete)
+        assert current is not None  # called for a running execution only
         if current.recorder.n < 2:
             return
         log, planned = current.log, current.planned
@@ -389,8 +396,9 @@ def execute(
     def interrupt(state_end: np.ndarray | None) -> None:
         """End every running execution where the run stops; keep what each did so far."""
         for side in SIDES:
-            if running[side] is not None:
-                running[side].recorder.state_end = state_end
+            current = running[side]
+            if current is not None:
+                current.recorder.state_end = state_end
                 finish(side, complete=False)
 
     # The loop works at boundaries only (an execution's last tick, the settling's end, the
@@ -438,7 +446,8 @@ def execute(
             interrupt(sim.get_state())
             break
         for side in SIDES:
-            if running[side] is not None and running[side].recorder.complete:
+            execution = running[side]
+            if execution is not None and execution.recorder.complete:
                 finish(side, complete=True)
     wall = wallclock.perf_counter() - begun
     timing["stepping"] = wallclock.perf_counter() - t_loop - timing["saving"] - timing["planning"]

@@ -17,7 +17,7 @@ from dmpctl.task.checks import Check, RunFacts, in_hand, lifted, still
 from dmpctl.task.frames import WORLD, as_pose, gravity_aligned, to_frame
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.recording import Recording
-from dmpctl.task.schema import Task
+from dmpctl.task.schema import InHandCheck, LiftedCheck, StillCheck, Task
 
 #: An object whose frame moved less than this over the demonstration is reported as still, m.
 MOVED = 0.005
@@ -70,11 +70,11 @@ def demonstration_checks(task: Task, recording: Recording, demonstrations: Mappi
     results = []
     for entry in task.checks or []:
         spec = entry.spec
-        if entry.kind == "lifted" and spec.during == ref:
+        if isinstance(spec, LiftedCheck) and spec.during == ref:
             results.append(lifted(entry.title, spec, facts))
-        elif entry.kind == "still" and spec.during == [ref]:
+        elif isinstance(spec, StillCheck) and spec.during == [ref]:
             results.append(still(entry.title, spec, facts))
-        elif entry.kind == "in_hand" and spec.arm == recording.arm:
+        elif isinstance(spec, InHandCheck) and spec.arm == recording.arm:
             results.append(in_hand(entry.title, spec.model_copy(update={"contact": False}), facts))
     return results
 

@@ -25,6 +25,7 @@ What a step's goal does (``docs/task-files.md``, ``dmpctl/task/schema.py``):
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -147,7 +148,7 @@ def gravity_aligned(pose: Any) -> Pose:
     return Pose(pose.position.copy(), np.array([math.cos(half_yaw), 0.0, 0.0, math.sin(half_yaw)]))
 
 
-def frame_pose(frame: str, objects: dict[str, Any]) -> Pose:
+def frame_pose(frame: str, objects: Mapping[str, Any]) -> Pose:
     """The current world pose of a goal frame: identity for ``world``, else the gravity-aligned
     frame of the object's tracked pose (``objects[frame]``)."""
     if frame == WORLD:

@@ -173,6 +173,7 @@ def import_csv(
     object_names = tuple(objects or {})
     object_poses = np.empty((n, len(object_names), 7))
     for k, name in enumerate(object_names):
+        assert objects is not None  # object_names is empty without objects
         object_poses[:, k] = np.asarray(objects[name], dtype=float)
     hand_q = np.zeros(15) if hand is None else np.asarray(hand, dtype=float)
     filled = {

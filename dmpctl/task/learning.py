@@ -43,6 +43,7 @@ MAX_TCP_SPEED = 2.0
 
 def dmp_settings(step: Step) -> dict[str, Any]:
     """The step's resolved DMP settings (the task's defaults filled in by the schema)."""
+    assert step.dmp is not None  # Task's validation fills in defaults.dmp
     return {"n_basis": step.dmp.n_basis, "orientation": step.dmp.orientation, "forcing_scaling": step.dmp.forcing_scaling}
 
 

@@ -19,6 +19,7 @@ import os
 import re
 import types
 import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -28,8 +29,9 @@ from pydantic import BaseModel, ValidationError
 
 from dmpctl.errors import DataFileError, TaskFileError
 from dmpctl.fileio import MAX_SCENE_FILE_BYTES, MAX_TASK_FILE_BYTES, read_bytes, regular_file
-from dmpctl.task.paths import TaskPaths
 from dmpctl.robot.contract import CONTROL_PERIOD, SIDES
+from dmpctl.task import consistency
+from dmpctl.task.paths import TaskPaths
 from dmpctl.task.schema import Task, TaskConsistencyError
 
 if TYPE_CHECKING:
@@ -107,7 +109,8 @@ def load_task(path: str | Path, check_scene: bool = False) -> TaskFile:
     root = _compose(path)
     data = _construct(root, path)
     try:
-        task = Task.model_validate(data)
+        task = Task.model_validate(data)  # the keys' shapes
+        consistency.check(task)  # how they relate; then the defaults are filled in
     except ValidationError as error:
         problems = list(dict.fromkeys(_problem(e) for e in error.errors(include_url=False)))
         raise TaskFileError(_report(path, root, problems)) from None
@@ -221,9 +224,9 @@ def _compose(path: Path) -> yaml.Node:
             detail += f" ({error.context} at line {error.context_mark.line + 1})"
         raise TaskFileError(f"{path}:{line} YAML syntax error: {_one_line(detail)}") from None
     except yaml.reader.ReaderError as error:  # a character YAML does not allow (a NUL, a control character)
-        line = text[: error.position].count("\n") + 1
+        line_number = text[: error.position].count("\n") + 1
         character = f"#x{error.character:04x}" if isinstance(error.character, int) else repr(error.character)
-        raise TaskFileError(f"{path}:{line}: YAML error: character {character} is not allowed in YAML ({error.reason})") from None
+        raise TaskFileError(f"{path}:{line_number}: YAML error: character {character} is not allowed in YAML ({error.reason})") from None
     except yaml.YAMLError as error:
         raise TaskFileError(f"{path}: YAML error: {_one_line(str(error))}") from None
     except RecursionError:  # not expected below MAX_NESTING; never a traceback
@@ -409,7 +412,7 @@ def _check_scene_inputs(main: Path) -> None:
     is parsed here only to find these files; what is wrong with them otherwise MuJoCo reports."""
     import xml.etree.ElementTree as ElementTree
 
-    pending, seen = [main], set()
+    pending, seen = [main], set[Path]()
     while pending and len(seen) < MAX_SCENE_FILES:
         current = Path(os.path.realpath(pending.pop()))
         if current in seen:
@@ -424,7 +427,7 @@ def _check_scene_inputs(main: Path) -> None:
             continue  # MuJoCo refuses it with its own message
         folders = [main.parent, current.parent]
         for element in root.iter("compiler"):
-            folders += [main.parent / element.get(key) for key in ("assetdir", "meshdir", "texturedir") if element.get(key)]
+            folders += [main.parent / value for key in ("assetdir", "meshdir", "texturedir") if (value := element.get(key))]
         for element in root.iter():
             for attribute in _FILE_ATTRIBUTES:
                 name = element.get(attribute)
@@ -590,7 +593,7 @@ def _report(path: Path, root: yaml.Node, problems: list[tuple[Loc, str]]) -> str
     return "\n".join(text)
 
 
-def _problem(error: dict) -> tuple[Loc, str]:
+def _problem(error: Mapping[str, Any]) -> tuple[Loc, str]:
     """(where, what) of a pydantic error; a missing key is reported at its parent, which exists."""
     loc = tuple(error["loc"])
     if error["type"] == "missing" and isinstance(loc[-1], int):  # a fixed-length list that is too short
@@ -602,7 +605,7 @@ def _problem(error: dict) -> tuple[Loc, str]:
     return loc, _describe(error)
 
 
-def _describe(error: dict) -> str:
+def _describe(error: Mapping[str, Any]) -> str:
     """A pydantic error in words a user of a task file understands."""
     kind, ctx, value, loc = error["type"], error.get("ctx") or {}, error.get("input"), tuple(error["loc"])
     got = _got(value)

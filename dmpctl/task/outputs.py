@@ -17,6 +17,7 @@ import mmap
 import os
 import stat
 import zipfile
+from collections.abc import Sequence
 from pathlib import Path
 
 from dmpctl.errors import OutputError
@@ -80,7 +81,7 @@ def run_files(directory: Path) -> set[str] | None:
     return names
 
 
-def check_run_folder(target: str | os.PathLike, holds: list[tuple[Path, str]] = (), keep_out: list[tuple[Path, str]] = (),
+def check_run_folder(target: str | os.PathLike, holds: Sequence[tuple[Path, str]] = (), keep_out: Sequence[tuple[Path, str]] = (),
                      option: str = "--out") -> Path:
     """``target`` if a run may write its folder there (replacing it whole), else an
     :class:`OutputError` saying why. The run folder must not be or hold any folder of ``holds``

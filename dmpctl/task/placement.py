@@ -131,6 +131,7 @@ def random_placements(task: Task, seed: int, fixed: Mapping[str, ObjectPlacement
         draw = dict(fixed)
         for name in names:
             bounds = task.scene.objects[name].randomize
+            assert bounds is not None  # names holds only objects with bounds
             draw[name] = ObjectPlacement(name, float(rng.uniform(*bounds.x)), float(rng.uniform(*bounds.y)), None,
                                          float(rng.uniform(*bounds.yaw_deg)))
         if footprints is None or scene_poses is None or not _overlap(draw, footprints, scene_poses):

@@ -36,13 +36,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dmpctl.robot.contract import CONTROL_PERIOD
 from dmpctl.errors import DmpctlError
 from dmpctl.maths import matrix_from_quat
+from dmpctl.robot.contract import CONTROL_PERIOD
 from dmpctl.task.frames import IDENTITY, WORLD, Pose, as_pose, compose, frame_pose, inverse, offset_fingers, place_goal
 from dmpctl.task.learned import N_FINGERS, LearnedStep
 from dmpctl.task.schema import Task
-
 
 
 def _vector(value: ArrayLike | None, size: int, name: str) -> NDArray[np.float64]:
@@ -146,7 +145,11 @@ class PlannedMotion:
 
 def execution_duration(learned: LearnedStep, settings: ExecutionSettings) -> float:
     """Seconds the step takes: demo duration / speed, or the fixed duration; whole periods, >= 1."""
-    duration = settings.duration if settings.duration is not None else learned.demo_duration / settings.speed
+    if settings.duration is not None:
+        duration = settings.duration
+    else:
+        assert settings.speed is not None  # __post_init__: exactly one of speed and duration
+        duration = learned.demo_duration / settings.speed
     periods = max(1, round(duration / CONTROL_PERIOD))
     return periods * CONTROL_PERIOD
 
@@ -179,6 +182,7 @@ def plan_step(learned: LearnedStep, state: ArmState, objects: Mapping[str, Any],
     start_pose = compose(to_demo, Pose(state.position, state.quaternion))
     goal_pose = compose(to_demo, goal)
     turn = matrix_from_quat(to_demo.quaternion)
+    assert state.velocity is not None and state.finger_velocity is not None  # ArmState.__post_init__ fills them in
     start = np.concatenate((start_pose.position, start_pose.quaternion, state.fingers))
     target = np.concatenate((goal_pose.position, goal_pose.quaternion, goal_fingers))
     start_velocity = np.concatenate((turn @ state.velocity[:3], turn @ state.velocity[3:], state.finger_velocity))
@@ -191,7 +195,7 @@ def plan_step(learned: LearnedStep, state: ArmState, objects: Mapping[str, Any],
     velocity = np.concatenate((yd[:, :3] @ turn, yd[:, 3:6] @ turn), axis=1)  # rows times turn⁻¹ᵀ = turn
     return PlannedMotion(
         step=learned.name,
-        t=np.arange(n) * CONTROL_PERIOD,
+        t=np.arange(n, dtype=np.float64) * CONTROL_PERIOD,
         position=np.ascontiguousarray(path.position),
         quaternion=np.ascontiguousarray(path.quaternion),
         velocity=np.ascontiguousarray(velocity),

@@ -113,7 +113,7 @@ def save(learned: LearnedStep, path: str | Path) -> Path:
     header = json.dumps(file_header(learned), indent=1, allow_nan=False)
     try:
         with atomic_open(path, "wb") as handle:
-            np.savez(handle, header=np.array(header), **payload)
+            np.savez(handle, header=np.array(header), **payload)  # type: ignore[arg-type]  # mypy matches **payload against allow_pickle: bool too
     except OSError as error:
         raise DmpctlError(f"{path}: cannot write the primitives: {error.strerror or error}") from None
     return path

@@ -73,6 +73,7 @@ class ArmReach:
                 best = result
             if best.reachable:
                 break
+        assert best is not None, "no seeds"
         return best
 
     def _solve_from(self, goal: Pose, q: np.ndarray) -> ReachResult:
@@ -100,7 +101,7 @@ class ArmReach:
                 step *= 0.2 / norm
             q = np.clip(q + step, self.low, self.high)
         position_error = float(np.linalg.norm(error[:3]))
-        angle = float(2.0 * math.asin(min(1.0, np.linalg.norm(error[3:]) / 2.0)))
+        angle = float(2.0 * math.asin(min(1.0, float(np.linalg.norm(error[3:])) / 2.0)))
         return ReachResult(position_error <= REACH_TOLERANCE_M and angle <= REACH_TOLERANCE_RAD, position_error, angle, q)
 
 

@@ -327,9 +327,9 @@ def save(recording: Recording, path: str | Path, compress: bool | int = True) ->
     try:
         with atomic_open(path, "wb") as handle:
             if compress is True:
-                np.savez_compressed(handle, **arrays)
+                np.savez_compressed(handle, **arrays)  # type: ignore[arg-type]  # mypy matches **arrays against allow_pickle: bool too
             elif compress is False or compress == 0:
-                np.savez(handle, **arrays)
+                np.savez(handle, **arrays)  # type: ignore[arg-type]  # mypy matches **arrays against allow_pickle: bool too
             else:
                 _savez_deflated(handle, arrays, int(compress))
     except OSError as error:
@@ -380,7 +380,7 @@ def load(
             state_start=members.get("state_start"),
             state_end=members.get("state_end"),
             state_spec=header.get("state_spec"),
-            **{name: members.get(name) for name in OPTIONAL_UNITS},
+            **{name: members.get(name) for name in OPTIONAL_UNITS},  # type: ignore[arg-type]  # mypy matches it against t, arm_q, ... too
             filled=header.get("filled", {}),
             unknown=tuple(header.get("unknown", ())),
             extra=header.get("extra", {}),
@@ -606,7 +606,7 @@ def _check_header_fields(path: Path, header: dict[str, Any]) -> None:
         raise DmpctlError(f"{path}: the header's state_spec {_brief(spec)} is not an mjtState bitmask")
 
 
-def find_jumps(t: np.ndarray, positions: np.ndarray, max_speed: float) -> np.ndarray:
+def too_fast_steps(t: np.ndarray, positions: np.ndarray, max_speed: float) -> np.ndarray:
     """Indices i where going from sample i to i+1 needs more than ``max_speed`` (m/s): lost samples."""
     speeds = np.linalg.norm(np.diff(positions, axis=0), axis=1) / np.diff(t)
     return np.flatnonzero(speeds > max_speed)
@@ -614,7 +614,7 @@ def find_jumps(t: np.ndarray, positions: np.ndarray, max_speed: float) -> np.nda
 
 def check_continuity(recording: Recording, where: str, max_tcp_speed: float = 2.0) -> None:
     """Refuse a recording whose TCP moves faster than a hand can (a jump: samples missing)."""
-    jumps = find_jumps(recording.t, recording.tcp_pos, max_tcp_speed)
+    jumps = too_fast_steps(recording.t, recording.tcp_pos, max_tcp_speed)
     if jumps.size:
         i = int(jumps[0])
         distance = float(np.linalg.norm(recording.tcp_pos[i + 1] - recording.tcp_pos[i]))

@@ -79,6 +79,7 @@ def load_learned(task_file: TaskFile, relearn: bool = True) -> tuple[dict[tuple[
         elif not relearn:
             raise DmpctlError(f"{reason} (run dmpctl learn {task_file.path})")
         else:
+            assert reason is not None  # _load_if_current says why it gives none
             stale.append((arm, name))
             reasons.append(reason)
     from dmpctl.task.outputs import check_replaceable_npz

@@ -29,7 +29,7 @@ the waypoints). Their orientations turn with the frame when the step's goal does
 from __future__ import annotations
 
 import time as wallclock
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -91,7 +91,7 @@ class StartState:
     origin: str  # for messages: "initial posture" or "end of right.cut (path)"
 
 
-def resolve_waypoints(task: Task, side: str, step: Step, poses: dict[str, tuple[np.ndarray, np.ndarray]],
+def resolve_waypoints(task: Task, side: str, step: Step, poses: Mapping[str, tuple[np.ndarray, np.ndarray]],
                       start_quaternion: np.ndarray) -> list[TeachWaypoint]:
     """The step's ``teach.waypoints`` in the world, from the objects' poses (name -> (p, q))."""
     from dmpctl.sim.teacher import TeachWaypoint
@@ -279,9 +279,15 @@ def record_step(
     else:
         raise DmpctlError(f"--teacher {teacher!r}: expected scripted or viewer")
     finger_targets = {**finger_targets, side: final_fingers}
+    started_from = start.origin
+    if start.state is not None:
+        before = predecessor(task, side, step_name)
+        assert before is not None  # start_state: a start state is where the predecessor ended
+        started_from = f"{before[0]}.{before[1]}"
+    assert recorder.state_start is not None  # taken at the first tick
     extra.update({
         "teacher": {"kind": teacher, **extra.get("teacher", {})},
-        "started_from": start.origin if start.state is None else f"{predecessor(task, side, step_name)[0]}.{predecessor(task, side, step_name)[1]}",
+        "started_from": started_from,
         "finger_targets_end": {s: [float(v) for v in finger_targets[s]] for s in SIDES},
         "sim_time_start": float(recorder.state_start[0]),
         "model": _model_identity(sim),

@@ -22,7 +22,7 @@ Executed recordings are read from :func:`execution_path` (``dmpctl run`` writes 
 from __future__ import annotations
 
 import io
-import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -31,10 +31,10 @@ import numpy as np
 
 from dmpctl.errors import DataFileError, DmpctlError
 from dmpctl.fileio import atomic_open
+from dmpctl.robot.contract import FINGERS, HAND_JOINTS, SIDES
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.recording import Recording
 from dmpctl.task.recording import load as load_recording
-from dmpctl.robot.contract import FINGERS, HAND_JOINTS, SIDES
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -324,7 +324,7 @@ def _resolve_arm(task_file: TaskFile, step: str, arm: str | None) -> str:
     return arms[0]
 
 
-def compare_figure(paths: list[str | Path]) -> Figure:
+def compare_figure(paths: Sequence[str | Path]) -> Figure:
     """Recordings against each other: their TCP paths on the XY plane (robot's view), x, y, z,
     the rotation angle from their own first sample and the mean finger flexion over time.
 

@@ -31,10 +31,10 @@ from dmpctl.errors import DmpctlError
 if TYPE_CHECKING:
     from dmpctl.sim import Simulation
     from dmpctl.task.execution import RunResult
-    from dmpctl.task.runlog import ExecutionLog
     from dmpctl.task.learned import LearnedStep
     from dmpctl.task.loading import TaskFile
     from dmpctl.task.planning import PlannedMotion
+    from dmpctl.task.runlog import ExecutionLog
     from dmpctl.task.teaching import StepResult
 
 #: Ticks between two updates of the run's progress bar (0.1 s of simulated time).
@@ -174,6 +174,7 @@ class RunVisualizer:
             logger.event(log.waited_from, f"{log.arm} waits before {log.step}")
         frame = None
         if learned.goal_frame != "world":
+            assert self.sim is not None  # on_start gave it
             position, quaternion = _pose(tracked_poses(self.task_file.task, self.sim)[learned.goal_frame])
             frame = (learned.goal_frame, position, quaternion)
         logger.step_started(log.arm, log.step, log.start, goal=(motion.goal.position, motion.goal.quaternion),
@@ -217,6 +218,7 @@ class RunVisualizer:
         finally:
             if self.snapshots is not None:
                 self.snapshots.close()
+                assert self.snapshot_directory is not None  # the snapshots were taken there
                 written["snapshots"] = self.snapshot_directory
             if self.video is not None:
                 if result is None:
@@ -292,7 +294,7 @@ class RecordVisualizer:
         rec.set_time(TIMELINE, duration=end)
         for k, name in enumerate(recording.object_names):
             pose = recording.objects[-1, k]
-            rec.log(f"world/frames/{name}", rr.Transform3D(translation=pose[:3], quaternion=xyzw(pose[3:])),
+            rec.log(f"world/frames/{name}", rr.Transform3D(translation=pose[:3], quaternion=xyzw(pose[3:])),  # type: ignore[arg-type]  # rerun types quaternion= as Quaternion only; it takes any xyzw array
                     rr.TransformAxes3D(0.12))
         events = recording.extra.get("safety_events") or []
         note = f": safety: {events[0]}" if events else ""

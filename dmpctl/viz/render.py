@@ -117,7 +117,7 @@ class HandView:
 
 
 #: The views ``--camera`` names.
-VIEWS = {"overview": DEFAULT_VIEW, "left_hand": HandView("left"), "right_hand": HandView("right")}
+VIEWS: dict[str, CameraView | HandView] = {"overview": DEFAULT_VIEW, "left_hand": HandView("left"), "right_hand": HandView("right")}
 
 
 def named_view(name: str) -> CameraView | HandView:

@@ -134,6 +134,7 @@ class RerunLogger:
             except Exception as error:  # the viewer binary is missing or cannot start
                 raise DmpctlError(f"--rerun: cannot start the Rerun viewer: {error}") from None
             return cls(recording, sink="spawn", **options)
+        assert connect  # the one sink chosen
         _check_listening(connect)
         try:
             recording.connect_grpc(connect, default_blueprint=blueprint)
@@ -328,6 +329,7 @@ class RerunLogger:
         finally:
             self.recording.disconnect()
         if self.sink == "save" and self._temporary is not None:
+            assert self.path is not None  # open gives a saving logger its path
             try:
                 umask = os.umask(0)
                 os.umask(umask)

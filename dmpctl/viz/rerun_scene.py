@@ -42,7 +42,7 @@ def log_scene(rec: Any, model: mujoco.MjModel, data: mujoco.MjData | None = None
     body_paths = [f"world/bodies/{name}" for name in names]
     moving = (model.body_weldid != 0) | (model.body_mocapid >= 0) | (model.body_mocapid[model.body_weldid] >= 0)
     for b in np.flatnonzero(~moving):
-        rec.log(body_paths[b], rr.Transform3D(translation=data.xpos[b], quaternion=xyzw(data.xquat[b])), static=True)
+        rec.log(body_paths[b], rr.Transform3D(translation=data.xpos[b], quaternion=xyzw(data.xquat[b])), static=True)  # type: ignore[arg-type]  # rerun types quaternion= as Quaternion only; it takes any xyzw array
     for g in range(model.ngeom):
         if model.geom_group[g] not in groups:
             continue
@@ -53,7 +53,7 @@ def log_scene(rec: Any, model: mujoco.MjModel, data: mujoco.MjData | None = None
         if rgba[3] <= 0:
             continue
         path = f"{body_paths[model.geom_bodyid[g]]}/{model.geom(g).name or f'geom_{g}'}"
-        rec.log(path, rr.Transform3D(translation=model.geom_pos[g], quaternion=xyzw(model.geom_quat[g])), static=True)
+        rec.log(path, rr.Transform3D(translation=model.geom_pos[g], quaternion=xyzw(model.geom_quat[g])), static=True)  # type: ignore[arg-type]  # rerun types quaternion= as Quaternion only; it takes any xyzw array
         shape_kind, fields = shape
         rec.log(path, getattr(rr, shape_kind)(colors=[np.round(rgba * 255).astype(np.uint8)], **fields), static=True)
     return body_paths, np.flatnonzero(moving)
