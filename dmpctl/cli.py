@@ -240,6 +240,8 @@ def record(
     from dmpctl.task.loading import load_task
     from dmpctl.task.teaching import record_steps, successors, teaching_order
 
+    if seed is not None and not 0 <= seed < 2**63:
+        raise DmpctlError(f"--seed {seed}: expected a whole number from 0 to 2^63 - 1")
     task_file = load_task(task)
     order = teaching_order(task_file.task)
     if all_steps == (step is not None) or (step is not None and arm is None) or (all_steps and arm is not None):

@@ -75,7 +75,12 @@ class TaskFile:
     def scene_model_path(self) -> Path | None:
         """The task's MuJoCo scene, or None for the Darias scene that dmpctl ships."""
         model = self.task.scene.model
-        return None if model is None else (self.path.parent / model).resolve()
+        if model is None:
+            return None
+        try:
+            return (self.path.parent / model).resolve()
+        except (RuntimeError, OSError, ValueError) as error:  # a symlink loop, a NUL byte
+            raise TaskFileError(f"{self.where(('scene', 'model'))}: {model!r} cannot be resolved: {error}") from None
 
     def scene_path(self) -> Path:
         """The scene file that runs load: the task's ``scene.model`` or the shipped Darias scene."""
@@ -358,16 +363,34 @@ def _locate(root: yaml.Node, loc: Loc) -> tuple[int, int]:
 
 
 def _find_key(node: yaml.MappingNode, name: str) -> tuple[yaml.Node, yaml.Node] | None:
-    found = None
+    """The (key, value) nodes of ``name`` in a mapping: explicit keys win over merged ones (``<<``)."""
+    return _key_index(node).get(name)
+
+
+_KEY_INDEXES: dict[int, tuple[yaml.MappingNode, dict[str, tuple[yaml.Node, yaml.Node]]]] = {}
+
+
+def _key_index(node: yaml.MappingNode) -> dict[str, tuple[yaml.Node, yaml.Node]]:
+    """A mapping node's keys by name, built once per node: a file with thousands of (wrong) keys
+    is reported in linear time, not in one scan of the mapping per problem."""
+    cached = _KEY_INDEXES.get(id(node))
+    if cached is not None and cached[0] is node:
+        return cached[1]
+    index: dict[str, tuple[yaml.Node, yaml.Node]] = {}
     for key, value in node.value:
         if key.tag == "tag:yaml.org,2002:merge":
             merged = value.value if isinstance(value, yaml.SequenceNode) else [value]
             for mapping in merged:
-                if isinstance(mapping, yaml.MappingNode) and found is None:
-                    found = _find_key(mapping, name)
-        elif isinstance(key, yaml.ScalarNode) and key.value == name:
-            found = (key, value)  # explicit keys win over merged ones
-    return found
+                if isinstance(mapping, yaml.MappingNode):
+                    for name, pair in _key_index(mapping).items():
+                        index.setdefault(name, pair)
+    for key, value in node.value:
+        if isinstance(key, yaml.ScalarNode) and key.tag != "tag:yaml.org,2002:merge":
+            index[key.value] = (key, value)  # explicit keys win over merged ones; the last of duplicates
+    if len(_KEY_INDEXES) > 10_000:
+        _KEY_INDEXES.clear()
+    _KEY_INDEXES[id(node)] = (node, index)
+    return index
 
 
 # --------------------------------------------------------------------------------------------

@@ -197,6 +197,8 @@ def check_snapshot_folder(path: str | os.PathLike, option: str = "--snapshots") 
     """``path`` if snapshots may go there: a new or an empty folder, or one without PNGs (they
     are added beside what is there, never over it)."""
     path = _named(path, option)
+    if path.resolve() == Path.cwd().resolve():
+        raise OutputError(f"{option} {path}: is the working directory: name a folder for the pictures")
     if path.exists() or path.is_symlink():
         if not path.is_dir():
             raise OutputError(f"{option} {path}: exists and is not a folder")

@@ -246,8 +246,12 @@ class VideoWriter:
         self.next_time: float | None = None
         self.frames = 0
         self.renderer = SceneRenderer(model, width, height, view)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, temporary = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".mp4", dir=self.path.parent)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd, temporary = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=".mp4", dir=self.path.parent)
+        except OSError as error:
+            self.renderer.close()
+            raise DmpctlError(f"--video {self.path}: cannot write there: {error.strerror or error}") from None
         os.close(fd)
         self._temporary = Path(temporary)
         try:
