@@ -95,7 +95,7 @@ def test_a_taught_step_records_what_the_format_promises(taught: Path) -> None:
     assert lag["mean_mm"] < 5.0 and lag["max_mm"] < 15.0  # measured: see the report
     assert rec.extra["safety_events"] == [] and rec.state_spec == 32767
     from dmpctl.sim import Simulation
-    from dmpctl.task.teaching import applied_force_slices
+    from dmpctl.task.recorder import applied_force_slices
 
     for part in applied_force_slices(Simulation.load().model):
         assert not rec.state_end[part].any()  # the teacher let go at the last sample
