@@ -49,10 +49,11 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 # --------------------------------------------------------------------------------------------
 # Reading: regular files only, bounded
 
-#: Upper bounds of what dmpctl reads, by kind of file. A task file is a few kB; a 60 s
+#: Upper bounds of what dmpctl reads, by kind of file. A task file is a few kB (the cutting task
+#: 14 kB; one of 20 steps with ten waypoints each would be ~50 kB); a 60 s
 #: demonstration at 1 kHz with the full MuJoCo state is ~15 MB stored; a primitives file ~20 kB.
 #: Anything far larger is a mistake (or /dev/zero behind a name) and is refused before reading.
-MAX_TASK_FILE_BYTES = 4 * 2**20
+MAX_TASK_FILE_BYTES = 256 * 2**10
 MAX_SCENE_FILE_BYTES = 64 * 2**20
 MAX_RECORDING_BYTES = 512 * 2**20
 MAX_PRIMITIVES_BYTES = 64 * 2**20
@@ -85,7 +86,7 @@ def regular_file(path: str | os.PathLike, what: str, max_bytes: int) -> Path:
     if not stat.S_ISREG(info.st_mode):
         raise DataFileError(f"{path}: not a regular file (a device, pipe or socket), not a {what}")
     if info.st_size > max_bytes:
-        raise DataFileError(f"{path}: {info.st_size / 2**20:.1f} MiB is too large for a {what} (at most {max_bytes / 2**20:.0f} MiB)")
+        raise DataFileError(f"{path}: {_size(info.st_size)} is too large for a {what} (at most {_size(max_bytes)})")
     return path
 
 
@@ -101,5 +102,10 @@ def read_bytes(path: str | os.PathLike, what: str, max_bytes: int) -> bytes:
     except OSError as error:
         raise DataFileError(f"{path}: cannot read the {what}: {error.strerror}") from None
     if len(data) > max_bytes:
-        raise DataFileError(f"{path}: too large for a {what} (at most {max_bytes / 2**20:.0f} MiB)")
+        raise DataFileError(f"{path}: too large for a {what} (at most {_size(max_bytes)})")
     return data
+
+
+def _size(n: int) -> str:
+    """A byte count as KiB or MiB, for messages."""
+    return f"{n / 2**20:.1f} MiB" if n >= 2**20 else f"{n / 2**10:.0f} KiB"

@@ -84,7 +84,7 @@ def test_deep_flow_nesting_is_refused(tmp_path: Path, depth: int) -> None:
 
 def test_deep_block_nesting_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "task.yaml"
-    path.write_text("version: 1\n" + "".join(" " * i + f"k{i}:\n" for i in range(1000)) + " " * 1000 + "x: 1\n")
+    path.write_text("version: 1\n" + "".join(" " * i + f"k{i}:\n" for i in range(300)) + " " * 300 + "x: 1\n")  # 45 kB
     [line] = refused(path)
     assert_line([line], path, MAX_NESTING + 1, None, "nested deeper than")
 
@@ -387,3 +387,16 @@ def test_the_shipped_tasks_validate() -> None:
     code, output = validate(REPO_ROOT / "tasks" / "cut_eggplant.yaml", EXAMPLE)
     assert code == 0, output
     assert output.count("is valid") == 2
+
+
+def test_a_task_file_over_its_size_limit_is_refused_before_it_is_read(tmp_path: Path) -> None:
+    from dmpctl.errors import DmpctlError
+    from dmpctl.fileio import MAX_TASK_FILE_BYTES
+
+    path = tmp_path / "task.yaml"
+    path.write_text(EXAMPLE_TEXT + "#" * (MAX_TASK_FILE_BYTES - len(EXAMPLE_TEXT.encode())))
+    assert path.stat().st_size == MAX_TASK_FILE_BYTES
+    load_task(path)  # at the limit: read and valid
+    path.write_text(EXAMPLE_TEXT + "#" * (MAX_TASK_FILE_BYTES + 1 - len(EXAMPLE_TEXT.encode())))
+    with pytest.raises(DmpctlError, match=r"task.yaml: 256 KiB is too large for a task file \(at most 256 KiB\)$"):
+        load_task(path)

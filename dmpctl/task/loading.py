@@ -39,6 +39,7 @@ if TYPE_CHECKING:
 
 Loc = tuple[str | int, ...]
 MAX_REPORTED = 12
+MAX_DESCRIBED = 200
 #: Deepest nesting of mappings and lists a task file may have (the shipped one: 8).
 MAX_NESTING = 64
 #: Most values (scalars, lists, mappings) a task file may hold once its aliases are expanded
@@ -117,8 +118,11 @@ def load_task(path: str | Path, check_scene: bool = False) -> TaskFile:
         task = Task.model_validate(data)  # the keys' shapes
         consistency.check(task)  # how they relate; then the defaults are filled in
     except ValidationError as error:
-        problems = list(dict.fromkeys(_problem(e) for e in error.errors(include_url=False)))
-        raise TaskFileError(_report(path, root, problems)) from None
+        errors = error.errors(include_url=False)
+        # Described and located: the first MAX_DESCRIBED (a file with thousands of wrong keys is
+        # reported as fast as one with a few); the report shows MAX_REPORTED and counts the rest.
+        problems = list(dict.fromkeys(_problem(e) for e in errors[:MAX_DESCRIBED]))
+        raise TaskFileError(_report(path, root, problems, more=max(len(errors) - MAX_DESCRIBED, 0))) from None
     except TaskConsistencyError as error:
         raise TaskFileError(_report(path, root, error.problems)) from None
     task_file = TaskFile(path=path, task=task, root=root)
@@ -602,8 +606,9 @@ def _robot_problem(model: mujoco.MjModel) -> str | None:
 # Messages
 
 
-def _report(path: Path, root: yaml.Node, problems: list[tuple[Loc, str]]) -> str:
-    """One line per problem, sorted by line: ``path:line: key.path: message``."""
+def _report(path: Path, root: yaml.Node, problems: list[tuple[Loc, str]], more: int = 0) -> str:
+    """One line per problem, sorted by line: ``path:line: key.path: message`` (``more``: problems
+    found beyond those given, counted only)."""
     lines = []
     for loc, message in problems:
         line, _ = _locate(root, loc)
@@ -611,8 +616,8 @@ def _report(path: Path, root: yaml.Node, problems: list[tuple[Loc, str]]) -> str
         lines.append((line, f"{path}:{line}: {format_loc(shown)}: {message}"))
     lines.sort(key=lambda item: item[0])
     text = [entry for _, entry in lines[:MAX_REPORTED]]
-    if len(lines) > MAX_REPORTED:
-        text.append(f"... and {len(lines) - MAX_REPORTED} more problems")
+    if len(lines) + more > MAX_REPORTED:
+        text.append(f"... and {len(lines) + more - MAX_REPORTED} more problems")
     return "\n".join(text)
 
 
