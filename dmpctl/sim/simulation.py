@@ -431,10 +431,12 @@ class Simulation:
         forces of the last step (what a wrist force/torque estimate would read)."""
         return self.controller.external_wrench[self.index.side_index(side)].copy()
 
-    def contact_force(self, bodies_a: str | list[str], bodies_b: str | list[str] | None = None) -> np.ndarray:
+    def contact_force(self, bodies_a: str | list[str], bodies_b: str | list[str] | None = None,
+                      data: mujoco.MjData | None = None) -> np.ndarray:
         """Net contact force (3,), world frame, that bodies ``b`` (default: anything) exert on
-        bodies ``a``; names are bodies, each taken with its whole subtree."""
-        m, d = self.model, self.data
+        bodies ``a``; names are bodies, each taken with its whole subtree. ``data``: read these
+        contacts instead of the simulation's own (e.g. a copy of its state, all islands awake)."""
+        m, d = self.model, self.data if data is None else data
         set_a = self._subtree_bodies(bodies_a)
         set_b = None if bodies_b is None else self._subtree_bodies(bodies_b)
         total = np.zeros(3)

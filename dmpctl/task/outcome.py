@@ -4,7 +4,7 @@ the physics state it ended in (``dmpctl run`` prints it; ``run.json`` keeps it).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,13 +29,29 @@ class SimulatedFinalState:
 
     def __init__(self, task_file: TaskFile, sim: Simulation) -> None:
         self.task, self.sim = task_file.task, sim
+        self._awake: Any = None  # mujoco.MjData, made on first use
+
+    def _awake_data(self):
+        """The final state on a copy with every island awake. With island sleeping on, MuJoCo
+        generates no contacts between sleeping trees, so an object at rest on another (a box in
+        its tray) would read 0 N in the simulation's own data; a fresh copy of the state starts
+        awake, and one forward pass finds its contacts and their forces."""
+        if self._awake is None:
+            import mujoco
+
+            m = self.sim.model
+            self._awake = mujoco.MjData(m)
+            mujoco.mj_setState(m, self._awake, self.sim.get_state(), mujoco.mjtState.mjSTATE_INTEGRATION)
+            self._awake.ctrl[:] = self.sim.data.ctrl
+            mujoco.mj_forward(m, self._awake)
+        return self._awake
 
     def _body(self, name: str) -> str:
         objects = self.task.scene.objects
         return objects[name].body if name in objects else name  # left_hand / right_hand are bodies
 
     def contact_force(self, a: str, b: str) -> float:
-        return float(np.linalg.norm(self.sim.contact_force(self._body(a), self._body(b))))
+        return float(np.linalg.norm(self.sim.contact_force(self._body(a), self._body(b), data=self._awake_data())))
 
     def bounding_box(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """The corners of the object's geoms' axis-aligned boxes (MuJoCo's ``geom_aabb``), in the
