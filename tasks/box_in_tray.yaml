@@ -26,6 +26,8 @@ initial_posture:
   right: {hand: open}
 
 # Absolute finger postures (rad): a finger sets j1 and j2 (j3 follows j2), or [j0, j1, j2].
+# A pinch: the thumb's tip on the box's far face, index and middle on its near face; ring and
+# little curled up out of the way (above the tray's walls).
 hand_shapes:
   pinch_open: {thumb: [-0.2, 0.35, 0.0], index: [0, 0.12, 0.0], middle: [0, 0.12, 0.0], ring: [0, 1.2, 1.1], little: [0, 1.2, 1.1]}
   pinch:      {thumb: [-0.2, 1.0, 0.3], index: 0.2, middle: 0.2, ring: [0, 1.2, 1.1], little: [0, 1.2, 1.1]}
@@ -41,7 +43,8 @@ teacher: {seed: 7, timing_jitter: 0.12, tremor: 0.0005, drift: 0.003}
 
 arms:
   right:
-    # (a) over the box, fingers down, palm toward +x and 15 deg down; down beside it; pinch it
+    # (a) fingers down, the palm facing the box's +x face and tilted 15 deg down (rpy [180, 15, 0]
+    # in the box frame); over the box, down until the fingertips are beside it just above the table; pinch
     - name: grasp
       goal:
         frame: box
@@ -53,7 +56,7 @@ arms:
           - {position: [0.023, 0.03, 0.087], duration: 3.5, dwell: 0.5}                                           # fingertips beside it, just above the table
           - {position: [0.023, 0.03, 0.087], hand: pinch, duration: 1.5, dwell: 1.0}                              # pinch
 
-    # (b) straight up
+    # (b) straight up: the box's bottom 13 cm above the table, the fingertips well above the tray's walls
     - name: lift
       goal:
         frame: box
@@ -61,7 +64,7 @@ arms:
         waypoints:
           - {position: [0.023, 0.03, 0.24], duration: 8.0, dwell: 2.0}
 
-    # (c) over the tray, then down into it until the box is just above the floor
+    # (c) over the tray, then down into it until the box is 5 mm above its floor (box at (5, -20) mm in the tray frame)
     - name: carry
       goal:
         frame: tray
@@ -70,7 +73,7 @@ arms:
           - {position: [0.028, 0.01, 0.24], rpy_deg: [180, 15, 0], duration: 6.0, dwell: 0.5}
           - {position: [0.028, 0.01, 0.128], duration: 4.5, dwell: 1.0}
 
-    # (d) open the hand, then up and out of the tray
+    # (d) open the thumb (the box drops onto the floor), then open the hand on the way up and out
     - name: release
       goal:
         frame: tray
@@ -87,16 +90,17 @@ arms:
         waypoints:
           - {position: [0.60, -0.20, 0.90], quat: [0.5, -0.5, 0.5, 0.5], hand: open, duration: 9.0, dwell: 2.0}
 
+# What success means (docs/task-files.md); "no safety stop" is always checked.
 checks:
   - name: lifted off the table
-    lifted: {object: box, during: right.lift, height: 0.05, slip: 0.02}
+    lifted: {object: box, during: right.lift, height: 0.05, slip: 0.02}      # taught: rises 149 mm, slips 2 mm
   - name: placed in the tray
-    placed: {object: box, frame: tray, after: right.release, position: 0.03, yaw_deg: 20, height: 0.01}
+    placed: {object: box, frame: tray, after: right.release, position: 0.03, yaw_deg: 20, height: 0.01}   # on the floor where taught
   - name: inside the tray
-    inside: {object: box, container: tray, margin: 0.02}
+    inside: {object: box, container: tray, margin: 0.02}   # its centre 2 cm inside the tray's outer box: on a wall it is not
   - name: resting on the tray
-    resting_on: {object: box, support: tray}
+    resting_on: {object: box, support: tray}                # the tray carries it (its weight: 1.96 N)
   - name: let go
-    contact: {between: [box, right_hand], touching: false}
+    contact: {between: [box, right_hand], touching: false}  # the hand let go
   - name: arm at the final posture
     at_goal: {steps: [right.final], position: 0.02, angle_deg: 10}

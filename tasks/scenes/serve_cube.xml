@@ -59,7 +59,7 @@
     <!-- A 50 mm cube of light wood (50 g) in front of the right hand -->
     <body name="cube" pos="0.55 -0.20 0.775">
       <freejoint name="cube"/>
-      <geom name="cube" class="object" type="box" size="0.025 0.025 0.025" mass="0.05" condim="4" material="cube"/>
+      <geom name="cube" class="object" type="box" size="0.025 0.025 0.025" mass="0.05" material="cube"/>
     </body>
   </worldbody>
 </mujoco>
