@@ -196,6 +196,8 @@ def task_figure(task_file: TaskFile, run: str | Path = "latest") -> Figure:
         if executions[(arm, step)]:
             _annotate(ax, executions[(arm, step)][-1].tcp_pos[-1], f"({letter}')", EXECUTED, below=True)
     for arm in SIDES:
+        if not task_file.task.steps(arm):  # an arm without steps (a one-arm task) has no path to label
+            continue
         first = demos[(arm, task_file.task.steps(arm)[0].name)].tcp_pos[0]
         ax.annotate(f"{arm} arm", (first[1], first[0]), xytext=(0, -14), textcoords="offset points", ha="center",
                     fontsize=9, style="italic")

@@ -42,7 +42,7 @@
             material="table" contype="3" conaffinity="3"/>
     </body>
 
-    <!-- the box: a 50 mm cube of 0.2 kg (a wooden block), frame at its centre -->
+    <!-- the box: a 50 mm cube of 0.2 kg (1.6 g/cm3), frame at its centre -->
     <body name="box" pos="0.52 0.0 0.775">
       <freejoint name="box"/>
       <inertial pos="0 0 0" mass="0.2" diaginertia="8.33e-5 8.33e-5 8.33e-5"/>
