@@ -87,6 +87,16 @@ Quat = Annotated[
 ]
 
 
+def _unit_quaternion(quat: tuple[float, float, float, float] | None) -> tuple[float, float, float, float] | None:
+    """A quaternion normalized when its norm is within 1 % of 1, else a ValueError."""
+    if quat is None:
+        return None
+    norm = math.sqrt(sum(c * c for c in quat))
+    if abs(norm - 1.0) > 0.01:
+        raise ValueError(f"{list(quat)} is not a unit quaternion (norm {norm:.3f})")
+    return tuple(c / norm for c in quat)  # type: ignore[return-value]
+
+
 def _ordered(bounds: tuple[float, float]) -> tuple[float, float]:
     if bounds[0] > bounds[1]:
         raise ValueError(f"lower bound {bounds[0]:g} is above upper bound {bounds[1]:g}")
@@ -269,12 +279,7 @@ class GripPose(StrictModel):
     @field_validator("quat")
     @classmethod
     def _unit(cls, quat: tuple[float, float, float, float] | None) -> tuple[float, float, float, float] | None:
-        if quat is None:
-            return None
-        norm = math.sqrt(sum(c * c for c in quat))
-        if abs(norm - 1.0) > 0.01:
-            raise ValueError(f"{list(quat)} is not a unit quaternion (norm {norm:.3f})")
-        return tuple(c / norm for c in quat)  # type: ignore[return-value]
+        return _unit_quaternion(quat)
 
     def quaternion(self) -> np.ndarray:
         """The orientation as (w, x, y, z)."""
@@ -380,12 +385,7 @@ class Waypoint(StrictModel):
     @field_validator("quat")
     @classmethod
     def _unit(cls, quat: tuple[float, float, float, float] | None) -> tuple[float, float, float, float] | None:
-        if quat is None:
-            return None
-        norm = math.sqrt(sum(c * c for c in quat))
-        if abs(norm - 1.0) > 0.01:
-            raise ValueError(f"{list(quat)} is not a unit quaternion (norm {norm:.3f})")
-        return tuple(c / norm for c in quat)  # type: ignore[return-value]
+        return _unit_quaternion(quat)
 
     def quaternion(self) -> np.ndarray | None:
         """The waypoint's orientation as (w, x, y, z), or None when it keeps the current one."""
