@@ -110,3 +110,35 @@ def shipped_run(tmp_path_factory) -> ShippedRun:
     directory = root / "cut_eggplant" / "runs" / "latest"
     assert (directory / "run.json").exists(), completed.stdout + completed.stderr
     return ShippedRun(task, completed, directory, json.loads((directory / "run.json").read_text()), rrd, snapshots)
+
+
+# --------------------------------------------------------------------------------------------
+# Parallel runs (pytest-xdist, ``-n 2``): the tests that read the one shared run stay on one
+# worker, so that run is made once; the fuzzing table is rebuilt from the tests' reports, which
+# reach the controlling process whatever worker ran them.
+
+FUZZ_PROPERTY = "dmpctl-fuzz"
+_FUZZ_OUTCOMES: list[dict] = []
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if "shipped_run" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("shipped_run"))
+
+
+def pytest_runtest_logreport(report):
+    if report.when != "call":
+        return
+    _FUZZ_OUTCOMES.extend(value for name, value in report.user_properties if name == FUZZ_PROPERTY)
+
+
+def pytest_terminal_summary(terminalreporter):
+    if not _FUZZ_OUTCOMES:
+        return
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import fuzzing
+
+    terminalreporter.section("dmpctl fuzzing")
+    for line in fuzzing.Report.from_properties(_FUZZ_OUTCOMES).summary_lines():
+        terminalreporter.write_line(line)

@@ -459,6 +459,17 @@ class Outcome:
                 lines.append("  output (end): " + tail.replace("\n", "\n  | "))
         return "\n".join(lines)
 
+    def as_property(self) -> dict:
+        """What the table needs, as plain data (a pytest report's user property, which crosses
+        from an xdist worker to the controlling process)."""
+        return {"id": self.case.id, "group": self.case.group, "argv": list(self.case.argv), "verdict": self.verdict,
+                "exit_code": self.exit_code, "seconds": self.seconds, "detail": self.detail, "changed": list(self.changed)}
+
+    @classmethod
+    def from_property(cls, data: dict) -> Outcome:
+        case = Case(id=data["id"], group=data["group"], argv=tuple(data["argv"]))
+        return cls(case, data["verdict"], data["exit_code"], data["seconds"], data["detail"], list(data["changed"]))
+
 
 def _SHOW_WARNING(message, category, filename, lineno, file=None, line=None):
     """Python's way of showing a warning, on the (captured) stderr; pytest replaces
@@ -2087,6 +2098,21 @@ class Report:
 
     def add(self, outcome: Outcome) -> None:
         self.outcomes.append(outcome)
+
+    @classmethod
+    def from_properties(cls, properties: list[dict]) -> Report:
+        report = cls()
+        for data in properties:
+            report.add(Outcome.from_property(data))
+        return report
+
+    def summary_lines(self) -> list[str]:
+        """The table and the failing cases by cause, as pytest's terminal summary shows them."""
+        lines = [f"dmpctl fuzzing (seed {SEED}):", *self.lines()]
+        if self.failures():
+            lines.append(f"{len(self.failures())} failing case(s), by cause:")
+            lines += self.failure_lines()
+        return lines
 
     def counts(self, group: str) -> Counter:
         counter: Counter = Counter()

@@ -23,7 +23,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import fuzzing
 
 GROUPS = fuzzing.all_cases()
-REPORT = fuzzing.Report()
 
 
 @pytest.fixture(scope="module")
@@ -33,36 +32,11 @@ def fuzz_cache(tmp_path_factory):
     cache.close()
 
 
-def summary_lines() -> list[str]:
-    lines = [f"dmpctl fuzzing (seed {fuzzing.SEED}):", *REPORT.lines()]
-    failures = REPORT.failures()
-    if failures:
-        lines.append(f"{len(failures)} failing case(s), by cause:")
-        lines += REPORT.failure_lines()
-    return lines
-
-
-class _Summary:
-    """Prints the table in pytest's terminal summary (shown with -q too)."""
-
-    def pytest_terminal_summary(self, terminalreporter):
-        if REPORT.outcomes:
-            terminalreporter.section("dmpctl fuzzing")
-            for line in summary_lines():
-                terminalreporter.write_line(line)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def fuzz_summary(request):
-    manager = request.config.pluginmanager
-    if not manager.has_plugin("dmpctl-fuzz-summary"):
-        manager.register(_Summary(), "dmpctl-fuzz-summary")
-    yield
-
-
-def _check(case: fuzzing.Case, tmp_path: Path, cache: fuzzing.Cache) -> None:
+def _check(case: fuzzing.Case, tmp_path: Path, cache: fuzzing.Cache, request) -> None:
+    """Runs one case; its outcome goes into the test's report, from which conftest.py prints the
+    table at the end (on the controlling process too when the suite runs on several workers)."""
     outcome = fuzzing.run_case(case, tmp_path / "case", cache)
-    REPORT.add(outcome)
+    request.node.user_properties.append(("dmpctl-fuzz", outcome.as_property()))
     print(f"{outcome.verdict:9} {outcome.seconds:5.1f} s  {case.id}: {case.shown()}  {outcome.detail}")
     assert outcome.ok, outcome.explain()
 
@@ -78,21 +52,21 @@ def _params(cases):
 
 
 @pytest.mark.parametrize("case", _params(GROUPS["task-files"]))
-def test_task_file(case, tmp_path, fuzz_cache):
+def test_task_file(case, tmp_path, fuzz_cache, request):
     """dmpctl validate of a mutated task file (or an odd path as the task file)."""
-    _check(case, tmp_path, fuzz_cache)
+    _check(case, tmp_path, fuzz_cache, request)
 
 
 @pytest.mark.parametrize("case", _params(GROUPS["data-files"]))
-def test_data_file(case, tmp_path, fuzz_cache):
+def test_data_file(case, tmp_path, fuzz_cache, request):
     """learn / plot / run with one recording, primitives file or run file corrupted."""
-    _check(case, tmp_path, fuzz_cache)
+    _check(case, tmp_path, fuzz_cache, request)
 
 
 @pytest.mark.parametrize("case", _params(GROUPS["options"]))
-def test_option(case, tmp_path, fuzz_cache):
+def test_option(case, tmp_path, fuzz_cache, request):
     """Odd option values and output paths of run, plot, import, learn and record."""
-    _check(case, tmp_path, fuzz_cache)
+    _check(case, tmp_path, fuzz_cache, request)
 
 
 def test_the_suite_is_a_few_hundred_seeded_cases():
