@@ -125,6 +125,9 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "shipped_run" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.xdist_group("shipped_run"))
+    if getattr(config.option, "numprocesses", None):
+        # whole task runs first, so no long test starts last on one worker while the other idles
+        items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
 def pytest_runtest_logreport(report):

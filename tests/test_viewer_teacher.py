@@ -5,10 +5,10 @@ the simulation by the test), then the recorded step is learned and run.
 The viewer opens on the teaching view, the taught hand's palm at the centre of the window
 (dmpctl.task.viewer_teacher). The test double-clicks there to select the hand, holds Ctrl and
 right-drags up and to the left (the robot's centre: -y in the world) so MuJoCo's perturbation
-pulls the hand, lets go, and presses Enter after a 10 s demonstration.
+pulls the hand, lets go, and presses Enter after a 7 s demonstration.
 
 Skipped without Xvfb or xdotool (Debian: apt-get install xvfb xdotool; .ci/run installs them) or
-when the X server cannot give an OpenGL window. About 25 s.
+when the X server cannot give an OpenGL window. About 15 s.
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ arms:
       goal: {frame: world}
 """
 
-DEMONSTRATION_S = 10.5  # wall time from the first drag to Enter (the paper's demonstrations: 10-18 s)
+DEMONSTRATION_S = 7.0  # wall time from the first drag to Enter (the paper's demonstrations take 10-18 s; 7 s keeps CI short)
 DRAG_PX = (-60, -40)  # the pointer's way while Ctrl + right button are held: left and up
 HOME_LEFT_TCP = np.array([0.600, 0.200, 0.900])  # the left TCP in the 'home' keyframe (m)
 
@@ -69,7 +69,7 @@ glfw.terminate()
 def _start_xvfb() -> tuple[subprocess.Popen, str]:
     """Xvfb on a free display it picks itself (-displayfd)."""
     read, write = os.pipe()
-    server = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
+    server = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", "800x600x24", "-nolisten", "tcp"],
                               pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     os.close(write)
     number, deadline = b"", time.monotonic() + 10.0
@@ -186,7 +186,7 @@ def test_a_person_teaches_a_step_in_the_viewer_with_the_mouse(display: dict[str,
         xdo("mouseup", 3)
         xdo("keyup", "Control_L")
 
-        # let the demonstration run its 10 s, then finish it with Enter
+        # let the demonstration run its 7 s, then finish it with Enter
         time.sleep(max(0.0, DEMONSTRATION_S - (time.monotonic() - began)))
         xdo("key", "Return")
         record.wait(timeout=30)
@@ -202,7 +202,7 @@ def test_a_person_teaches_a_step_in_the_viewer_with_the_mouse(display: dict[str,
     assert rec.created_by.endswith("record --teacher viewer")
     assert rec.extra["teacher"]["kind"] == "viewer" and rec.extra["teacher"]["person"] is True
     assert rec.extra["teacher"]["dragged"] == ["left_hand"]
-    assert 3.0 <= rec.duration <= 18.0, output.text  # 10.5 s at real time; less when the machine lags
+    assert 2.5 <= rec.duration <= 12.0, output.text  # 7 s at real time; less when the machine lags
     # the scene waited for the person: the demonstration starts where the step starts
     assert np.linalg.norm(rec.tcp_pos[0] - HOME_LEFT_TCP) < 0.002
     # the drag moved the hand, the way the pointer went: towards the robot's centre (-y) and up

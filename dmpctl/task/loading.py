@@ -203,6 +203,42 @@ _TaskLoader.add_implicit_resolver(
 _TaskLoader.add_constructor("tag:yaml.org,2002:int", _TaskLoader.construct_yaml_int)
 
 
+class _FastComposer(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
+    """libyaml's composer (about 15x faster than PyYAML's) with the same resolvers as
+    :class:`_TaskLoader`. It only composes files that are well-formed and shallow: anything else
+    is composed again by :class:`_TaskLoader`, whose messages and limits are the ones reported."""
+
+
+_FastComposer.yaml_implicit_resolvers = _TaskLoader.yaml_implicit_resolvers
+
+
+def _fast_compose(text: str) -> yaml.Node | None:
+    """The node tree by libyaml, or None when libyaml is absent, the text is not well-formed YAML,
+    or it nests deeper than :data:`MAX_NESTING` (libyaml itself stops at 1000 levels)."""
+    if not hasattr(yaml, "CSafeLoader"):
+        return None
+    loader = _FastComposer(text)
+    try:
+        root = loader.get_single_node()
+    except (yaml.YAMLError, ValueError, RecursionError):
+        return None
+    finally:
+        loader.dispose()
+    if root is None:
+        return None
+    stack: list[tuple[yaml.Node, int]] = [(root, 0)]
+    deepest: dict[int, int] = {}  # node id -> the deepest level it was walked at (aliases share nodes)
+    while stack:
+        node, depth = stack.pop()
+        if depth >= MAX_NESTING:
+            return None
+        if deepest.get(id(node), -1) >= depth:
+            continue
+        deepest[id(node)] = depth
+        stack.extend((child, depth + 1) for child in _children(node))
+    return root
+
+
 def _read_text(path: Path) -> str:
     """The task file's text: a regular UTF-8 file of bounded size (never blocks on a FIFO)."""
     try:
@@ -219,8 +255,10 @@ def _compose(path: Path) -> yaml.Node:
     text = _read_text(path)
     loader = None
     try:
-        loader = _TaskLoader(text)  # checks the characters
-        root = loader.get_single_node()
+        root = _fast_compose(text)
+        if root is None:
+            loader = _TaskLoader(text)  # checks the characters
+            root = loader.get_single_node()
     except _TooDeep as error:
         raise TaskFileError(
             f"{path}:{error.mark.line + 1}: nested deeper than {MAX_NESTING} levels of mappings and lists (a task needs about 8)"
