@@ -112,7 +112,9 @@ def test_the_harness_sees_tracebacks_hangs_and_changed_files(tmp_path, fuzz_cach
 
     # time limits: in-process (SIGALRM) and in a child of the worker (killed)
     slow = work.root / "slow.yaml"
-    slow.write_text("x:\n" + "  - [1, 2]\n" * 23_000)  # 250 kB: below the 256 KiB bound, about a second to parse
+    # 250 kB (below the 256 KiB bound) with a syntax error at its end: libyaml finds it at once,
+    # then PyYAML's loader, whose message is reported, takes about a second to reach it
+    slow.write_text("x:\n" + "  - [1, 2]\n" * 23_000 + "]\n")
     fuzzing._invoke_inprocess(["validate", fuzzing.TASK_FILE], work.root, 30.0)  # imports paid before the short limit
     assert fuzzing._invoke_inprocess(["validate", "slow.yaml"], work.root, 0.05).timed_out
     assert fuzz_cache.zygote().run(["validate", "slow.yaml"], work.root, 0.05).timed_out
