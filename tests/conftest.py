@@ -113,8 +113,9 @@ def shipped_run(tmp_path_factory) -> ShippedRun:
 
 
 # --------------------------------------------------------------------------------------------
-# Parallel runs (pytest-xdist, ``-n 2``): the tests that read the one shared run stay on one
-# worker, so that run is made once; the fuzzing table is rebuilt from the tests' reports, which
+# Parallel runs (pytest-xdist, ``-n auto``): the tests that read the one shared run stay on one
+# worker, so that run is made once, and so do a module's tests that share a module-scoped fixture
+# (a recorded task, a rendered scene); the fuzzing table is rebuilt from the tests' reports, which
 # reach the controlling process whatever worker ran them.
 
 FUZZ_PROPERTY = "dmpctl-fuzz"
@@ -123,8 +124,13 @@ _FUZZ_OUTCOMES: list[dict] = []
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if "shipped_run" in getattr(item, "fixturenames", ()):
+        names = getattr(item, "fixturenames", ())
+        if "shipped_run" in names:
             item.add_marker(pytest.mark.xdist_group("shipped_run"))
+            continue
+        definitions = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
+        if any(defs and defs[-1].scope == "module" for defs in definitions.values()):
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
     if getattr(config.option, "numprocesses", None):
         # whole task runs first, so no long test starts last on one worker while the other idles
         items.sort(key=lambda item: item.get_closest_marker("slow") is None)
