@@ -13,7 +13,7 @@ import sys
 from collections.abc import Callable
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, TypeVar, cast
+from typing import Annotated, Any, TypeVar, cast
 
 import typer
 
@@ -425,6 +425,84 @@ def run(
         typer.echo(f"{kind}: {path}")
     if not result.succeeded:
         raise typer.Exit(1)
+
+
+@app.command()
+@user_errors
+def serve(
+    task: Annotated[Path | None, typer.Argument(help="a task file: serve its scene in its initial state (default: the shipped scene)", show_default=False)] = None,
+    host: Annotated[str, typer.Option(help="the address to listen on (loopback unless --allow-remote)")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="the UDP port (0: any free one, printed)")] = 47707,
+    allow_remote: Annotated[bool, typer.Option(help="allow a --host other than loopback (needs --secret-file)")] = False,
+    secret_file: Annotated[Path | None, typer.Option(help="a file holding the shared secret every packet is authenticated with (HMAC-SHA256)")] = None,
+    seconds: Annotated[float | None, typer.Option(help="stop after this many seconds of wall time (default: until Ctrl-C)")] = None,
+    viewer: Annotated[bool, typer.Option(help="show the MuJoCo viewer (needs a display)")] = False,
+    rerun: RerunSpawn = False,
+    rrd: RerunSave = None,
+    connect: RerunConnect = None,
+) -> None:
+    """Run the simulated Darias at 1 kHz on the wall clock behind a UDP command server (the paper's
+    SL_robcom; protocol: docs/protocol.md; client: dmpctl.remote.client.Client)."""
+    import signal
+
+    from dmpctl.remote.server import ServerConfig
+
+    secret = None
+    if secret_file is not None:
+        from dmpctl.fileio import read_bytes
+
+        secret = read_bytes(secret_file, "secret file", 4096).strip()
+        if len(secret) < 16:
+            raise DmpctlError(f"{secret_file}: a shared secret needs at least 16 bytes")
+    if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
+        raise DmpctlError(f"--seconds {seconds}: expected a positive number")
+    config = ServerConfig(host=host, port=port, secret=secret, allow_remote=allow_remote)
+    if viewer and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise DmpctlError("--viewer needs a display (DISPLAY is not set)")
+    if task is not None:
+        from dmpctl.task.initial_state import initial_simulation
+        from dmpctl.task.loading import load_task
+
+        sim, _ = initial_simulation(load_task(task))
+    else:
+        from dmpctl.sim import Simulation
+
+        sim = Simulation.load()
+    from dmpctl.remote.server import Server
+    from dmpctl.viz.rerun_log import RerunLogger
+
+    logger = RerunLogger.open(spawn=rerun, save=rrd, connect=connect, name="dmpctl serve")
+    hooks: list[Callable[[Any], Any]] = []
+    if logger.enabled:
+        logger.log_model(sim.model, sim.data)
+        hooks.append(logger.tick)
+    window = None
+    if viewer:
+        import mujoco.viewer
+
+        window = mujoco.viewer.launch_passive(sim.model, sim.data, show_left_ui=False, show_right_ui=False)
+        hooks.append(lambda s: window.sync() if s.tick % 33 == 0 and window.is_running() else None)
+    def on_tick(s: Any) -> None:
+        for hook in hooks:
+            hook(s)
+
+    server = Server(sim, config, on_tick=on_tick if hooks else None)
+    signal.signal(signal.SIGTERM, lambda *_: server.stop())
+    signal.signal(signal.SIGINT, lambda *_: server.stop())
+    where = f"udp://{server.address[0]}:{server.address[1]}"
+    typer.echo(f"serving the simulated Darias on {where} at 1 kHz"
+               + (" (authenticated)" if secret else "") + "; Ctrl-C stops it", err=True)
+    if not config.host.startswith("127.") and config.host != "localhost":
+        typer.echo(f"warning: serving on {config.host}: anyone who knows the secret can move the robot", err=True)
+    try:
+        counters = server.serve(seconds=seconds)
+    finally:
+        if window is not None:
+            window.close()
+        logger.close("served")
+    typer.echo(f"stopped after {counters.ticks / 1000:.1f} s: the arms hold; {counters.messages} commands, "
+               f"{sum(counters.dropped.values())} packets dropped, {counters.overruns} overruns "
+               f"(max lateness {counters.max_lateness_ms:.2f} ms)", err=True)
 
 
 if __name__ == "__main__":  # pragma: no cover

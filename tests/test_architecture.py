@@ -7,8 +7,8 @@ import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "dmpctl"
-#: maths → dmp → robot → sim → task → viz → cli; the utilities below every layer.
-LAYERS = ("maths", "dmp", "robot", "sim", "task", "viz", "cli")
+#: maths → dmp → robot → sim → remote → task → viz → cli; the utilities below every layer.
+LAYERS = ("maths", "dmp", "robot", "sim", "remote", "task", "viz", "cli")
 UTILITIES = ("errors", "fileio", "__init__")
 
 

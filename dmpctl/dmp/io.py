@@ -198,17 +198,8 @@ class Storable:
 
 def save(primitive, path: str | os.PathLike) -> None:
     """Write ``primitive`` to ``path`` (``.npz``) atomically: temp file, then rename."""
-    if getattr(primitive, "kind", None) not in _kinds():
-        raise ValueError(f"cannot save a {type(primitive).__name__}: not a dmpctl primitive")
-    params, arrays = primitive.to_arrays()
-    header = {
-        "format": FORMAT,
-        "version": VERSION,
-        "kind": primitive.kind,
-        "parameters": params,
-        "arrays": sorted(arrays),
-    }
-    payload = {name: np.asarray(value, dtype=np.float64) for name, value in arrays.items()}
+    kind, params, payload = to_parts(primitive)
+    header = {"format": FORMAT, "version": VERSION, "kind": kind, "parameters": params, "arrays": sorted(payload)}
     with atomic_open(path, "wb") as handle:
         np.savez(handle, header=np.array(json.dumps(header, sort_keys=True)), **payload)  # type: ignore[arg-type]  # mypy matches **payload against allow_pickle: bool too
 
@@ -252,18 +243,33 @@ def load(path: str | os.PathLike):
         raise ValueError(f"{path}: not a dmpctl primitive file (unreadable .npz: {exc})") from None
     except NPZ_ERRORS as exc:
         raise ValueError(f"{path}: not a dmpctl primitive file (unreadable .npz: {exc})") from None
+    return from_parts(header["kind"], header.get("parameters"), contents, str(path))
+
+
+def to_parts(primitive) -> tuple[str, dict, dict[str, np.ndarray]]:
+    """A primitive as (kind, scalar parameters, float64 arrays): what a file or a message holds."""
+    if getattr(primitive, "kind", None) not in _kinds():
+        raise ValueError(f"cannot store a {type(primitive).__name__}: not a dmpctl primitive")
+    params, arrays = primitive.to_arrays()
+    return primitive.kind, params, {name: np.asarray(value, dtype=np.float64) for name, value in arrays.items()}
+
+
+def from_parts(kind: Any, params: Any, arrays: dict[str, np.ndarray], where: str = "primitive"):
+    """The primitive of :func:`to_parts`' parts, checked as a file's are (a known kind, finite
+    float64 arrays, parameters its class accepts); anything wrong is a ``ValueError`` naming
+    ``where`` (a file's path, a message)."""
     kinds = _kinds()
-    kind = header["kind"]
-    for name, value in contents.items():
+    if not isinstance(kind, str) or kind not in kinds:
+        raise ValueError(f"{where}: unknown primitive kind {kind!r} (known: {', '.join(kinds)})")
+    for name, value in arrays.items():
         if value.dtype != np.float64 or not np.all(np.isfinite(value)):
-            raise ValueError(f"{path}: array {name!r} must be finite float64, got {value.dtype} {value.shape}")
-    params = header.get("parameters")
+            raise ValueError(f"{where}: array {name!r} must be finite float64, got {value.dtype} {value.shape}")
     if not isinstance(params, dict):
-        raise ValueError(f"{path}: header has no 'parameters' object")
+        raise ValueError(f"{where}: header has no 'parameters' object")
     try:
-        return kinds[kind].from_arrays(params, contents)
+        return kinds[kind].from_arrays(params, arrays)
     except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
-        raise ValueError(f"{path}: malformed {kind}: {type(exc).__name__}: {exc}") from None
+        raise ValueError(f"{where}: malformed {kind}: {type(exc).__name__}: {exc}") from None
 
 
 def _read_header(path: Path, npz: NpzReader) -> dict:

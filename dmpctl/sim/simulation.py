@@ -255,6 +255,47 @@ class Simulation:
         self._end_recordings()
         self._initialise_targets()
 
+    def welded_bodies(self, body: str) -> list[int]:
+        """The body and every body welded to it (an active weld equality): they move together."""
+        m, d = self.model, self.data
+        group = {m.body(body).id}
+        changed = True
+        while changed:
+            changed = False
+            for e in range(m.neq):
+                if m.eq_type[e] != mujoco.mjtEq.mjEQ_WELD or not d.eq_active[e] or m.eq_objtype[e] != mujoco.mjtObj.mjOBJ_BODY:
+                    continue
+                a, b = int(m.eq_obj1id[e]), int(m.eq_obj2id[e])
+                if (a in group) != (b in group):
+                    group |= {a, b}
+                    changed = True
+        return sorted(group)
+
+    def place_body(self, body: str, position: np.ndarray, quaternion: np.ndarray) -> None:
+        """Put a free body at a pose (world frame, wxyz) at rest, the bodies welded to it moved
+        rigidly with it; motion capture starts again from the new state."""
+        from dmpctl.maths.rotations import matrix_from_quat, quat_multiply, quat_normalize
+
+        m, d = self.model, self.data
+        try:
+            b = m.body(body).id
+        except KeyError:
+            raise ValueError(f"no body {body!r} in the scene") from None
+        new_quaternion = quat_normalize(quaternion)
+        old_position, old_quaternion = d.xpos[b].copy(), d.xquat[b].copy()
+        rotation = matrix_from_quat(new_quaternion) @ matrix_from_quat(old_quaternion).T
+        turn = quat_normalize(quat_multiply(new_quaternion, np.array([1.0, -1, -1, -1]) * old_quaternion))
+        for g in self.welded_bodies(body):
+            joint = m.body_jntadr[g]
+            if m.body_jntnum[g] != 1 or m.jnt_type[joint] != mujoco.mjtJoint.mjJNT_FREE:
+                raise ValueError(f"body {m.body(g).name!r} has no free joint: it cannot be placed")
+            q, v = m.jnt_qposadr[joint], m.jnt_dofadr[joint]
+            d.qpos[q:q + 3] = np.asarray(position, float) + rotation @ (d.qpos[q:q + 3] - old_position)
+            d.qpos[q + 3:q + 7] = quat_normalize(quat_multiply(turn, d.qpos[q + 3:q + 7]))
+            d.qvel[v:v + 6] = 0.0
+        mujoco.mj_forward(m, d)
+        self.mocap.reset()
+
     # --- commands -------------------------------------------------------------------------------
 
     def submit(self, command: Command) -> None:

@@ -11,18 +11,4 @@ if TYPE_CHECKING:
 
 def object_bodies(sim: Simulation, body: str) -> list[int]:
     """The body and every body welded to it (an active weld equality): they move together."""
-    import mujoco
-
-    m, d = sim.model, sim.data
-    group = {m.body(body).id}
-    changed = True
-    while changed:
-        changed = False
-        for e in range(m.neq):
-            if m.eq_type[e] != mujoco.mjtEq.mjEQ_WELD or not d.eq_active[e] or m.eq_objtype[e] != mujoco.mjtObj.mjOBJ_BODY:
-                continue
-            a, b = int(m.eq_obj1id[e]), int(m.eq_obj2id[e])
-            if (a in group) != (b in group):
-                group |= {a, b}
-                changed = True
-    return sorted(group)
+    return sim.welded_bodies(body)

@@ -1,0 +1,190 @@
+"""The Python client of ``dmpctl serve`` (no ROS, no MuJoCo needed: numpy and the protocol).
+
+    from dmpctl.remote.client import Client
+    robot = Client("udp://127.0.0.1:47707")
+    robot.status()["arms"]["left"]["mode"]
+    robot.joint_posture("left", joints, duration=2.0); robot.wait("left")
+    number = robot.teach_start("right")["recording"]; ...; robot.teach_stop("right")
+    recording = robot.recording(number)          # a dict of 1 kHz arrays
+    robot.execute("left", primitive, goal, duration=6.0)   # a learned PoseDMP, the goal (7 + 15)
+
+Every call blocks until its reply (or raises :class:`CommandRefused` with the server's reason, or
+:class:`ServerUnreachable` when no reply came after the retries). A lost datagram is sent again
+under the same sequence number, so the server never runs a command twice.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import struct
+import time
+from typing import Any
+from urllib.parse import urlsplit
+
+import numpy as np
+
+from dmpctl.dmp.io import to_parts
+from dmpctl.errors import DmpctlError, UsageError
+from dmpctl.remote import protocol
+from dmpctl.remote.protocol import COMMANDS, ProtocolError
+
+
+class CommandRefused(DmpctlError):
+    """The server refused a command (the reason is the message)."""
+
+
+class ServerUnreachable(DmpctlError):
+    """No reply from the server within the timeout, after every retry."""
+
+
+def parse_url(url: str) -> tuple[str, int]:
+    """``udp://HOST:PORT`` as (host, port); anything else is a :class:`UsageError`."""
+    parts = urlsplit(url)
+    try:
+        port = parts.port
+    except ValueError:
+        port = None
+    if parts.scheme != "udp" or not parts.hostname or port is None or parts.path not in ("", "/"):
+        raise UsageError(f"{url!r}: expected udp://HOST:PORT (for example udp://127.0.0.1:47707)")
+    return parts.hostname, port
+
+
+class Client:
+    def __init__(self, url: str, secret: bytes | None = None, timeout: float = 0.5, retries: int = 4) -> None:
+        self.address = parse_url(url)
+        self.secret, self.timeout, self.retries = secret, timeout, retries
+        self.session = struct.unpack("<I", os.urandom(4))[0]
+        self.sequence = 0
+        self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        self.socket.bind(("0.0.0.0" if self.address[0] not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
+        self._reassembler = protocol.Reassembler(max_pending=4)
+
+    def close(self) -> None:
+        self.socket.close()
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- the exchange ---------------------------------------------------------------------------
+
+    def call(self, command: str, **args: Any) -> dict[str, Any]:
+        """Send one command and return its reply (``ok`` true), retrying lost datagrams."""
+        self.sequence += 1
+        body = protocol.encode_body(args)
+        number = COMMANDS[command]
+        for _attempt in range(self.retries + 1):
+            packets = protocol.encode_message(number, self.session, self.sequence, time.monotonic_ns(), body, self.secret)
+            for packet in packets:
+                self.socket.sendto(packet, self.address)
+            reply = self._await(number, time.monotonic() + self.timeout)
+            if reply is not None:
+                if not reply.get("ok"):
+                    raise CommandRefused(f"{command}: {reply.get('reason', 'refused')}")
+                return reply
+        raise ServerUnreachable(f"no reply from udp://{self.address[0]}:{self.address[1]} to {command} "
+                                f"after {self.retries + 1} tries of {self.timeout:g} s")
+
+    def _await(self, number: int, deadline: float) -> dict[str, Any] | None:
+        while (left := deadline - time.monotonic()) > 0:
+            self.socket.settimeout(left)
+            try:
+                packet, _ = self.socket.recvfrom(65535)
+            except TimeoutError:
+                return None
+            try:
+                header, payload = protocol.parse_packet(packet, self.secret)
+            except ProtocolError:
+                continue
+            if not header.is_reply or header.session != self.session:
+                continue
+            whole = self._reassembler.add(header, payload, time.monotonic())
+            if whole is None or whole[0].sequence != self.sequence or whole[0].command != number:
+                continue  # a late reply to an earlier try
+            return protocol.decode_body(whole[1])
+        return None
+
+    # --- commands -------------------------------------------------------------------------------
+
+    def status(self) -> dict[str, Any]:
+        return self.call("status")
+
+    def joint_posture(self, side: str, joints: Any, fingers: Any = None, duration: float = 3.0) -> dict[str, Any]:
+        return self.call("joint_posture", side=side, joints=np.asarray(joints, float),
+                         fingers=None if fingers is None else np.asarray(fingers, float), duration=duration)
+
+    def cartesian_posture(self, side: str, position: Any, quaternion: Any, duration: float = 3.0) -> dict[str, Any]:
+        return self.call("cartesian_posture", side=side, position=np.asarray(position, float),
+                         quaternion=np.asarray(quaternion, float), duration=duration)
+
+    def hand(self, side: str, fingers: Any, duration: float = 0.5) -> dict[str, Any]:
+        return self.call("hand", side=side, fingers=np.asarray(fingers, float), duration=duration)
+
+    def teach_start(self, side: str) -> dict[str, Any]:
+        """Gravity compensation with recording on (kinesthetic teaching)."""
+        return self.call("teach_start", side=side)
+
+    def teach_stop(self, side: str) -> dict[str, Any]:
+        return self.call("teach_stop", side=side)
+
+    def recording(self, number: int, timeout: float = 10.0) -> dict[str, np.ndarray]:
+        """A finished recording's 1 kHz arrays (time, joint_position, ..., fingers), fetched in
+        chunks; waits up to ``timeout`` for it to finish."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                first = self.call("recording", id=number, start=0)
+                break
+            except CommandRefused:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.02)
+        parts = [first["arrays"]]
+        start = len(first["arrays"]["time"])
+        while start < first["samples"]:
+            chunk = self.call("recording", id=number, start=start)["arrays"]
+            parts.append(chunk)
+            start += len(chunk["time"])
+        arrays = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+        arrays["side"] = first["side"]
+        return arrays
+
+    def execute(self, side: str, primitive: Any, goal: Any, duration: float, offset: Any = None,
+                finger_offset: Any = None, start_velocity: Any = None, record: bool = True) -> dict[str, Any]:
+        """Run a learned primitive (a PoseDMP with the 15 fingers) from where the arm is to
+        ``goal`` (position 3, quaternion 4 wxyz, fingers 15) plus the offsets, in ``duration``."""
+        kind, parameters, arrays = to_parts(primitive)
+        args: dict[str, Any] = {"side": side, "primitive": {"kind": kind, "parameters": parameters, "arrays": arrays},
+                                "goal": np.asarray(goal, float), "duration": duration, "record": record}
+        for name, value in (("offset", offset), ("finger_offset", finger_offset), ("start_velocity", start_velocity)):
+            if value is not None:
+                args[name] = np.asarray(value, float)
+        return self.call("execute", **args)
+
+    def stream(self, side: str, position: Any, quaternion: Any) -> dict[str, Any]:
+        """Hold this target now; it must be refreshed within the server's stream timeout."""
+        return self.call("stream", side=side, position=np.asarray(position, float), quaternion=np.asarray(quaternion, float))
+
+    def stop(self, side: str | None = None) -> dict[str, Any]:
+        return self.call("stop", side=side)
+
+    def reset(self, placements: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The scene as the server started it, free bodies placed at [x, y, z, qw, qx, qy, qz]."""
+        return self.call("reset", placements={k: np.asarray(v, float) for k, v in (placements or {}).items()})
+
+    def wait(self, side: str, command_id: int | None = None, timeout: float = 60.0, poll: float = 0.02) -> dict[str, Any]:
+        """Poll until the arm is idle (after ``command_id`` started, when given); returns the status."""
+        deadline = time.monotonic() + timeout
+        while True:
+            status = self.status()
+            arm = status["arms"][side]
+            started = command_id is None or (arm["command_id"] is not None and arm["command_id"] >= command_id)
+            if started and arm["command"] == "idle":
+                return status
+            if time.monotonic() > deadline:
+                raise ServerUnreachable(f"the {side} arm did not finish within {timeout:g} s (it is {arm['command']})")
+            time.sleep(poll)

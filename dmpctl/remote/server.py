@@ -1,0 +1,612 @@
+"""``dmpctl serve``: the simulated Darias at 1 kHz on the wall clock behind a UDP command server,
+as the paper's SL behind SL_robcom (section 4, Fig. 3).
+
+Two threads. The *receive thread* reads datagrams, checks and reassembles them
+(:mod:`dmpctl.remote.protocol`), checks the sequence number, parses the arguments and turns a
+command into the simulator's commands (a primitive is rolled out into its 1 kHz reference
+here, off the loop); a whole, valid command is handed to the loop through a bounded queue, and
+the reply (acknowledgement or refusal with a reason) goes back at once. The *loop* (the caller
+of :meth:`Server.serve`) runs the ticks at absolute deadlines ``t0 + k ms`` of a monotonic
+clock, so simulated time never drifts from wall time; a tick that starts a whole period late
+is an overrun, counted, and the loop catches up (ticks back to back), never silently
+slowing the simulation down. Between commands every arm holds its pose under the impedance
+controller (the simulator's idle). A command for an arm that is moving replaces its motion;
+the new one starts where the arm is.
+
+Sequence numbers are per client session and must increase: a message repeating the last one
+(a client's retry after a lost reply) gets the same reply again and is not executed twice; an
+older one is refused as stale.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ipaddress
+import logging
+import queue
+import socket
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dmpctl.dmp.io import from_parts
+from dmpctl.errors import OutputError, UsageError
+from dmpctl.maths.rotations import canonical, quat_conjugate, quat_log, quat_multiply, quat_slerp
+from dmpctl.remote import protocol
+from dmpctl.remote.protocol import COMMAND_NAMES, ProtocolError
+from dmpctl.robot.contract import CONTROL_PERIOD, SIDES
+from dmpctl.sim import ArmRecording, ExecuteReference, GoToPosture, GravityCompensation, Reference, SetFingers, Simulation, Stop
+from dmpctl.sim.simulation import minimum_jerk
+
+log = logging.getLogger("dmpctl.serve")
+
+DEFAULT_PORT = 47707
+PERIOD_NS = round(CONTROL_PERIOD * 1e9)
+#: Largest step a streamed target may jump from the measured TCP (m).
+MAX_STREAM_STEP = 0.05
+#: Samples of a recording per ``recording`` reply (42 floats a sample: about 84 kB, 70 packets).
+RECORDING_CHUNK = 250
+_RECORDING_FIELDS = ("time", "joint_position", "joint_velocity", "tcp_position", "tcp_quaternion", "tcp_velocity", "fingers")
+
+
+class Refused(Exception):
+    """A command the server does not carry out; the reason goes back to the client."""
+
+
+@dataclass
+class ServerConfig:
+    host: str = "127.0.0.1"
+    port: int = DEFAULT_PORT
+    #: shared secret: every packet must carry its HMAC (required off loopback)
+    secret: bytes | None = None
+    #: a streamed target older than this holds the arm (s)
+    stream_timeout: float = 0.2
+    queue_size: int = 16
+    #: how often the loop publishes the state a ``status`` reply reads (ticks)
+    publish_every: int = 10
+    #: binding to an address other than loopback must be asked for (and needs ``secret``)
+    allow_remote: bool = False
+
+    def __post_init__(self) -> None:
+        if not is_loopback(self.host):
+            if not self.allow_remote:
+                raise UsageError(f"--host {self.host}: not a loopback address; whoever can send packets to it can move "
+                                 "the robot: add --allow-remote and a shared secret (--secret-file) to serve on it")
+            if not self.secret:
+                raise UsageError(f"--host {self.host}: serving off loopback needs a shared secret (--secret-file FILE): "
+                                 "every packet is then authenticated (HMAC-SHA256)")
+        if not 0 <= self.port <= 65535:
+            raise UsageError(f"--port {self.port}: expected 0 to 65535")
+
+
+def is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return False
+
+
+@dataclass
+class _Handover:
+    """A parsed command on its way to the loop."""
+
+    name: str
+    session: int
+    sequence: int
+    sent_ns: int
+    side: str | None
+    commands: list[Any]
+    ticks: int | None = None  # how long it runs, when known
+    recording_id: int | None = None
+    stream: bool = False
+    placements: dict[str, np.ndarray] | None = None  # a reset's object poses
+    applied: threading.Event = field(default_factory=threading.Event)  # set by the loop
+
+
+@dataclass
+class _ArmActivity:
+    command: str = "idle"
+    command_id: int | None = None  # the session's sequence number of the command
+    started_tick: int = 0
+    ticks: int | None = None
+    recording_id: int | None = None
+    stream_deadline: float | None = None  # wall clock (monotonic s) a streamed target expires at
+
+
+@dataclass
+class Counters:
+    packets: int = 0
+    messages: int = 0
+    dropped: dict[str, int] = field(default_factory=dict)
+    refused: int = 0
+    duplicates: int = 0
+    overruns: int = 0
+    ticks: int = 0
+    max_lateness_ms: float = 0.0
+
+    def drop(self, reason: str) -> None:
+        self.dropped[reason] = self.dropped.get(reason, 0) + 1
+
+
+class Server:
+    """The simulated robot behind a UDP socket. ``serve()`` runs the loop in the calling thread
+    until ``stop()`` (from any thread or a signal handler) or for ``seconds`` of wall time."""
+
+    def __init__(self, sim: Simulation, config: ServerConfig | None = None,
+                 on_tick: Callable[[Simulation], None] | None = None, clock: Callable[[], int] = time.monotonic_ns) -> None:
+        self.sim, self.config, self.on_tick, self.clock = sim, config or ServerConfig(), on_tick, clock
+        self.counters = Counters()
+        self._initial_fingers = sim.controller.finger_target.copy()
+        self._queue: queue.Queue[_Handover] = queue.Queue(maxsize=self.config.queue_size)
+        self._stopping = threading.Event()
+        self._activity = {side: _ArmActivity() for side in SIDES}
+        self._last_error = ""
+        self._events_seen = len(sim.events)
+        self._sessions: dict[int, tuple[int, list[bytes]]] = {}  # session -> (last sequence, its reply's packets)
+        self._recordings: dict[int, ArmRecording] = {}
+        self._next_recording = 1
+        self._lock = threading.Lock()
+        self._snapshot: dict[str, Any] = {}
+        self._lateness: deque[float] = deque(maxlen=120_000)  # ms, the last two minutes of ticks
+        self._latency: deque[float] = deque(maxlen=10_000)  # ms, send to the first tick applying the command
+        self._reassembler = protocol.Reassembler()
+        self._start_ns: int | None = None
+        # The first tick loads the compiled control law (a few hundred ms): paid here, before the
+        # clock starts, so it is not the loop's first overrun.
+        sim.step()
+        self.initial_state = sim.get_state()
+        self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        try:
+            self.socket.bind((self.config.host, self.config.port))
+        except OSError as error:
+            self.socket.close()
+            raise OutputError(f"cannot serve on {self.config.host}:{self.config.port}: {error.strerror or error}") from None
+        self.socket.settimeout(0.05)
+        self.address = self.socket.getsockname()
+        self._receiver = threading.Thread(target=self._receive_loop, name="dmpctl-receive", daemon=True)
+        self._publish()
+
+    # --- the loop -------------------------------------------------------------------------------
+
+    def serve(self, seconds: float | None = None) -> Counters:
+        """Run the 1 kHz loop paced to the wall clock; returns the counters when stopped."""
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(1e-4)  # the loop gets the interpreter back within 0.1 ms of a tick's deadline
+        self._receiver.start()
+        clock, counters = self.clock, self.counters
+        start = self._start_ns = clock()
+        end = None if seconds is None else start + round(seconds * 1e9)
+        tick = 0
+        try:
+            while not self._stopping.is_set():
+                deadline = start + tick * PERIOD_NS
+                now = clock()
+                if now < deadline:
+                    time.sleep((deadline - now) * 1e-9)
+                    now = clock()
+                lateness = (now - deadline) * 1e-6
+                self._lateness.append(lateness)
+                if lateness > CONTROL_PERIOD * 1e3:
+                    counters.overruns += 1
+                counters.max_lateness_ms = max(counters.max_lateness_ms, lateness)
+                if end is not None and now >= end:
+                    break
+                self._tick(tick)
+                tick += 1
+                counters.ticks = tick
+        finally:
+            self._hold_all()
+            self._stopping.set()
+            if self._receiver.is_alive():
+                self._receiver.join(timeout=2.0)
+            self.socket.close()
+            sys.setswitchinterval(switch)
+        return counters
+
+    def _tick(self, tick: int) -> None:
+        """One control period: hand-overs applied, streamed targets checked, the physics step."""
+        sim = self.sim
+        applied = []
+        while True:
+            try:
+                handover = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            self._apply(handover)
+            applied.append(handover)
+        wall = time.monotonic()
+        for side, activity in self._activity.items():
+            if activity.stream_deadline is not None and wall > activity.stream_deadline:
+                sim.submit(Stop(side))
+                activity.stream_deadline = None
+                activity.command = "idle"
+                self._last_error = f"{side}: the streamed target was not refreshed within {self.config.stream_timeout:g} s: holding"
+        try:
+            sim.step()
+        except Exception as error:  # a blow-up: reset to the start, tell the clients
+            self._last_error = f"simulation: {error}; the scene was reset"
+            log.error("%s", self._last_error)
+            sim.set_state(self.initial_state, finger_targets=self._initial_fingers)
+            self._events_seen = len(sim.events)
+        if len(sim.events) > self._events_seen:
+            self._last_error = f"safety stop: {sim.events[-1]}"
+            self._events_seen = len(sim.events)
+        if self.on_tick is not None:
+            self.on_tick(sim)
+        for side, activity in self._activity.items():
+            if activity.command not in ("idle", "stream", "teach") and not sim.busy(side) and (
+                    activity.ticks is None or sim.tick - activity.started_tick >= activity.ticks):
+                activity.command, activity.ticks = "idle", None
+        if applied or tick % self.config.publish_every == 0:
+            self._publish()
+        for handover in applied:  # the tick that applied them is over: their replies may go
+            handover.applied.set()
+
+    def _apply(self, handover: _Handover) -> None:
+        sim = self.sim
+        for command in handover.commands:
+            sim.submit(command)
+        self._latency.append((self.clock() - handover.sent_ns) * 1e-6)
+        sides = SIDES if handover.side is None else (handover.side,)
+        for side in sides:
+            activity = self._activity[side]
+            activity.command = "idle" if handover.name in ("stop", "reset", "teach_stop") else (
+                "teach" if handover.name == "teach_start" else handover.name)
+            activity.command_id = handover.sequence
+            activity.started_tick = sim.tick
+            activity.ticks = handover.ticks
+            activity.recording_id = handover.recording_id if handover.recording_id is not None else activity.recording_id
+            activity.stream_deadline = (time.monotonic() + self.config.stream_timeout) if handover.stream else None
+        if handover.placements is not None:
+            self._reset(handover.placements)
+
+    def _reset(self, placements: dict[str, np.ndarray]) -> None:
+        """The scene as the server started it, then the objects placed (between two ticks)."""
+        sim = self.sim
+        sim.set_state(self.initial_state, finger_targets=self._initial_fingers)
+        for body, pose in placements.items():
+            sim.place_body(body, pose[:3], pose[3:])
+        self._events_seen = len(sim.events)
+        self._publish()
+
+    def _hold_all(self) -> None:
+        """Stop every arm where it is (the server is stopping) and run one tick so it takes effect."""
+        self.sim.submit(Stop(None))
+        with contextlib.suppress(Exception):  # already diverged: nothing more to hold
+            self.sim.step()
+
+    def stop(self) -> None:
+        self._stopping.set()
+
+    def _publish(self) -> None:
+        """The state a ``status`` reply reads, copied by the loop (the receive thread never reads
+        the simulator)."""
+        sim, ctrl = self.sim, self.sim.controller
+        arms = {}
+        for side in SIDES:
+            arm = sim.index.side_index(side)
+            activity = self._activity[side]
+            progress = None
+            if activity.ticks:
+                progress = min(1.0, (sim.tick - activity.started_tick) / activity.ticks)
+            arms[side] = {
+                "mode": sim.mode(side).value, "command": activity.command, "command_id": activity.command_id,
+                "progress": progress, "recording": activity.recording_id,
+                "tcp_position": ctrl.tcp_position[arm].copy(), "tcp_quaternion": ctrl.tcp_quaternion[arm].copy(),
+                "tcp_velocity": ctrl.tcp_velocity[arm].copy(), "joints": ctrl.q[arm].copy(),
+                "fingers": ctrl.fingers[arm].copy(), "finger_targets": ctrl.finger_target[arm].copy(),
+            }
+        objects = {body: np.concatenate([pose.position, pose.quaternion]) for body, pose in sim.mocap.poses().items()}
+        wall = None if self._start_ns is None else (self.clock() - self._start_ns) * 1e-9
+        drift = None if wall is None else (wall - self.counters.ticks * CONTROL_PERIOD) * 1e3  # ticks served, whatever a reset did to sim.time
+        snapshot: dict[str, Any] = {"time": sim.time, "tick": sim.tick, "wall_time": wall, "wall_minus_sim_ms": drift, "arms": arms, "objects": objects}
+        if sim.cutting is not None:
+            snapshot["cut"] = {"depth": float(sim.cutting.depth), "through": bool(sim.cutting.cut_through)}
+        self._snapshot = snapshot  # one reference swap: the receive thread reads whole snapshots
+
+    # --- the receive thread ---------------------------------------------------------------------
+
+    def _receive_loop(self) -> None:
+        sock, counters = self.socket, self.counters
+        while not self._stopping.is_set():
+            try:
+                packet, address = sock.recvfrom(65535)
+            except TimeoutError:
+                self._reassembler.expire(time.monotonic())
+                continue
+            except OSError:
+                if self._stopping.is_set():
+                    return
+                continue
+            counters.packets += 1
+            try:
+                self._receive(packet, address)
+            except Exception as error:  # never let one bad message end the thread
+                counters.drop("internal")
+                log.exception("dropped a message: %s", error)
+
+    def _receive(self, packet: bytes, address: tuple[str, int]) -> None:
+        counters = self.counters
+        try:
+            header, payload = protocol.parse_packet(packet, self.config.secret)
+        except ProtocolError as error:
+            counters.drop(error.reason)
+            return
+        if header.is_reply:
+            counters.drop("reply")
+            return
+        whole = self._reassembler.add(header, payload, time.monotonic())
+        for reason, n in self._reassembler.dropped.items():
+            counters.dropped[reason] = counters.dropped.get(reason, 0) + n
+        self._reassembler.dropped.clear()
+        if whole is None:
+            return
+        header, body = whole
+        counters.messages += 1
+        last = self._sessions.get(header.session)
+        if last is not None and header.sequence <= last[0]:
+            if header.sequence == last[0]:  # a retry: the same reply, not executed again
+                counters.duplicates += 1
+                for sent in last[1]:
+                    self._send(sent, address)
+            else:
+                counters.drop("stale")
+                self._reply(header, address, {"ok": False, "reason": f"stale sequence number {header.sequence} "
+                                                                    f"(the last was {last[0]})"}, remember=False)
+            return
+        try:
+            name = COMMAND_NAMES.get(header.command)
+            if name is None:
+                raise Refused(f"unknown command id {header.command}")
+            try:
+                args = protocol.decode_body(body)
+            except ProtocolError as error:
+                counters.drop("malformed")
+                raise Refused(str(error)) from None
+            result = getattr(self, f"_command_{name}")(header, args)
+            reply = {"ok": True, **(result or {})}
+        except Refused as refusal:
+            counters.refused += 1
+            reply = {"ok": False, "reason": str(refusal)}
+        self._reply(header, address, reply)
+
+    def _reply(self, header: protocol.Header, address: tuple[str, int], reply: dict[str, Any], remember: bool = True) -> None:
+        packets = protocol.encode_message(header.command, header.session, header.sequence, self.clock(),
+                                          protocol.encode_body(reply), self.config.secret, reply=True)
+        if remember:
+            self._sessions[header.session] = (header.sequence, packets)
+            if len(self._sessions) > 1024:  # bounded: forget the oldest sessions
+                for session in list(self._sessions)[:256]:
+                    del self._sessions[session]
+        for packet in packets:
+            self._send(packet, address)
+
+    def _send(self, packet: bytes, address: tuple[str, int]) -> None:
+        try:
+            self.socket.sendto(packet, address)
+        except OSError:
+            self.counters.drop("send")
+
+    def _hand_over(self, handover: _Handover) -> dict[str, Any]:
+        try:
+            self._queue.put_nowait(handover)
+        except queue.Full:
+            raise Refused(f"busy: {self.config.queue_size} commands are waiting for the loop") from None
+        # The reply follows the tick that applied it (within a millisecond or two): a status asked
+        # after the reply shows the command running. A stalled loop does not hold the reply long.
+        applied = handover.applied.wait(timeout=0.1)
+        return {"command_id": handover.sequence, "applied": applied}
+
+    # --- commands (receive thread: parse, check, turn into the simulator's commands) -------------
+
+    def _command_status(self, header: protocol.Header, args: dict[str, Any]) -> dict[str, Any]:
+        counters = self.counters
+        lateness = np.array(self._lateness) if self._lateness else np.zeros(1)
+        latency = np.array(self._latency)  # one copy: the loop appends meanwhile
+        return {
+            **self._snapshot,
+            "last_error": self._last_error,
+            "acknowledged": self._sessions.get(header.session, (None,))[0],
+            "counters": {"packets": counters.packets, "messages": counters.messages, "refused": counters.refused,
+                         "duplicates": counters.duplicates, "dropped": dict(counters.dropped),
+                         "dropped_total": sum(counters.dropped.values()), "overruns": counters.overruns,
+                         "ticks": counters.ticks, "max_lateness_ms": counters.max_lateness_ms},
+            "timing": {"lateness_ms_p50": float(np.percentile(lateness, 50)), "lateness_ms_p99": float(np.percentile(lateness, 99)),
+                       "latency_ms_p50": float(np.percentile(latency, 50)) if len(latency) else None,
+                       "latency_ms_p99": float(np.percentile(latency, 99)) if len(latency) else None},
+        }
+
+    def _side(self, args: dict[str, Any]) -> str:
+        side = args.get("side")
+        if side not in SIDES:
+            raise Refused(f"side must be one of {', '.join(SIDES)}, got {side!r}")
+        return side
+
+    @staticmethod
+    def _vector(args: dict[str, Any], name: str, size: int, default: np.ndarray | None = None) -> np.ndarray:
+        value = args.get(name)
+        if value is None and default is not None:
+            return default
+        array = np.asarray(value, dtype=float) if isinstance(value, (list, np.ndarray)) else None
+        if array is None or array.shape != (size,) or not np.all(np.isfinite(array)):
+            raise Refused(f"{name} must be {size} finite numbers")
+        return array
+
+    @staticmethod
+    def _duration(args: dict[str, Any], default: float, name: str = "duration") -> float:
+        value = args.get(name, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (CONTROL_PERIOD <= value <= 600):
+            raise Refused(f"{name} must be a number of seconds from {CONTROL_PERIOD} to 600, got {value!r}")
+        return float(value)
+
+    def _arm_state(self, side: str) -> dict[str, Any]:
+        return self._snapshot["arms"][side]
+
+    def _command_joint_posture(self, header, args):
+        side = self._side(args)
+        joints = self._vector(args, "joints", 7)
+        lower, upper = self.sim.index.arm_range[self.sim.index.side_index(side)].T
+        if np.any(joints < lower) or np.any(joints > upper):
+            raise Refused("joints outside the arm's joint ranges")
+        fingers = None if args.get("fingers") is None else self._vector(args, "fingers", 15)
+        duration = self._duration(args, 3.0)
+        return self._hand_over(_Handover("joint_posture", header.session, header.sequence, header.timestamp_ns, side,
+                                         [GoToPosture(side, joints, fingers, duration)], ticks=round(duration / CONTROL_PERIOD)))
+
+    def _command_cartesian_posture(self, header, args):
+        side = self._side(args)
+        position = self._vector(args, "position", 3)
+        quaternion = self._vector(args, "quaternion", 4)
+        if abs(np.linalg.norm(quaternion) - 1) > 1e-3:
+            raise Refused("quaternion must be a unit quaternion (w, x, y, z)")
+        duration = self._duration(args, 3.0)
+        state = self._arm_state(side)
+        reference = _minimum_jerk_reference(state["tcp_position"], state["tcp_quaternion"], position, quaternion, duration)
+        return self._hand_over(_Handover("cartesian_posture", header.session, header.sequence, header.timestamp_ns, side,
+                                         [ExecuteReference(side, reference)], ticks=len(reference)))
+
+    def _command_hand(self, header, args):
+        side = self._side(args)
+        fingers = self._vector(args, "fingers", 15)
+        duration = self._duration(args, 0.5)
+        return self._hand_over(_Handover("hand", header.session, header.sequence, header.timestamp_ns, side,
+                                         [SetFingers(side, fingers, duration)], ticks=round(duration / CONTROL_PERIOD)))
+
+    def _new_recording(self, side: str) -> tuple[int, Future]:
+        with self._lock:
+            number = self._next_recording
+            self._next_recording += 1
+        future: Future = Future()
+
+        def keep(done: Future) -> None:
+            with self._lock:
+                self._recordings[number] = done.result()
+                while len(self._recordings) > 64:  # bounded: the oldest go
+                    del self._recordings[min(self._recordings)]
+
+        future.add_done_callback(keep)
+        return number, future
+
+    def _command_teach_start(self, header, args):
+        side = self._side(args)
+        number, future = self._new_recording(side)
+        self._hand_over(_Handover("teach_start", header.session, header.sequence, header.timestamp_ns, side,
+                                  [GravityCompensation(side, record=True, result=future)], recording_id=number))
+        return {"command_id": header.sequence, "recording": number}
+
+    def _command_teach_stop(self, header, args):
+        side = self._side(args)
+        activity = self._activity[side]
+        if activity.command != "teach":
+            raise Refused(f"the {side} arm is not being taught")
+        self._hand_over(_Handover("teach_stop", header.session, header.sequence, header.timestamp_ns, side, [Stop(side)]))
+        return {"command_id": header.sequence, "recording": activity.recording_id}
+
+    def _command_recording(self, header, args):
+        number, start = args.get("id"), args.get("start", 0)
+        count = args.get("count", RECORDING_CHUNK)
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in (number, start, count)) or start < 0 or not 0 < count <= RECORDING_CHUNK:
+            raise Refused(f"recording needs an integer id, start >= 0 and 0 < count <= {RECORDING_CHUNK}")
+        with self._lock:
+            recording = self._recordings.get(number)
+        if recording is None:
+            raise Refused(f"no recording {number} (not finished yet, or not kept: the server keeps the last 64)")
+        part = {name: getattr(recording, name)[start:start + count] for name in _RECORDING_FIELDS}
+        return {"side": recording.side, "samples": len(recording), "start": start, "arrays": part}
+
+    def _command_execute(self, header, args):
+        """A learned primitive run from where the arm is to a goal: the paper's execution command
+        (the weights and the goal offsets travel with it)."""
+        side = self._side(args)
+        spec = args.get("primitive")
+        if not isinstance(spec, dict):
+            raise Refused("primitive must be an object {kind, parameters, arrays}")
+        arrays = spec.get("arrays")
+        if not isinstance(arrays, dict) or not all(isinstance(v, np.ndarray) for v in arrays.values()):
+            raise Refused("primitive.arrays must map names to arrays")
+        try:
+            primitive = from_parts(spec.get("kind"), spec.get("parameters"), arrays, "primitive")
+        except ValueError as error:
+            raise Refused(str(error)) from None
+        n_extra = getattr(primitive, "n_extra", None)
+        if n_extra != 15:
+            raise Refused("the primitive must be a PoseDMP with the 15 finger joints as extra dimensions")
+        goal = self._vector(args, "goal", 7 + 15)
+        offset = self._vector(args, "offset", 3, np.zeros(3))
+        finger_offset = self._vector(args, "finger_offset", 15, np.zeros(15))
+        duration = self._duration(args, 1.0)
+        record = bool(args.get("record", True))
+        state = self._arm_state(side)
+        start = np.concatenate([state["tcp_position"], state["tcp_quaternion"], state["finger_targets"]])
+        start_velocity = self._vector(args, "start_velocity", 6, state["tcp_velocity"])
+        target = goal.copy()
+        target[:3] += offset
+        target[7:] += finger_offset
+        try:
+            rollout = primitive.rollout(dt=CONTROL_PERIOD, duration=round(duration / CONTROL_PERIOD) * CONTROL_PERIOD,
+                                        start=start, goal=target, start_velocity=np.concatenate([start_velocity, np.zeros(15)]))
+            y, yd = rollout.y, rollout.yd
+            reference = Reference(position=y[:, :3], quaternion=y[:, 3:7], velocity=yd[:, :6], fingers=y[:, 7:])
+        except (ValueError, FloatingPointError) as error:
+            raise Refused(f"the primitive cannot be rolled out: {error}") from None
+        if not (np.all(np.isfinite(reference.position)) and np.all(np.isfinite(np.asarray(reference.velocity)))):
+            raise Refused("the rollout is not finite")
+        number, future = self._new_recording(side) if record else (None, None)
+        self._hand_over(_Handover("execute", header.session, header.sequence, header.timestamp_ns, side,
+                                  [ExecuteReference(side, reference, record=record, result=future)],
+                                  ticks=len(reference), recording_id=number))
+        return {"command_id": header.sequence, "recording": number, "samples": len(reference)}
+
+    def _command_stream(self, header, args):
+        """A target pose to hold now, to be refreshed within the stream timeout (else: hold)."""
+        side = self._side(args)
+        position = self._vector(args, "position", 3)
+        quaternion = self._vector(args, "quaternion", 4)
+        if abs(np.linalg.norm(quaternion) - 1) > 1e-3:
+            raise Refused("quaternion must be a unit quaternion (w, x, y, z)")
+        if np.linalg.norm(position - self._arm_state(side)["tcp_position"]) > MAX_STREAM_STEP:
+            raise Refused(f"a streamed target more than {MAX_STREAM_STEP * 100:.0f} cm from the hand")
+        reference = Reference(position=position[None], quaternion=quaternion[None])
+        return self._hand_over(_Handover("stream", header.session, header.sequence, header.timestamp_ns, side,
+                                         [ExecuteReference(side, reference)], stream=True))
+
+    def _command_stop(self, header, args):
+        side = args.get("side")
+        if side is not None:
+            side = self._side(args)
+        return self._hand_over(_Handover("stop", header.session, header.sequence, header.timestamp_ns, side, [Stop(side)]))
+
+    def _command_reset(self, header, args):
+        placements = args.get("placements", {})
+        if not isinstance(placements, dict):
+            raise Refused("placements must map body names to [x, y, z, qw, qx, qy, qz]")
+        tracked = set(self.sim.mocap.bodies)
+        poses = {}
+        for body, pose in placements.items():
+            if body not in tracked:
+                raise Refused(f"no free body {body!r} in the scene (known: {', '.join(sorted(tracked))})")
+            pose = self._vector({"pose": pose}, "pose", 7)
+            if abs(np.linalg.norm(pose[3:]) - 1) > 1e-3:
+                raise Refused(f"{body}: the quaternion must be unit")
+            poses[body] = pose
+        return self._hand_over(_Handover("reset", header.session, header.sequence, header.timestamp_ns, None,
+                                         [Stop(None)], placements=poses))
+
+
+def _minimum_jerk_reference(p0: np.ndarray, q0: np.ndarray, p1: np.ndarray, q1: np.ndarray, duration: float) -> Reference:
+    """A straight line and the shorter slerp, both on one minimum-jerk profile, at 1 kHz, with
+    their velocities (the controller's feed-forward)."""
+    n = max(2, round(duration / CONTROL_PERIOD) + 1)
+    s, ds = minimum_jerk(np.linspace(0.0, 1.0, n))
+    rate = ds / ((n - 1) * CONTROL_PERIOD)
+    rotation = quat_log(canonical(quat_multiply(q1, quat_conjugate(q0))))  # world-frame rotation vector
+    velocity = np.concatenate([rate[:, None] * (p1 - p0), rate[:, None] * rotation], axis=1)
+    return Reference(position=p0 + s[:, None] * (p1 - p0), quaternion=quat_slerp(q0, q1, s), velocity=velocity)
