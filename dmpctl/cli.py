@@ -427,6 +427,58 @@ def run(
         raise typer.Exit(1)
 
 
+@app.command("eval")
+@user_errors
+def evaluate(
+    task: Annotated[Path, typer.Argument(help="the task file (YAML)", show_default=False)],
+    trials: Annotated[int, typer.Option(help="randomized placements per setting")] = 20,
+    seed: Annotated[int, typer.Option(help="the study's seed (each trial's placement seed derives from it and the trial's number)")] = 0,
+    vary: Annotated[list[str] | None, typer.Option(help="sweep a setting: speed=1,2,3 | ARM.STEP.n_basis=10,30 | ARM.STEP.offset.z=-0.01,0 (repeat for a grid)")] = None,
+    jobs: Annotated[int, typer.Option(help="worker processes (default: every core)")] = 0,
+    out: Annotated[Path | None, typer.Option(help="the study's folder (default: the task's studies/latest); an interrupted study there is resumed")] = None,
+    figures: Annotated[bool, typer.Option(help="draw the success map, the rate per setting and the checks' figures (PNG) in the folder")] = True,
+) -> None:
+    """Run many randomized trials of a task (optionally over swept settings): success rate with a 95 %
+    interval, refusals apart, failures by their first failing check; trials.csv and summary.json."""
+    from dmpctl.task.loading import load_task
+    from dmpctl.task.study import Study, parse_sweep
+
+    if not 1 <= trials <= 100_000:
+        raise DmpctlError(f"--trials {trials}: expected 1 to 100000")
+    if not 0 <= seed < 2**63:
+        raise DmpctlError(f"--seed {seed}: expected a whole number from 0 to 2^63 - 1")
+    if jobs < 0:
+        raise DmpctlError(f"--jobs {jobs}: expected 0 (every core) or more")
+    task_file = load_task(task)
+    if not any(obj.randomize is not None for obj in task_file.task.scene.objects.values()):
+        raise DmpctlError(f"{task_file.path}: no object has randomize bounds: a study draws placements within them")
+    task_file.scene_model  # noqa: B018 (compiled and checked before any worker starts)
+    sweeps = [parse_sweep(text, task_file) for text in vary or []]
+    folder = out if out is not None else task_file.paths.data / "studies" / "latest"
+    study = Study(task_file, folder, trials, seed, sweeps)
+    workers = jobs or os.cpu_count() or 1
+
+    def progress(row: dict, done: int, total: int) -> None:
+        mark = "refused" if row["refused"] else ("ok" if row["success"] else f"FAILED ({row['first_failed'] or row['reason']})")
+        setting = ", ".join(f"{k}={row[k]:g}" for k in (s.key for s in sweeps))
+        typer.echo(f"  [{done}/{total}] trial {row['trial']}{' ' + setting if setting else ''}: {mark}", err=True)
+
+    summary = study.run(jobs=workers, progress=progress)
+    if figures:
+        from dmpctl.viz.study_figures import draw_study
+
+        for path in draw_study(task_file, folder):
+            typer.echo(f"figure: {path}")
+    for block in summary["per_setting"]:
+        label = ", ".join(f"{k}={v:g}" for k, v in block["settings"].items()) or "the task's settings"
+        rate = "n/a" if block["success_rate"] is None else f"{100 * block['success_rate']:.0f} %"
+        low, high = block["ci95"]
+        typer.echo(f"{label}: {block['succeeded']}/{block['trials'] - block['refused']} succeeded ({rate}, 95 % CI "
+                   f"{100 * low:.0f}-{100 * high:.0f} %), {block['refused']} refused"
+                   + "".join(f"; {n} x {cause}" for cause, n in block["failures_by_first_check"].items()))
+    typer.echo(f"study in {folder} (trials.csv, summary.json)")
+
+
 @app.command()
 @user_errors
 def serve(

@@ -1,0 +1,146 @@
+"""dmpctl eval: trial seeds, sweeps, the Wilson interval, resuming an interrupted study, and the
+same rows whatever the number of workers."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from dmpctl.errors import UsageError
+from dmpctl.task.loading import load_task
+from dmpctl.task.study import Study, apply_settings, parse_sweep, plan_trials, settings_grid, summarize, trial_seed, wilson
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+BOX = REPO_ROOT / "tasks" / "box_in_tray.yaml"
+
+
+@pytest.fixture(scope="module")
+def box():
+    return load_task(BOX)
+
+
+def test_trial_seeds_are_fixed_distinct_and_shared_by_the_settings() -> None:
+    seeds = [trial_seed(7, i) for i in range(1000)]
+    assert len(set(seeds)) == 1000 and all(0 <= s < 2**63 for s in seeds)
+    assert seeds[:3] == [trial_seed(7, 0), trial_seed(7, 1), trial_seed(7, 2)]
+    assert trial_seed(8, 0) != seeds[0]
+    specs = plan_trials(3, 7, [{"speed": 1.0}, {"speed": 2.0}])
+    assert [(s.setting, s.trial) for s in specs] == [(0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2)]
+    assert [s.seed for s in specs[:3]] == [s.seed for s in specs[3:]]  # the same placements under each setting
+
+
+def test_the_wilson_interval_is_the_textbook_one() -> None:
+    low, high = wilson(8, 10)  # (p + z²/2n ± z sqrt(p(1-p)/n + z²/4n²)) / (1 + z²/n), z = 1.95996
+    assert low == pytest.approx(0.4902, abs=1e-4) and high == pytest.approx(0.9433, abs=1e-4)
+    assert wilson(0, 5)[0] == 0.0 and wilson(5, 5)[1] == 1.0 and wilson(0, 0) == (0.0, 1.0)
+
+
+def test_sweeps_are_parsed_and_checked(box) -> None:
+    assert parse_sweep("speed=1,2,3", box).values == (1.0, 2.0, 3.0)
+    assert parse_sweep("right.grasp.n_basis=10,30", box).key == "right.grasp.n_basis"
+    for bad, message in (("speed", "expected speed="), ("speed=1,x", "expected speed="), ("speed=9", "speeds are factors"),
+                         ("speed=1,1", "distinct"), ("left.nope.n_basis=10", "the left arm has no step 'nope'"),
+                         ("right.grasp.n_basis=2.5", "whole numbers"), ("right.grasp.offset.w=0.01", "expected speed="),
+                         ("right.grasp.offset.z=1", "at most 0.2"), ("gravity=9.8", "expected speed=")):
+        with pytest.raises(UsageError, match=message):
+            parse_sweep(bad, box)
+    assert len(settings_grid([parse_sweep("speed=1,2", box), parse_sweep("right.grasp.offset.z=-0.01,0,0.01", box)])) == 6
+
+
+def test_settings_change_a_copy_of_the_task(box) -> None:
+    changed, speed = apply_settings(box, {"speed": 3.0, "right.grasp.n_basis": 12, "right.grasp.offset.z": -0.02})
+    assert speed == 3.0
+    step = changed.task.step("right", "grasp")
+    assert step.dmp.n_basis == 12 and step.goal.offset.position[2] == -0.02
+    original = box.task.step("right", "grasp")
+    assert original.dmp.n_basis != 12 and original.goal.offset.position[2] != -0.02
+
+
+def _fake_rows(specs):
+    for spec in specs:
+        success = spec.trial % 3 != 2
+        yield {"trial": spec.trial, "setting": spec.setting, **spec.settings, "seed": spec.seed, "success": success,
+               "refused": spec.trial == 4, "reason": "out of reach" if spec.trial == 4 else "",
+               "first_failed": "" if success else "placed in the tray", "wall_s": 0.1}
+
+
+def test_an_interrupted_study_keeps_its_trials_and_resumes_with_the_rest(box, tmp_path) -> None:
+    out = tmp_path / "study"
+    ran: list[int] = []
+
+    def runner(specs):
+        for row in _fake_rows(specs):
+            ran.append(row["trial"])
+            yield row
+
+    def interrupt(row, done, total):
+        if done == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        Study(box, out, 6, 1, []).run(runner=runner, progress=interrupt)
+    assert len((out / "trials.jsonl").read_text().splitlines()) == 3 and not (out / "summary.json").exists()
+    with open(out / "trials.jsonl", "a") as journal:
+        journal.write('{"trial": 5, "setting"')  # a line cut short by the interrupt
+    ran.clear()
+    summary = Study(box, out, 6, 1, []).run(runner=runner)
+    assert ran == [3, 4, 5]  # only what was left
+    assert summary["trials"] == 6 and summary["refused"] == 1 and summary["succeeded"] == 3
+    assert summary["success_rate"] == pytest.approx(3 / 5) and summary["failures_by_first_check"] == {"placed in the tray": 2}
+    lines = (out / "trials.csv").read_text().splitlines()
+    assert lines[0].startswith("trial,setting,seed,success,refused") and len(lines) == 7
+    with pytest.raises(UsageError, match="holds another study"):
+        Study(box, out, 7, 1, []).run(runner=runner)
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    with pytest.raises(UsageError, match="holds no dmpctl study"):
+        Study(box, tmp_path / "other", 2, 1, []).run(runner=runner)
+    assert (tmp_path / "other" / "notes.txt").read_text() == "mine"
+
+
+def test_the_summary_counts_per_setting() -> None:
+    grid = [{"speed": 1.0}, {"speed": 2.0}]
+    rows = list(_fake_rows(plan_trials(6, 0, grid)))
+    summary = summarize(rows, grid)
+    assert [b["settings"] for b in summary["per_setting"]] == grid
+    assert all(b["trials"] == 6 and b["succeeded"] == 3 and b["refused"] == 1 for b in summary["per_setting"])
+
+
+@pytest.mark.slow
+def test_the_same_rows_with_one_worker_and_two(box, tmp_path) -> None:
+    one = Study(box, tmp_path / "one", 2, 5, [parse_sweep("speed=2,3", box)]).run(jobs=1)
+    two = Study(box, tmp_path / "two", 2, 5, [parse_sweep("speed=2,3", box)]).run(jobs=2)
+    assert one == two
+
+    def rows(folder):
+        lines = (folder / "trials.csv").read_text().splitlines()
+        header = lines[0].split(",")
+        keep = [i for i, c in enumerate(header) if c not in ("wall_s", "cpu_s")]
+        return [[line.split(",")[i] for i in keep] for line in lines]
+
+    assert rows(tmp_path / "one") == rows(tmp_path / "two")
+    assert one["trials"] == 4 and one["succeeded"] + one["refused"] <= 4
+    from dmpctl.viz.study_figures import draw_study
+
+    drawn = draw_study(box, tmp_path / "two")
+    assert [p.name for p in drawn] == ["success_map.png", "success_by_setting.png", "checks.png"]
+    assert all(p.read_bytes()[:4] == b"\x89PNG" and p.stat().st_size > 10_000 for p in drawn)
+
+
+def test_the_command_line_refuses_mistakes_in_one_line(tmp_path) -> None:
+    for args, message in ((["--trials", "0"], "--trials 0"), (["--vary", "gravity=1"], "--vary 'gravity=1'"),
+                          (["--jobs", "-1"], "--jobs -1")):
+        done = subprocess.run([sys.executable, "-m", "dmpctl.cli", "eval", str(BOX), "--out", str(tmp_path / "s"), *args],
+                              capture_output=True, text=True, cwd=tmp_path, timeout=120)
+        assert done.returncode == 2 and message in done.stderr and "Traceback" not in done.stderr, done.stderr
+        assert done.stderr.strip().count("\n") == 0
+
+
+def test_a_study_folder_has_what_it_promises(tmp_path) -> None:
+    header = Study(load_task(BOX), tmp_path, 3, 2, []).header()
+    assert header["format"] == "dmpctl-study" and header["trials"] == 3 and header["seed"] == 2
+    json.dumps(header)
