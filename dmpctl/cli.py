@@ -497,15 +497,10 @@ def serve(
     SL_robcom; protocol: docs/protocol.md; client: dmpctl.remote.client.Client)."""
     import signal
 
+    from dmpctl.remote.client import read_secret
     from dmpctl.remote.server import ServerConfig
 
-    secret = None
-    if secret_file is not None:
-        from dmpctl.fileio import read_bytes
-
-        secret = read_bytes(secret_file, "secret file", 4096).strip()
-        if len(secret) < 16:
-            raise DmpctlError(f"{secret_file}: a shared secret needs at least 16 bytes")
+    secret = None if secret_file is None else read_secret(secret_file)
     if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
         raise DmpctlError(f"--seconds {seconds}: expected a positive number")
     config = ServerConfig(host=host, port=port, secret=secret, allow_remote=allow_remote)
@@ -543,7 +538,7 @@ def serve(
     signal.signal(signal.SIGINT, lambda *_: server.stop())
     where = f"udp://{server.address[0]}:{server.address[1]}"
     typer.echo(f"serving the simulated Darias on {where} at 1 kHz"
-               + (" (authenticated)" if secret else "") + "; Ctrl-C stops it", err=True)
+               + (" (authenticated)" if secret else "") + "; Ctrl-C stops it")  # on stdout: scripts read the port
     if not config.host.startswith("127.") and config.host != "localhost":
         typer.echo(f"warning: serving on {config.host}: anyone who knows the secret can move the robot", err=True)
     try:

@@ -283,9 +283,23 @@ def test_refusals_name_the_reason(robot) -> None:
                           (lambda: robot.reset({"chair": [0, 0, 0, 1, 0, 0, 0]}), "no free body 'chair'"),
                           (lambda: robot.call("execute", side="left", primitive={"kind": "Nope", "parameters": {}, "arrays": {}}),
                            "unknown primitive kind"),
-                          (lambda: robot.stream("left", [5.0, 5.0, 5.0], [1, 0, 0, 0]), "more than 5 cm from the hand")):
+                          (lambda: robot.stream("left", [5.0, 5.0, 5.0], [1, 0, 0, 0]), "more than 5 cm from the hand"),
+                          (lambda: robot.call("hand", side="left", fingers=np.zeros(15), duraton=0.2),
+                           "unknown argument 'duraton' of hand \\(expected: duration, fingers, side\\)")):
         with pytest.raises(CommandRefused, match=message):
             call()
+
+
+def test_client_mistakes_are_one_line_errors(served) -> None:
+    from dmpctl.errors import UsageError
+
+    with Client(served.url) as robot:
+        with pytest.raises(UsageError, match="unknown command 'fly'"):
+            robot.call("fly")
+        with pytest.raises(UsageError, match="arguments that cannot be sent"):
+            robot.hand("left", np.zeros(15), duration=float("nan"))
+    with pytest.raises(UsageError, match="cannot resolve 'nosuchhost.invalid'"):
+        Client("udp://nosuchhost.invalid:47711")
 
 
 def test_a_silent_streaming_client_leads_to_a_hold(robot) -> None:
@@ -393,5 +407,5 @@ def test_dmpctl_serve_stops_on_ctrl_c_holding_and_closes(tmp_path) -> None:
         if process.poll() is None:
             process.kill()
     assert process.returncode == 0, err
-    assert "serving the simulated Darias on udp://127.0.0.1:" in err and "stopped after" in err and "the arms hold" in err
+    assert "serving the simulated Darias on udp://127.0.0.1:" in out and "stopped after" in err and "the arms hold" in err
     assert "Traceback" not in err

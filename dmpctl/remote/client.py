@@ -50,15 +50,34 @@ def parse_url(url: str) -> tuple[str, int]:
     return parts.hostname, port
 
 
+def read_secret(path: str | os.PathLike) -> bytes:
+    """A shared secret from a file, as ``dmpctl serve --secret-file`` reads it: its bytes with
+    leading and trailing whitespace (a final newline) removed; at least 16 bytes."""
+    from dmpctl.fileio import read_bytes
+
+    secret = read_bytes(path, "secret file", 4096).strip()
+    if len(secret) < 16:
+        raise UsageError(f"{path}: a shared secret needs at least 16 bytes")
+    return secret
+
+
 class Client:
-    def __init__(self, url: str, secret: bytes | None = None, timeout: float = 0.5, retries: int = 4) -> None:
-        self.address = parse_url(url)
-        self.secret, self.timeout, self.retries = secret, timeout, retries
+    def __init__(self, url: str, secret: bytes | str | None = None, timeout: float = 0.5, retries: int = 4,
+                 secret_file: str | os.PathLike | None = None) -> None:
+        host, port = parse_url(url)
+        try:
+            self.address = (socket.gethostbyname(host), port)
+        except OSError as error:
+            raise UsageError(f"{url!r}: cannot resolve {host!r} ({error.strerror or error}; IPv4 only)") from None
+        if secret_file is not None:
+            secret = read_secret(secret_file)
+        self.secret = secret.encode() if isinstance(secret, str) else secret
+        self.timeout, self.retries = timeout, retries
         self.session = struct.unpack("<I", os.urandom(4))[0]
         self.sequence = 0
         self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-        self.socket.bind(("0.0.0.0" if self.address[0] not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
+        self.socket.bind(("127.0.0.1" if self.address[0].startswith("127.") else "0.0.0.0", 0))
         self._reassembler = protocol.Reassembler(max_pending=4)
 
     def close(self) -> None:
@@ -74,20 +93,29 @@ class Client:
 
     def call(self, command: str, **args: Any) -> dict[str, Any]:
         """Send one command and return its reply (``ok`` true), retrying lost datagrams."""
+        if command not in COMMANDS:
+            raise UsageError(f"unknown command {command!r} (known: {', '.join(COMMANDS)})")
+        try:
+            body = protocol.encode_body(args)
+        except (TypeError, ValueError) as error:  # NaN, infinity, an object JSON cannot hold
+            raise UsageError(f"{command}: arguments that cannot be sent: {error}") from None
         self.sequence += 1
-        body = protocol.encode_body(args)
         number = COMMANDS[command]
         for _attempt in range(self.retries + 1):
             packets = protocol.encode_message(number, self.session, self.sequence, time.monotonic_ns(), body, self.secret)
-            for packet in packets:
-                self.socket.sendto(packet, self.address)
+            try:
+                for packet in packets:
+                    self.socket.sendto(packet, self.address)
+            except OSError as error:
+                raise ServerUnreachable(f"cannot send to udp://{self.address[0]}:{self.address[1]}: {error.strerror or error}") from None
             reply = self._await(number, time.monotonic() + self.timeout)
             if reply is not None:
                 if not reply.get("ok"):
                     raise CommandRefused(f"{command}: {reply.get('reason', 'refused')}")
                 return reply
+        hint = " (a server with a shared secret drops packets without the right one)"
         raise ServerUnreachable(f"no reply from udp://{self.address[0]}:{self.address[1]} to {command} "
-                                f"after {self.retries + 1} tries of {self.timeout:g} s")
+                                f"after {self.retries + 1} tries of {self.timeout:g} s: is it running?{hint}")
 
     def _await(self, number: int, deadline: float) -> dict[str, Any] | None:
         while (left := deadline - time.monotonic()) > 0:

@@ -56,6 +56,16 @@ RECORDING_CHUNK = 250
 _RECORDING_FIELDS = ("time", "joint_position", "joint_velocity", "tcp_position", "tcp_quaternion", "tcp_velocity", "fingers")
 
 
+#: The arguments each command takes (anything else is refused: a misspelt key must not be ignored).
+ARGUMENTS: dict[str, set[str]] = {
+    "status": set(), "joint_posture": {"side", "joints", "fingers", "duration"},
+    "cartesian_posture": {"side", "position", "quaternion", "duration"}, "hand": {"side", "fingers", "duration"},
+    "teach_start": {"side"}, "teach_stop": {"side"}, "recording": {"id", "start", "count"},
+    "execute": {"side", "primitive", "goal", "offset", "finger_offset", "duration", "start_velocity", "record"},
+    "stop": {"side"}, "reset": {"placements"}, "stream": {"side", "position", "quaternion"},
+}
+
+
 class Refused(Exception):
     """A command the server does not carry out; the reason goes back to the client."""
 
@@ -237,7 +247,7 @@ class Server:
             sim.set_state(self.initial_state, finger_targets=self._initial_fingers)
             self._events_seen = len(sim.events)
         if len(sim.events) > self._events_seen:
-            self._last_error = f"safety stop: {sim.events[-1]}"
+            self._last_error = str(sim.events[-1])
             self._events_seen = len(sim.events)
         if self.on_tick is not None:
             self.on_tick(sim)
@@ -275,6 +285,7 @@ class Server:
         for body, pose in placements.items():
             sim.place_body(body, pose[:3], pose[3:])
         self._events_seen = len(sim.events)
+        self._last_error = ""  # a new start
         self._publish()
 
     def _hold_all(self) -> None:
@@ -371,6 +382,9 @@ class Server:
             except ProtocolError as error:
                 counters.drop("malformed")
                 raise Refused(str(error)) from None
+            unknown = sorted(set(args) - ARGUMENTS[name])
+            if unknown:
+                raise Refused(f"unknown argument {unknown[0]!r} of {name} (expected: {', '.join(sorted(ARGUMENTS[name])) or 'none'})")
             result = getattr(self, f"_command_{name}")(header, args)
             reply = {"ok": True, **(result or {})}
         except Refused as refusal:
