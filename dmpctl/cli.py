@@ -458,10 +458,15 @@ def evaluate(
     study = Study(task_file, folder, trials, seed, sweeps)
     workers = jobs or os.cpu_count() or 1
 
+    tally = {"ran": 0, "succeeded": 0}
+
     def progress(row: dict, done: int, total: int) -> None:
         mark = "refused" if row["refused"] else ("ok" if row["success"] else f"FAILED ({row['first_failed'] or row['reason']})")
+        tally["ran"] += not row["refused"]
+        tally["succeeded"] += bool(row["success"])
+        rate = f"{100 * tally['succeeded'] / tally['ran']:.0f} % so far" if tally["ran"] else "none ran yet"
         setting = ", ".join(f"{k}={row[k]:g}" for k in (s.key for s in sweeps))
-        typer.echo(f"  [{done}/{total}] trial {row['trial']}{' ' + setting if setting else ''}: {mark}", err=True)
+        typer.echo(f"  [{done}/{total}] trial {row['trial']}{' ' + setting if setting else ''}: {mark} ({rate} of this run's)", err=True)
 
     summary = study.run(jobs=workers, progress=progress)
     if figures:

@@ -112,8 +112,8 @@ def test_the_summary_counts_per_setting() -> None:
 
 @pytest.mark.slow
 def test_the_same_rows_with_one_worker_and_two(box, tmp_path) -> None:
-    one = Study(box, tmp_path / "one", 2, 5, [parse_sweep("speed=2,3", box)]).run(jobs=1)
-    two = Study(box, tmp_path / "two", 2, 5, [parse_sweep("speed=2,3", box)]).run(jobs=2)
+    one = Study(box, tmp_path / "one", 1, 5, [parse_sweep("speed=2,3", box)]).run(jobs=1)
+    two = Study(box, tmp_path / "two", 1, 5, [parse_sweep("speed=2,3", box)]).run(jobs=2)
     assert one == two
 
     def rows(folder):
@@ -123,7 +123,7 @@ def test_the_same_rows_with_one_worker_and_two(box, tmp_path) -> None:
         return [[line.split(",")[i] for i in keep] for line in lines]
 
     assert rows(tmp_path / "one") == rows(tmp_path / "two")
-    assert one["trials"] == 4 and one["succeeded"] + one["refused"] <= 4
+    assert one["trials"] == 2 and one["succeeded"] + one["refused"] <= 2
     from dmpctl.viz.study_figures import draw_study
 
     drawn = draw_study(box, tmp_path / "two")

@@ -157,7 +157,9 @@ def test_ctrl_c_leaves_whole_files_only_and_the_next_command_works(tmp_path: Pat
     while not first.exists() and time.monotonic() < deadline and process.poll() is None:
         time.sleep(0.05)
     assert first.exists(), process.communicate()
-    time.sleep(0.3)  # in the middle of the second step (it takes about 2.5 s of CPU)
+    # at once: the second step (3.4 s simulated) takes only about 0.4 s of a quiet machine, so a
+    # later signal could come after the command ended (seen once in CI)
+    time.sleep(0.05)
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=60)
     assert process.returncode == 130, (out, err)

@@ -278,15 +278,16 @@ class Study:
 
 
 def _pool(task_path: str, specs: Sequence[TrialSpec], jobs: int) -> Iterator[dict[str, Any]]:
-    """The trials on ``jobs`` worker processes (spawned: each pays the imports once and keeps
-    its compiled model and learned primitives), rows in the order they finish."""
-    if jobs <= 1:
-        for spec in specs:
-            yield run_trial(task_path, spec)
-        return
+    """The trials on ``jobs`` worker processes, rows in the order they finish. Always in fresh
+    spawned workers, one as well as many (each pays the imports once and keeps its compiled
+    model and learned primitives), with single-threaded BLAS as ``dmpctl`` runs: a trial's
+    numbers never depend on what the calling process did before or on thread scheduling."""
     import multiprocessing
 
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+    if not specs:
+        return
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # read by the workers' numpy when it loads
+    with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=multiprocessing.get_context("spawn")) as pool:
         pending: set[Future] = set()
         queue = list(specs)
         while queue or pending:
