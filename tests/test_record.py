@@ -144,6 +144,9 @@ def _cli(*args: str, **kwargs) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
     env.pop("DISPLAY", None)
     env.pop("WAYLAND_DISPLAY", None)
+    # SIGINT back to its default in the child: pytest-xdist's workers ignore it, a child inherits
+    # that, and Python then installs no KeyboardInterrupt handler (Ctrl-C would do nothing)
+    kwargs.setdefault("preexec_fn", lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     return subprocess.Popen([sys.executable, "-m", "dmpctl.cli", *args], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, **kwargs)
 
@@ -157,9 +160,7 @@ def test_ctrl_c_leaves_whole_files_only_and_the_next_command_works(tmp_path: Pat
     while not first.exists() and time.monotonic() < deadline and process.poll() is None:
         time.sleep(0.05)
     assert first.exists(), process.communicate()
-    # at once: the second step (3.4 s simulated) takes only about 0.4 s of a quiet machine, so a
-    # later signal could come after the command ended (seen once in CI)
-    time.sleep(0.05)
+    time.sleep(0.3)  # in the middle of the second step
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=60)
     assert process.returncode == 130, (out, err)
