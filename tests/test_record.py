@@ -144,8 +144,9 @@ def _cli(*args: str, **kwargs) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
     env.pop("DISPLAY", None)
     env.pop("WAYLAND_DISPLAY", None)
-    # SIGINT back to its default in the child: pytest-xdist's workers ignore it, a child inherits
-    # that, and Python then installs no KeyboardInterrupt handler (Ctrl-C would do nothing)
+    # SIGINT back to its default in the child: a test run started in the background (``cmd &``
+    # in a script) ignores it, a child inherits that, and Python then installs no
+    # KeyboardInterrupt handler (the signal would do nothing)
     kwargs.setdefault("preexec_fn", lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     return subprocess.Popen([sys.executable, "-m", "dmpctl.cli", *args], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, **kwargs)
