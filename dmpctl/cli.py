@@ -383,8 +383,20 @@ def run(
     snapshots: Annotated[Path | None, typer.Option(help="save a picture of the scene (PNG) at the start and at every step's end in this directory")] = None,
     video: Annotated[Path | None, typer.Option(help="save an MP4 of the run (simulated time)")] = None,
     camera: Annotated[str, typer.Option(help="the view of --snapshots and --video: overview, left_hand or right_hand (a close-up that follows the hand)")] = "overview",
+    server: Annotated[str | None, typer.Option(help="plan here, execute on a dmpctl serve of this task's scene: udp://HOST:PORT")] = None,
+    secret_file: Annotated[Path | None, typer.Option(help="with --server: the shared secret the server was started with")] = None,
 ) -> None:
     """Execute the task on the simulated robot; print each step and the outcome (exit 1 when it failed)."""
+    if server is not None:
+        given = [name for name, value in (("--place", place), ("--randomize", randomize), ("--snapshots", snapshots), ("--video", video),
+                                          ("--rrd", rrd), ("--rerun", rerun), ("--connect", connect)) if value]
+        if given:
+            raise DmpctlError(f"{', '.join(given)}: not with --server (the server places and logs: dmpctl serve --rrd ...; "
+                              "place objects with the client's reset)")
+        _run_on_server(task, server, speed, out, secret_file)
+        return
+    if secret_file is not None:
+        raise DmpctlError("--secret-file goes with --server")
     if snapshots is not None or video is not None:
         from dmpctl.viz.render import configure_gl
 
@@ -423,6 +435,31 @@ def run(
                f"({result.simulated_seconds / max(result.wall_seconds, 1e-9):.1f}x real time); recordings in {result.directory}")
     for kind, path in written.items():
         typer.echo(f"{kind}: {path}")
+    if not result.succeeded:
+        raise typer.Exit(1)
+
+
+def _run_on_server(task: Path, server: str, speed: float | None, out: Path | None, secret_file: Path | None) -> None:
+    from dmpctl.task.loading import load_task
+    from dmpctl.task.remote_run import run_on_server
+    from dmpctl.task.runlog import format_executions
+
+    task_file = load_task(task)
+
+    def progress(log) -> None:
+        waited = "" if log.waited_from is None else f" after waiting {log.start - log.waited_from:.2f} s"
+        typer.echo(f"  {log.label}: {log.start:.3f}-{log.end:.3f} s{waited}, ends {log.goal_error_mm:.1f} mm / {log.goal_error_deg:.1f}° from its goal")
+
+    typer.echo(f"running {task_file.task.name} on {server} (planned here, executed there at 1 kHz on the wall clock)")
+    result = run_on_server(task_file, server, speed=speed, out=out, progress=progress, secret_file=secret_file)
+    typer.echo("")
+    typer.echo(format_executions(result.executions))
+    if result.stop is not None:
+        typer.echo(f"run stopped: {result.stop}", err=True)
+    typer.echo("")
+    assert result.outcome is not None
+    typer.echo(result.outcome.table())
+    typer.echo(f"executed {result.simulated_seconds:.1f} s on the server in {result.wall_seconds:.1f} s; recordings in {result.directory}")
     if not result.succeeded:
         raise typer.Exit(1)
 

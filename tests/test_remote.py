@@ -5,6 +5,7 @@ tests send commands through the client (and raw packets where a client would nev
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import signal
@@ -409,3 +410,80 @@ def test_dmpctl_serve_stops_on_ctrl_c_holding_and_closes(tmp_path) -> None:
     assert process.returncode == 0, err
     assert "serving the simulated Darias on udp://127.0.0.1:" in out and "stopped after" in err and "the arms hold" in err
     assert "Traceback" not in err
+
+
+# --------------------------------------------------------------------------------------------
+# A task planned here, executed by the server
+
+
+def test_the_servers_rollout_is_the_planners(tmp_path) -> None:
+    """The server rolls a primitive out with the formulas of dmpctl.task.planning.plan_step (a
+    world-relative step and a ``path: frame`` one, the cut)."""
+    from dmpctl.remote.server import rollout_reference
+    from dmpctl.task.frames import WORLD, compose, frame_pose, inverse
+    from dmpctl.task.loading import load_task
+    from dmpctl.task.planning import ArmState, ExecutionSettings, plan_step, step_goal
+    from dmpctl.task.staleness import load_learned
+
+    task_file = load_task(REPO_ROOT / "tasks" / "cut_eggplant.yaml")
+    learned, _ = load_learned(task_file, relearn=False)
+    rng = np.random.default_rng(3)
+    objects = {"eggplant": (np.array([0.52, 0.27, 0.80]), np.array([0.96, 0.0, 0.0, 0.28])),
+               "board": (np.array([0.58, -0.05, 0.78]), np.array([1.0, 0.0, 0.0, 0.0])), "knife": (np.zeros(3), np.array([1.0, 0, 0, 0]))}
+    for side, name in (("left", "grasp_eggplant"), ("right", "cut")):
+        step = learned[(side, name)]
+        quaternion = rng.normal(size=4)
+        state = ArmState(position=np.array([0.5, 0.1, 1.0]), quaternion=quaternion / np.linalg.norm(quaternion),
+                         fingers=rng.uniform(0, 0.3, 15), velocity=rng.normal(scale=0.05, size=6))
+        settings = ExecutionSettings.of_step(task_file.task, side, name, speed=2.0)
+        motion = plan_step(step, state, objects, settings)
+        goal, fingers = step_goal(step, objects, settings)
+        frame = None
+        if settings.path == "frame" and step.goal_frame != WORLD:
+            to_demo = compose(step.frame_pose_at_demo, inverse(frame_pose(step.goal_frame, objects)))
+            frame = np.concatenate([to_demo.position, to_demo.quaternion])
+        assert (frame is not None) == (name == "cut")
+        reference = rollout_reference(step.primitive, np.concatenate([state.position, state.quaternion, state.fingers]),
+                                      state.velocity, np.concatenate([goal.position, goal.quaternion, fingers]), motion.duration, frame)
+        assert len(reference) == len(motion)
+        np.testing.assert_allclose(reference.position, motion.position, atol=1e-12)
+        np.testing.assert_allclose(reference.quaternion, motion.quaternion, atol=1e-12)
+        np.testing.assert_allclose(reference.velocity, motion.velocity, atol=1e-12)
+        np.testing.assert_allclose(reference.fingers, motion.fingers, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_a_task_run_through_the_server_passes_the_same_checks(tmp_path) -> None:
+    """dmpctl run --server: box_in_tray at 3x planned here, executed by a server of its scene at
+    1 kHz on the wall clock (about 19 s), judged by the same checks as an in-process run."""
+    from dmpctl.remote.server import Server, ServerConfig
+    from dmpctl.task.execution import run_task
+    from dmpctl.task.initial_state import initial_simulation
+    from dmpctl.task.loading import load_task
+    from dmpctl.task.recording import load
+    from dmpctl.task.remote_run import run_on_server
+
+    task_file = load_task(REPO_ROOT / "tasks" / "box_in_tray.yaml")
+    sim, _ = initial_simulation(task_file)
+    server = Server(sim, ServerConfig(port=0))
+    thread = threading.Thread(target=server.serve, daemon=True)
+    thread.start()
+    try:
+        remote = run_on_server(task_file, f"udp://127.0.0.1:{server.address[1]}", speed=3.0, out=tmp_path / "remote")
+    finally:
+        server.stop()
+        thread.join(timeout=10)
+    local = run_task(task_file, speed=3.0, out=tmp_path / "local")
+    assert remote.outcome is not None and local.outcome is not None
+    assert [(c.name, c.passed) for c in remote.outcome.checks] == [(c.name, c.passed) for c in local.outcome.checks]
+    assert remote.succeeded and remote.stop is None
+    assert [e.label for e in remote.executions] == [e.label for e in local.executions]
+    files = sorted(p.name for p in (tmp_path / "remote").glob("*.npz"))
+    assert files == sorted(p.name for p in (tmp_path / "local").glob("*.npz"))
+    for name in files:  # the same layout as an in-process run's, within a few mm of it
+        a, b = load(tmp_path / "remote" / name), load(tmp_path / "local" / name)
+        assert a.object_names == b.object_names and a.objects.shape[1:] == b.objects.shape[1:]
+        assert abs(a.n_samples - b.n_samples) <= 1
+        assert np.linalg.norm(a.tcp_pos[-1] - b.tcp_pos[-1]) < 0.01
+    summary = json.loads((tmp_path / "remote" / "run.json").read_text())
+    assert summary["server"].startswith("udp://127.0.0.1:")

@@ -177,21 +177,31 @@ class Client:
             chunk = self.call("recording", id=number, start=start)["arrays"]
             parts.append(chunk)
             start += len(chunk["time"])
-        arrays = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+        arrays: dict[str, Any] = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
         arrays["side"] = first["side"]
+        for name in ("object_names", "state_start", "state_end"):
+            if name in first:
+                arrays[name] = first[name]
         return arrays
 
     def execute(self, side: str, primitive: Any, goal: Any, duration: float, offset: Any = None,
-                finger_offset: Any = None, start_velocity: Any = None, record: bool = True) -> dict[str, Any]:
+                finger_offset: Any = None, start_velocity: Any = None, record: bool = True, frame: Any = None) -> dict[str, Any]:
         """Run a learned primitive (a PoseDMP with the 15 fingers) from where the arm is to
-        ``goal`` (position 3, quaternion 4 wxyz, fingers 15) plus the offsets, in ``duration``."""
+        ``goal`` (position 3, quaternion 4 wxyz, fingers 15) plus the offsets, in ``duration``;
+        ``frame`` (7): the rigid motion that carries the scene to where the step was taught
+        (``path: frame``)."""
         kind, parameters, arrays = to_parts(primitive)
         args: dict[str, Any] = {"side": side, "primitive": {"kind": kind, "parameters": parameters, "arrays": arrays},
                                 "goal": np.asarray(goal, float), "duration": duration, "record": record}
-        for name, value in (("offset", offset), ("finger_offset", finger_offset), ("start_velocity", start_velocity)):
+        for name, value in (("offset", offset), ("finger_offset", finger_offset), ("start_velocity", start_velocity), ("frame", frame)):
             if value is not None:
                 args[name] = np.asarray(value, float)
         return self.call("execute", **args)
+
+    def state(self) -> dict[str, Any]:
+        """The simulator's whole state (``state``, ``ctrl``, ``finger_targets``, ``time``), read
+        between two ticks."""
+        return self.call("state")
 
     def stream(self, side: str, position: Any, quaternion: Any) -> dict[str, Any]:
         """Hold this target now; it must be refreshed within the server's stream timeout."""

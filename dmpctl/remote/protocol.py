@@ -65,6 +65,7 @@ COMMANDS: dict[str, int] = {
     "stop": 9,
     "reset": 10,
     "stream": 11,
+    "state": 12,
 }
 COMMAND_NAMES = {number: name for name, number in COMMANDS.items()}
 

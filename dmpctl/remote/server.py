@@ -38,7 +38,7 @@ import numpy as np
 
 from dmpctl.dmp.io import from_parts
 from dmpctl.errors import OutputError, UsageError
-from dmpctl.maths.rotations import canonical, quat_conjugate, quat_log, quat_multiply, quat_slerp
+from dmpctl.maths.rotations import canonical, matrix_from_quat, quat_conjugate, quat_log, quat_multiply, quat_normalize, quat_slerp
 from dmpctl.remote import protocol
 from dmpctl.remote.protocol import COMMAND_NAMES, ProtocolError
 from dmpctl.robot.contract import CONTROL_PERIOD, SIDES
@@ -61,8 +61,8 @@ ARGUMENTS: dict[str, set[str]] = {
     "status": set(), "joint_posture": {"side", "joints", "fingers", "duration"},
     "cartesian_posture": {"side", "position", "quaternion", "duration"}, "hand": {"side", "fingers", "duration"},
     "teach_start": {"side"}, "teach_stop": {"side"}, "recording": {"id", "start", "count"},
-    "execute": {"side", "primitive", "goal", "offset", "finger_offset", "duration", "start_velocity", "record"},
-    "stop": {"side"}, "reset": {"placements"}, "stream": {"side", "position", "quaternion"},
+    "execute": {"side", "primitive", "goal", "offset", "finger_offset", "duration", "start_velocity", "record", "frame"},
+    "stop": {"side"}, "reset": {"placements"}, "stream": {"side", "position", "quaternion"}, "state": set(),
 }
 
 
@@ -118,6 +118,24 @@ class _Handover:
     stream: bool = False
     placements: dict[str, np.ndarray] | None = None  # a reset's object poses
     applied: threading.Event = field(default_factory=threading.Event)  # set by the loop
+    query: Callable[[], dict[str, Any]] | None = None  # read on the loop, between two ticks
+    result: dict[str, Any] | None = None
+
+
+@dataclass
+class _ServedRecording:
+    """What an execution or a teaching recorded: the arm (the simulator's recorder) and, sampled
+    by the loop after each tick like the arm's rows, the free bodies' poses and the hand's finger
+    targets, with the states before its first tick and after its last."""
+
+    side: str
+    future: Future
+    bodies: np.ndarray  # the free bodies' ids
+    state_start: np.ndarray
+    objects: list[np.ndarray] = field(default_factory=list)
+    finger_targets: list[np.ndarray] = field(default_factory=list)
+    state_end: np.ndarray | None = None
+    arm: ArmRecording | None = None
 
 
 @dataclass
@@ -160,7 +178,10 @@ class Server:
         self._last_error = ""
         self._events_seen = len(sim.events)
         self._sessions: dict[int, tuple[int, list[bytes]]] = {}  # session -> (last sequence, its reply's packets)
-        self._recordings: dict[int, ArmRecording] = {}
+        self._recordings: dict[int, _ServedRecording] = {}
+        self._sampling: dict[int, _ServedRecording] = {}  # recordings running (loop thread only)
+        self._pending_recordings: dict[int, tuple[str, Future]] = {}
+        self._bodies = np.array([sim.model.body(b).id for b in sim.mocap.bodies], dtype=int)
         self._next_recording = 1
         self._lock = threading.Lock()
         self._snapshot: dict[str, Any] = {}
@@ -251,6 +272,8 @@ class Server:
             self._events_seen = len(sim.events)
         if self.on_tick is not None:
             self.on_tick(sim)
+        if self._sampling:
+            self._sample()
         for side, activity in self._activity.items():
             if activity.command not in ("idle", "stream", "teach") and not sim.busy(side) and (
                     activity.ticks is None or sim.tick - activity.started_tick >= activity.ticks):
@@ -262,6 +285,13 @@ class Server:
 
     def _apply(self, handover: _Handover) -> None:
         sim = self.sim
+        if handover.query is not None:  # a read of the state, between two ticks
+            handover.result = handover.query()
+            return
+        if handover.recording_id is not None:
+            with self._lock:
+                side, future = self._pending_recordings.pop(handover.recording_id)
+            self._sampling[handover.recording_id] = _ServedRecording(side, future, self._bodies, sim.get_state())
         for command in handover.commands:
             sim.submit(command)
         self._latency.append((self.clock() - handover.sent_ns) * 1e-6)
@@ -277,6 +307,23 @@ class Server:
             activity.stream_deadline = (time.monotonic() + self.config.stream_timeout) if handover.stream else None
         if handover.placements is not None:
             self._reset(handover.placements)
+
+    def _sample(self) -> None:
+        """One row of each running recording, as the arm's recorder took it this tick (a
+        recording that ended this tick took no row of it)."""
+        d, targets = self.sim.data, self.sim.controller.finger_target
+        for number, record in list(self._sampling.items()):
+            if record.future.done():
+                record.arm = record.future.result()
+                record.state_end = self.sim.get_state()
+                del self._sampling[number]
+                with self._lock:
+                    self._recordings[number] = record
+                    while len(self._recordings) > 64:  # bounded: the oldest go
+                        del self._recordings[min(self._recordings)]
+                continue
+            record.objects.append(np.concatenate([d.xpos[record.bodies], d.xquat[record.bodies]], axis=1))
+            record.finger_targets.append(targets[self.sim.index.side_index(record.side)].copy())
 
     def _reset(self, placements: dict[str, np.ndarray]) -> None:
         """The scene as the server started it, then the objects placed (between two ticks)."""
@@ -419,6 +466,7 @@ class Server:
         applied = handover.applied.wait(timeout=0.1)
         return {"command_id": handover.sequence, "applied": applied}
 
+
     # --- commands (receive thread: parse, check, turn into the simulator's commands) -------------
 
     def _command_status(self, header: protocol.Header, args: dict[str, Any]) -> dict[str, Any]:
@@ -499,14 +547,8 @@ class Server:
             number = self._next_recording
             self._next_recording += 1
         future: Future = Future()
-
-        def keep(done: Future) -> None:
-            with self._lock:
-                self._recordings[number] = done.result()
-                while len(self._recordings) > 64:  # bounded: the oldest go
-                    del self._recordings[min(self._recordings)]
-
-        future.add_done_callback(keep)
+        with self._lock:
+            self._pending_recordings[number] = (side, future)
         return number, future
 
     def _command_teach_start(self, header, args):
@@ -530,11 +572,34 @@ class Server:
         if not all(isinstance(v, int) and not isinstance(v, bool) for v in (number, start, count)) or start < 0 or not 0 < count <= RECORDING_CHUNK:
             raise Refused(f"recording needs an integer id, start >= 0 and 0 < count <= {RECORDING_CHUNK}")
         with self._lock:
-            recording = self._recordings.get(number)
-        if recording is None:
+            record = self._recordings.get(number)
+        if record is None or record.arm is None:
             raise Refused(f"no recording {number} (not finished yet, or not kept: the server keeps the last 64)")
-        part = {name: getattr(recording, name)[start:start + count] for name in _RECORDING_FIELDS}
-        return {"side": recording.side, "samples": len(recording), "start": start, "arrays": part}
+        recording = record.arm
+        n = min(len(recording), len(record.objects))
+        part = {name: getattr(recording, name)[start:min(start + count, n)] for name in _RECORDING_FIELDS}
+        part["objects"] = np.array(record.objects[start:min(start + count, n)]).reshape(-1, len(record.bodies), 7)
+        part["finger_targets"] = np.array(record.finger_targets[start:min(start + count, n)]).reshape(-1, 15)
+        reply = {"side": recording.side, "samples": n, "start": start, "arrays": part}
+        if start == 0:
+            assert record.state_end is not None  # set when the recording ended
+            reply.update(object_names=list(self.sim.mocap.bodies), state_start=record.state_start, state_end=record.state_end)
+        return reply
+
+    def _command_state(self, header, args):
+        """The simulator's whole state, read between two ticks: a client with the same scene
+        rebuilds the physics from it (the final state a run is judged in)."""
+        sim = self.sim
+
+        def read() -> dict[str, Any]:
+            return {"time": sim.time, "state": sim.get_state(), "ctrl": sim.data.ctrl.copy(),
+                    "finger_targets": sim.controller.finger_target.copy(), "nq": int(sim.model.nq), "nbody": int(sim.model.nbody)}
+
+        handover = _Handover("state", header.session, header.sequence, header.timestamp_ns, None, [], query=read)
+        self._hand_over(handover)
+        if handover.result is None:
+            raise Refused("the loop did not answer within 0.1 s")
+        return handover.result
 
     def _command_execute(self, header, args):
         """A learned primitive run from where the arm is to a goal: the paper's execution command
@@ -558,6 +623,9 @@ class Server:
         finger_offset = self._vector(args, "finger_offset", 15, np.zeros(15))
         duration = self._duration(args, 1.0)
         record = bool(args.get("record", True))
+        frame = None if args.get("frame") is None else self._vector(args, "frame", 7)
+        if frame is not None and abs(np.linalg.norm(frame[3:]) - 1) > 1e-6:
+            raise Refused("frame must be a rigid transform [x, y, z, qw, qx, qy, qz] with a unit quaternion")
         state = self._arm_state(side)
         start = np.concatenate([state["tcp_position"], state["tcp_quaternion"], state["finger_targets"]])
         start_velocity = self._vector(args, "start_velocity", 6, state["tcp_velocity"])
@@ -565,10 +633,7 @@ class Server:
         target[:3] += offset
         target[7:] += finger_offset
         try:
-            rollout = primitive.rollout(dt=CONTROL_PERIOD, duration=round(duration / CONTROL_PERIOD) * CONTROL_PERIOD,
-                                        start=start, goal=target, start_velocity=np.concatenate([start_velocity, np.zeros(15)]))
-            y, yd = rollout.y, rollout.yd
-            reference = Reference(position=y[:, :3], quaternion=y[:, 3:7], velocity=yd[:, :6], fingers=y[:, 7:])
+            reference = rollout_reference(primitive, start, start_velocity, target, duration, frame)
         except (ValueError, FloatingPointError) as error:
             raise Refused(f"the primitive cannot be rolled out: {error}") from None
         if not (np.all(np.isfinite(reference.position)) and np.all(np.isfinite(np.asarray(reference.velocity)))):
@@ -613,6 +678,33 @@ class Server:
             poses[body] = pose
         return self._hand_over(_Handover("reset", header.session, header.sequence, header.timestamp_ns, None,
                                          [Stop(None)], placements=poses))
+
+
+def rollout_reference(primitive: Any, start: np.ndarray, start_velocity: np.ndarray, goal: np.ndarray, duration: float,
+                      frame: np.ndarray | None = None) -> Reference:
+    """A pose primitive's 1 kHz reference from ``start`` (TCP position, quaternion, 15 finger
+    targets) at ``start_velocity`` (6, world) to ``goal`` (the same layout) in ``duration``
+    (whole periods). With ``frame`` (a rigid motion T, [x, y, z, qw, qx, qy, qz]) the primitive
+    runs where it was taught: start and goal are carried by T, the rollout carried back by T⁻¹,
+    so the taught path turns with the goal's frame (``path: frame``; the same formulas as
+    :func:`dmpctl.task.planning.plan_step`, which a test checks this against)."""
+    n_periods = max(1, round(duration / CONTROL_PERIOD))
+    if frame is None:
+        t_pos, t_quat = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
+    else:
+        t_pos, t_quat = frame[:3], quat_normalize(frame[3:])
+    turn = matrix_from_quat(t_quat)
+    carried = np.concatenate([turn @ start[:3] + t_pos, quat_normalize(quat_multiply(t_quat, start[3:7])), start[7:]])
+    aim = np.concatenate([turn @ goal[:3] + t_pos, quat_normalize(quat_multiply(t_quat, goal[3:7])), goal[7:]])
+    velocity0 = np.concatenate([turn @ start_velocity[:3], turn @ start_velocity[3:], np.zeros(len(start) - 7)])
+    rollout = primitive.rollout(dt=CONTROL_PERIOD, duration=n_periods * CONTROL_PERIOD, start=carried, goal=aim,
+                                start_velocity=velocity0)
+    y, yd = rollout.y, rollout.yd
+    back = quat_conjugate(t_quat)
+    position = (y[:, :3] - t_pos) @ turn  # rows times turn⁻¹ᵀ = turn
+    quaternion = quat_normalize(quat_multiply(back, y[:, 3:7]))
+    velocity = np.concatenate([yd[:, :3] @ turn, yd[:, 3:6] @ turn], axis=1)
+    return Reference(position=position, quaternion=quaternion, velocity=velocity, fingers=y[:, 7:])
 
 
 def _minimum_jerk_reference(p0: np.ndarray, q0: np.ndarray, p1: np.ndarray, q1: np.ndarray, duration: float) -> Reference:
