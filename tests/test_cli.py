@@ -58,7 +58,8 @@ def test_run_helps_example_placement_is_accepted(task_copy) -> None:
     from dmpctl.task.teaching import initial_simulation
 
     result = CliRunner().invoke(app, ["run", "--help"])
-    example = re.search(r"e\.g\.\s+(\S+=\S+)", " ".join(result.output.split())).group(1)
+    text = " ".join(re.sub(r"[│╭╮╰╯─]", " ", result.output).split())  # the help's table borders out
+    example = re.search(r"e\.g\.\s+(\S+=\S+)", text).group(1)
     task_file = load_task(task_copy)
     learned, _ = load_learned(task_file)
     sim, _ = initial_simulation(task_file)
