@@ -56,6 +56,28 @@ def main() -> None:
     speedup = results[1][0] / results[2][0]
     print(f"two workers over one (wall-clock throughput): {speedup:.2f}x (target >= 1.8x)")
     print(f"the same rows with one worker and two: {results[1][3] == results[2][3]}")
+    try:
+        import ray
+    except ImportError:
+        print("Ray: not installed (pip install -e '.[ray]'): its overhead not measured")
+        return
+    from dmpctl.task.study import ray_runner
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": {"OPENBLAS_NUM_THREADS": "1"}})
+    try:
+        with tempfile.TemporaryDirectory() as scratch:
+            warm = Study(task_file, Path(scratch) / "warm", 2, args.seed + 1, []).run(runner=ray_runner(args.task, "local"))  # workers start
+            wall0 = time.perf_counter()
+            Study(task_file, Path(scratch) / "ray", args.trials, args.seed, []).run(runner=ray_runner(args.task, "local"))
+            ray_wall = time.perf_counter() - wall0
+            with open(Path(scratch) / "ray" / "trials.csv", newline="") as handle:
+                ray_rows = [{k: v for k, v in row.items() if k not in TIMING_COLUMNS} for row in csv.DictReader(handle)]
+    finally:
+        ray.shutdown()
+    del warm
+    print(f"Ray (local, 2 CPUs, workers started): {ray_wall:.1f} s wall, {args.trials / ray_wall:.3f} trials/s; "
+          f"its overhead over the process pool of 2: {100 * (ray_wall / results[2][0] - 1):+.0f} % (target <= 10 %); "
+          f"the same rows: {ray_rows == results[2][3]}")
 
 
 if __name__ == "__main__":

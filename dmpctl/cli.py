@@ -474,6 +474,7 @@ def evaluate(
     jobs: Annotated[int, typer.Option(help="worker processes (default: every core)")] = 0,
     out: Annotated[Path | None, typer.Option(help="the study's folder (default: the task's studies/latest); an interrupted study there is resumed")] = None,
     figures: Annotated[bool, typer.Option(help="draw the success map, the rate per setting and the checks' figures (PNG) in the folder")] = True,
+    ray: Annotated[str | None, typer.Option("--ray", help="run the trials on a Ray cluster: its address, 'auto' (the one running here) or 'local' (pip install -e '.[ray]')")] = None,
 ) -> None:
     """Run many randomized trials of a task (optionally over swept settings): success rate with a 95 %
     interval, refusals apart, failures by their first failing check; trials.csv and summary.json."""
@@ -505,7 +506,9 @@ def evaluate(
         setting = ", ".join(f"{k}={row[k]:g}" for k in (s.key for s in sweeps))
         typer.echo(f"  [{done}/{total}] trial {row['trial']}{' ' + setting if setting else ''}: {mark} ({rate} of this run's)", err=True)
 
-    summary = study.run(jobs=workers, progress=progress)
+    from dmpctl.task.study import ray_runner
+
+    summary = study.run(jobs=workers, progress=progress, runner=None if ray is None else ray_runner(str(task_file.path), ray))
     if figures:
         from dmpctl.viz.study_figures import draw_study
 

@@ -144,3 +144,28 @@ def test_a_study_folder_has_what_it_promises(tmp_path) -> None:
     header = Study(load_task(BOX), tmp_path, 3, 2, []).header()
     assert header["format"] == "dmpctl-study" and header["trials"] == 3 and header["seed"] == 2
     json.dumps(header)
+
+
+@pytest.mark.slow
+def test_ray_gives_the_rows_of_the_process_pool(box, tmp_path) -> None:
+    """A local Ray (two CPUs) against the process pool on the same trials (skipped without Ray:
+    pip install -e '.[ray]')."""
+    ray = pytest.importorskip("ray")
+    from dmpctl.task.study import ray_runner
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"OPENBLAS_NUM_THREADS": "1"}})
+    try:
+        by_ray = Study(box, tmp_path / "ray", 2, 9, []).run(runner=ray_runner(str(BOX), "local"))
+    finally:
+        ray.shutdown()
+    by_pool = Study(box, tmp_path / "pool", 2, 9, []).run(jobs=2)
+    assert by_ray == by_pool
+
+    def rows(folder):
+        lines = (folder / "trials.csv").read_text().splitlines()
+        header = lines[0].split(",")
+        keep = [i for i, c in enumerate(header) if c not in ("wall_s", "cpu_s")]
+        return [[line.split(",")[i] for i in keep] for line in lines]
+
+    assert rows(tmp_path / "ray") == rows(tmp_path / "pool")

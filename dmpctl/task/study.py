@@ -298,6 +298,36 @@ def _pool(task_path: str, specs: Sequence[TrialSpec], jobs: int) -> Iterator[dic
                 yield future.result()
 
 
+def ray_runner(task_path: str, address: str) -> Callable[[Sequence[TrialSpec]], Iterator[dict[str, Any]]]:
+    """The trials as Ray tasks (``pip install -e '.[ray]'``): ``address`` is a cluster's
+    (``auto``: the one running here, ``ray start --head``) or ``local`` (a Ray of this machine's
+    cores, started here). Each Ray worker keeps its loaded task and learned primitives between
+    trials, with single-threaded BLAS as dmpctl runs. The task file, its recordings and
+    primitives must be at the same path on every node (a shared file system)."""
+
+    def run(specs: Sequence[TrialSpec]) -> Iterator[dict[str, Any]]:
+        try:
+            import ray
+        except ImportError:
+            raise UsageError("--ray needs Ray: pip install -e '.[ray]'") from None
+        if not specs:
+            return
+        if not ray.is_initialized():
+            env = {"env_vars": {"OPENBLAS_NUM_THREADS": "1"}}
+            try:
+                ray.init(address=None if address == "local" else address, runtime_env=env, log_to_driver=False,
+                         include_dashboard=False)
+            except (ConnectionError, ValueError, RuntimeError) as error:
+                raise UsageError(f"--ray {address}: cannot connect ({error})") from None
+        trial = ray.remote(num_cpus=1)(run_trial)
+        pending = [trial.remote(task_path, spec) for spec in specs]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+
+    return run
+
+
 def to_csv(rows: Sequence[dict[str, Any]]) -> str:
     columns: list[str] = []
     for row in rows:
