@@ -474,12 +474,13 @@ def evaluate(
     jobs: Annotated[int, typer.Option(help="worker processes (default: every core)")] = 0,
     out: Annotated[Path | None, typer.Option(help="the study's folder (default: the task's studies/latest); an interrupted study there is resumed")] = None,
     figures: Annotated[bool, typer.Option(help="draw the success map, the rate per setting and the checks' figures (PNG) in the folder")] = True,
+    grid: Annotated[str | None, typer.Option(help="instead of random draws: one object on a grid, OBJ:NXxNY over its randomize bounds or OBJ:NXxNY:workspace over the whole workspace")] = None,
     ray: Annotated[str | None, typer.Option("--ray", help="run the trials on a Ray cluster: its address, 'auto' (the one running here) or 'local' (pip install -e '.[ray]')")] = None,
 ) -> None:
     """Run many randomized trials of a task (optionally over swept settings): success rate with a 95 %
     interval, refusals apart, failures by their first failing check; trials.csv and summary.json."""
     from dmpctl.task.loading import load_task
-    from dmpctl.task.study import Study, parse_sweep
+    from dmpctl.task.study import Study, parse_grid, parse_sweep
 
     if not 1 <= trials <= 100_000:
         raise DmpctlError(f"--trials {trials}: expected 1 to 100000")
@@ -493,7 +494,7 @@ def evaluate(
     task_file.scene_model  # noqa: B018 (compiled and checked before any worker starts)
     sweeps = [parse_sweep(text, task_file) for text in vary or []]
     folder = out if out is not None else task_file.paths.data / "studies" / "latest"
-    study = Study(task_file, folder, trials, seed, sweeps)
+    study = Study(task_file, folder, trials, seed, sweeps, None if grid is None else parse_grid(grid, task_file))
     workers = jobs or os.cpu_count() or 1
 
     tally = {"ran": 0, "succeeded": 0}

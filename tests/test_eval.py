@@ -12,7 +12,17 @@ import pytest
 
 from dmpctl.errors import UsageError
 from dmpctl.task.loading import load_task
-from dmpctl.task.study import Study, apply_settings, parse_sweep, plan_trials, settings_grid, summarize, trial_seed, wilson
+from dmpctl.task.study import (
+    Study,
+    apply_settings,
+    parse_grid,
+    parse_sweep,
+    plan_trials,
+    settings_grid,
+    summarize,
+    trial_seed,
+    wilson,
+)
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 BOX = REPO_ROOT / "tasks" / "box_in_tray.yaml"
@@ -169,3 +179,28 @@ def test_ray_gives_the_rows_of_the_process_pool(box, tmp_path) -> None:
         return [[line.split(",")[i] for i in keep] for line in lines]
 
     assert rows(tmp_path / "ray") == rows(tmp_path / "pool")
+
+
+def test_a_grid_places_one_object_at_the_cell_centres(box, tmp_path) -> None:
+    grid = parse_grid("box:2x3", box)
+    bounds = box.task.scene.objects["box"].randomize
+    points = grid.points(box)
+    assert len(points) == 6 and all(p[0].startswith("box=") and p[0].endswith(",0deg") for p in points)
+    xs = sorted({float(p[0][4:].split(",")[0]) for p in points})
+    assert xs == pytest.approx([bounds.x[0] + (bounds.x[1] - bounds.x[0]) * f for f in (0.25, 0.75)], abs=1e-4)
+    ws = box.task.scene.workspace
+    ys = sorted({float(p[0].split(",")[1]) for p in parse_grid("box:1x4:workspace", box).points(box)})
+    assert ys == pytest.approx([ws.y[0] + (ws.y[1] - ws.y[0]) * f for f in (0.125, 0.375, 0.625, 0.875)], abs=1e-4)
+    for bad, message in (("box", "expected OBJ:NXxNY"), ("cup:2x2", "no object 'cup'"), ("box:0x3", "1 to 50"),
+                         ("box:2x2:moon", "expected OBJ:NXxNY"), ("box:axb", "expected OBJ:NXxNY")):
+        with pytest.raises(UsageError, match=message):
+            parse_grid(bad, box)
+    seen = []
+
+    def runner(specs):
+        for spec in specs:
+            seen.append(spec.place)
+            yield from _fake_rows([spec])
+
+    summary = Study(box, tmp_path / "grid", 99, 0, [parse_sweep("speed=2,3", box)], grid).run(runner=runner)
+    assert summary["trials"] == 12 and seen == points + points  # every point under each setting; --trials is the grid's

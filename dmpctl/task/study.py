@@ -119,13 +119,58 @@ class TrialSpec:
     setting: int  # index into the settings grid
     settings: dict[str, float]
     seed: int
+    place: tuple[str, ...] = ()  # a grid point (``--place`` values) instead of a random draw
 
     @property
     def key(self) -> str:
         return f"{self.setting}:{self.trial}"
 
 
-def plan_trials(trials: int, seed: int, grid: list[dict[str, float]]) -> list[TrialSpec]:
+@dataclass(frozen=True)
+class PlacementGrid:
+    """One object placed on an ``nx`` x ``ny`` grid over its randomize bounds or over the whole
+    workspace (the cell centres), at its scene yaw; the other objects stay where the scene puts them."""
+
+    name: str
+    nx: int
+    ny: int
+    over: str = "bounds"  # or "workspace"
+
+    def points(self, task_file: TaskFile) -> list[tuple[str, ...]]:
+        task = task_file.task
+        box = task.scene.workspace if self.over == "workspace" else task.scene.objects[self.name].randomize
+        assert box is not None  # parse_grid checks it
+        xs = box.x[0] + (np.arange(self.nx) + 0.5) * (box.x[1] - box.x[0]) / self.nx
+        ys = box.y[0] + (np.arange(self.ny) + 0.5) * (box.y[1] - box.y[0]) / self.ny
+        return [(f"{self.name}={x:.4f},{y:.4f},0deg",) for x in xs for y in ys]
+
+
+def parse_grid(text: str, task_file: TaskFile) -> PlacementGrid:
+    """``OBJ:NXxNY`` (over its randomize bounds) or ``OBJ:NXxNY:workspace``."""
+    usage = f"--grid {text!r}: expected OBJ:NXxNY[:workspace], e.g. eggplant:6x4 or eggplant:8x8:workspace"
+    parts = text.split(":")
+    if len(parts) not in (2, 3) or (len(parts) == 3 and parts[2] not in ("bounds", "workspace")):
+        raise UsageError(usage)
+    name, size = parts[0], parts[1].lower().split("x")
+    objects = task_file.task.scene.objects
+    if name not in objects:
+        raise UsageError(f"--grid {text!r}: no object {name!r} (known: {', '.join(objects)})")
+    try:
+        nx, ny = (int(v) for v in size)
+    except ValueError:
+        raise UsageError(usage) from None
+    if not (1 <= nx <= 50 and 1 <= ny <= 50):
+        raise UsageError(f"--grid {text!r}: 1 to 50 points along each axis")
+    over = parts[2] if len(parts) == 3 else "bounds"
+    if over == "bounds" and objects[name].randomize is None:
+        raise UsageError(f"--grid {text!r}: {name} has no randomize bounds (use {name}:{nx}x{ny}:workspace)")
+    return PlacementGrid(name, nx, ny, over)
+
+
+def plan_trials(trials: int, seed: int, grid: list[dict[str, float]], places: list[tuple[str, ...]] | None = None) -> list[TrialSpec]:
+    """Every trial of every setting: ``trials`` seeded draws, or one trial per grid point."""
+    if places is not None:
+        return [TrialSpec(i, k, settings, 0, place) for k, settings in enumerate(grid) for i, place in enumerate(places)]
     return [TrialSpec(i, k, settings, trial_seed(seed, i)) for k, settings in enumerate(grid) for i in range(trials)]
 
 
@@ -167,13 +212,20 @@ def run_trial(task_path: str, spec: TrialSpec) -> dict[str, Any]:
     task_file, speed = apply_settings(base, spec.settings)
     row: dict[str, Any] = {"trial": spec.trial, "setting": spec.setting, **spec.settings, "seed": spec.seed,
                            "success": False, "refused": False, "reason": "", "first_failed": ""}
+    for text in spec.place:  # a grid point's placement is known before it runs (a refused one too)
+        name, _, values = text.partition("=")
+        x, y, _yaw = values.split(",")
+        row.update({f"{name}.x": float(x), f"{name}.y": float(y), f"{name}.yaw_deg": 0.0})
     began = time.perf_counter()
     cpu = time.process_time()
     learned = _learned_for(task_file, spec.settings)
     with tempfile.TemporaryDirectory(prefix="dmpctl-eval-") as scratch:
         try:
-            result = run_task(task_file, speed=speed, randomize_seed=spec.seed, out=Path(scratch) / "run", learned=learned)
-        except PlacementRefused as refusal:
+            if spec.place:
+                result = run_task(task_file, speed=speed, place=list(spec.place), out=Path(scratch) / "run", learned=learned)
+            else:
+                result = run_task(task_file, speed=speed, randomize_seed=spec.seed, out=Path(scratch) / "run", learned=learned)
+        except (PlacementRefused, UsageError) as refusal:  # out of reach, overlapping, off the workspace
             row.update(refused=True, reason=str(refusal))
             result = None
         except DmpctlError as error:
@@ -212,13 +264,19 @@ class Study:
     trials: int
     seed: int
     sweeps: list[Sweep]
+    grid_spec: PlacementGrid | None = None
+
+    def __post_init__(self) -> None:
+        if self.grid_spec is not None:  # one trial per grid point
+            self.trials = self.grid_spec.nx * self.grid_spec.ny
 
     def header(self) -> dict[str, Any]:
         from dmpctl.task.learned import file_sha256
 
         return {"format": STUDY_FORMAT, "version": STUDY_VERSION, "task": str(self.task_file.path),
                 "task_sha256": file_sha256(self.task_file.path, "task file"), "trials": self.trials, "seed": self.seed,
-                "vary": [{"key": s.key, "values": list(s.values)} for s in self.sweeps]}
+                "vary": [{"key": s.key, "values": list(s.values)} for s in self.sweeps],
+                "grid": None if self.grid_spec is None else dataclasses.asdict(self.grid_spec)}
 
     @property
     def grid(self) -> list[dict[str, float]]:
@@ -259,7 +317,8 @@ class Study:
         done = self.done()
         self.out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(self.out / "study.json", json.dumps(self.header(), indent=1))
-        specs = [s for s in plan_trials(self.trials, self.seed, self.grid) if s.key not in done]
+        places = None if self.grid_spec is None else self.grid_spec.points(self.task_file)
+        specs = [s for s in plan_trials(self.trials, self.seed, self.grid, places) if s.key not in done]
         rows = dict(done)
         run = runner or (lambda todo: _pool(str(self.task_file.path), todo, jobs))
         with open(self.out / "trials.jsonl", "a") as journal:
