@@ -64,7 +64,7 @@ def draw_study(task_file: TaskFile, folder: Path) -> list[Path]:
                 ax.scatter(xs, ys, s=22, c=colour, marker="o" if kind != "refused" else "x", label=f"{kind} ({len(points)})")
         reach = sum(1 for r in rows if _outcome(r) == "refused" and "reach" in r["reason"] and r.get(f"{name}.x") not in (None, ""))
         ax.set(title=f"{name}: where it was placed" + (f" ({reach} out of reach)" if reach else ""), xlabel="x (m)", ylabel="y (m)",
-               aspect="equal")
+               aspect="equal", xlim=(ws.x[0] - 0.05, ws.x[1] + 0.05), ylim=(ws.y[0] - 0.05, ws.y[1] + 0.05))
         ax.invert_xaxis()  # seen from above, the robot at the bottom: x away from it, y to its left
         ax.legend(fontsize=7, loc="best")
     rate = summary["success_rate"]
