@@ -403,7 +403,6 @@ def run(
         configure_gl()  # MuJoCo reads MUJOCO_GL when first imported
     from dmpctl.task.execution import run_task
     from dmpctl.task.loading import load_task
-    from dmpctl.task.runlog import format_executions
 
     if seed is not None and not randomize:
         raise DmpctlError("--seed goes with --randomize")
@@ -416,21 +415,14 @@ def run(
 
     def progress(log) -> None:
         viz.on_step_end(log)
-        waited = "" if log.waited_from is None else f" after waiting {log.start - log.waited_from:.2f} s"
-        typer.echo(f"  {log.label}: {log.start:.3f}-{log.end:.3f} s{waited}, ends {log.goal_error_mm:.1f} mm / {log.goal_error_deg:.1f}° from its goal")
+        _echo_execution(log)
 
     with viz:
         result = run_task(task_file, speed=speed, place=place or [], randomize_seed=(seed or 0) if randomize else None,
                           out=out, progress=progress, notify=typer.echo, on_start=viz.on_start,
                           on_tick=viz.on_tick_hook(), on_step_start=viz.on_step_start)
         written = viz.close(result)
-    typer.echo("")
-    typer.echo(format_executions(result.executions))
-    if result.stop is not None:
-        typer.echo(f"run stopped: {result.stop}", err=True)
-    typer.echo("")
-    assert result.outcome is not None  # run_task judged the run (or raised)
-    typer.echo(result.outcome.table())
+    _echo_outcome(result)
     typer.echo(f"simulated {result.simulated_seconds:.1f} s in {result.wall_seconds:.1f} s of wall time "
                f"({result.simulated_seconds / max(result.wall_seconds, 1e-9):.1f}x real time); recordings in {result.directory}")
     for kind, path in written.items():
@@ -439,26 +431,33 @@ def run(
         raise typer.Exit(1)
 
 
-def _run_on_server(task: Path, server: str, speed: float | None, out: Path | None, secret_file: Path | None) -> None:
-    from dmpctl.task.loading import load_task
-    from dmpctl.task.remote_run import run_on_server
+def _echo_execution(log) -> None:
+    """One finished execution, as run prints it while the task runs."""
+    waited = "" if log.waited_from is None else f" after waiting {log.start - log.waited_from:.2f} s"
+    typer.echo(f"  {log.label}: {log.start:.3f}-{log.end:.3f} s{waited}, ends {log.goal_error_mm:.1f} mm / {log.goal_error_deg:.1f}° from its goal")
+
+
+def _echo_outcome(result) -> None:
+    """The executions' table, why the run stopped (if it did) and the checks' table."""
     from dmpctl.task.runlog import format_executions
 
-    task_file = load_task(task)
-
-    def progress(log) -> None:
-        waited = "" if log.waited_from is None else f" after waiting {log.start - log.waited_from:.2f} s"
-        typer.echo(f"  {log.label}: {log.start:.3f}-{log.end:.3f} s{waited}, ends {log.goal_error_mm:.1f} mm / {log.goal_error_deg:.1f}° from its goal")
-
-    typer.echo(f"running {task_file.task.name} on {server} (planned here, executed there at 1 kHz on the wall clock)")
-    result = run_on_server(task_file, server, speed=speed, out=out, progress=progress, secret_file=secret_file)
     typer.echo("")
     typer.echo(format_executions(result.executions))
     if result.stop is not None:
         typer.echo(f"run stopped: {result.stop}", err=True)
     typer.echo("")
-    assert result.outcome is not None
+    assert result.outcome is not None  # the run was judged (or raised)
     typer.echo(result.outcome.table())
+
+
+def _run_on_server(task: Path, server: str, speed: float | None, out: Path | None, secret_file: Path | None) -> None:
+    from dmpctl.task.loading import load_task
+    from dmpctl.task.remote_run import run_on_server
+
+    task_file = load_task(task)
+    typer.echo(f"running {task_file.task.name} on {server} (planned here, executed there at 1 kHz on the wall clock)")
+    result = run_on_server(task_file, server, speed=speed, out=out, progress=_echo_execution, secret_file=secret_file)
+    _echo_outcome(result)
     typer.echo(f"executed {result.simulated_seconds:.1f} s on the server in {result.wall_seconds:.1f} s; recordings in {result.directory}")
     if not result.succeeded:
         raise typer.Exit(1)

@@ -120,19 +120,20 @@ def test_the_summary_counts_per_setting() -> None:
     assert all(b["trials"] == 6 and b["succeeded"] == 3 and b["refused"] == 1 for b in summary["per_setting"])
 
 
+def _rows(folder: Path) -> list[list[str]]:
+    """A study's trials.csv without its timing columns (what must not depend on the backend)."""
+    lines = (folder / "trials.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    keep = [i for i, c in enumerate(header) if c not in ("wall_s", "cpu_s")]
+    return [[line.split(",")[i] for i in keep] for line in lines]
+
+
 @pytest.mark.slow
 def test_the_same_rows_with_one_worker_and_two(box, tmp_path) -> None:
     one = Study(box, tmp_path / "one", 1, 5, [parse_sweep("speed=2,3", box)]).run(jobs=1)
     two = Study(box, tmp_path / "two", 1, 5, [parse_sweep("speed=2,3", box)]).run(jobs=2)
     assert one == two
-
-    def rows(folder):
-        lines = (folder / "trials.csv").read_text().splitlines()
-        header = lines[0].split(",")
-        keep = [i for i, c in enumerate(header) if c not in ("wall_s", "cpu_s")]
-        return [[line.split(",")[i] for i in keep] for line in lines]
-
-    assert rows(tmp_path / "one") == rows(tmp_path / "two")
+    assert _rows(tmp_path / "one") == _rows(tmp_path / "two")
     assert one["trials"] == 2 and one["succeeded"] + one["refused"] <= 2
     from dmpctl.viz.study_figures import draw_study
 
@@ -171,14 +172,7 @@ def test_ray_gives_the_rows_of_the_process_pool(box, tmp_path) -> None:
         ray.shutdown()
     by_pool = Study(box, tmp_path / "pool", 2, 9, []).run(jobs=2)
     assert by_ray == by_pool
-
-    def rows(folder):
-        lines = (folder / "trials.csv").read_text().splitlines()
-        header = lines[0].split(",")
-        keep = [i for i, c in enumerate(header) if c not in ("wall_s", "cpu_s")]
-        return [[line.split(",")[i] for i in keep] for line in lines]
-
-    assert rows(tmp_path / "ray") == rows(tmp_path / "pool")
+    assert _rows(tmp_path / "ray") == _rows(tmp_path / "pool")
 
 
 def test_a_grid_places_one_object_at_the_cell_centres(box, tmp_path) -> None:
