@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from dmpctl.errors import UsageError
@@ -198,3 +199,32 @@ def test_a_grid_places_one_object_at_the_cell_centres(box, tmp_path) -> None:
 
     summary = Study(box, tmp_path / "grid", 99, 0, [parse_sweep("speed=2,3", box)], grid).run(runner=runner)
     assert summary["trials"] == 12 and seen == points + points  # every point under each setting; --trials is the grid's
+
+
+def test_the_jitter_measure_counts_power_above_its_cut_off_only() -> None:
+    from dmpctl.task.study import high_frequency_fraction
+
+    rate = 1000.0
+    t = np.arange(0, 4.0, 1 / rate)
+    s = t / t[-1]
+    smooth = np.stack([0.3 * (10 * s**3 - 15 * s**4 + 6 * s**5), np.zeros_like(t), np.zeros_like(t)], axis=1)
+    assert high_frequency_fraction(smooth, rate, 5.0) < 1e-3
+    for hz, counted in ((4.5, False), (5.5, True), (9.0, True)):
+        tremor = smooth.copy()
+        tremor[:, 1] += 0.0005 * np.sin(2 * np.pi * hz * t)  # half a millimetre, sideways
+        fraction = high_frequency_fraction(tremor, rate, 5.0)
+        # the tremor's velocity power against the whole path's: (2π f A)² / 2 over its mean square
+        velocity = np.diff(tremor, axis=0) * rate
+        share = (2 * np.pi * hz * 0.0005) ** 2 / 2 / (velocity - velocity.mean(axis=0)).var(axis=0).sum()
+        if counted:
+            assert fraction == pytest.approx(share, rel=0.05), (hz, fraction, share)
+        else:
+            assert fraction < 0.05 * share, (hz, fraction, share)
+
+
+def test_n_basis_for_every_step(box) -> None:
+    assert parse_sweep("n_basis=10,40", box).values == (10.0, 40.0)
+    with pytest.raises(UsageError, match="whole numbers"):
+        parse_sweep("n_basis=1", box)
+    changed, _ = apply_settings(box, {"n_basis": 17})
+    assert {s.dmp.n_basis for arm in ("left", "right") for s in changed.task.steps(arm)} == {17}

@@ -41,7 +41,9 @@ STUDY_FORMAT = "dmpctl-study"
 STUDY_VERSION = 1
 #: what a setting may change: the speed of every step, or one step's number of kernels or one
 #: axis of its goal offset (``left.grasp_eggplant.n_basis``, ``left.grasp_eggplant.offset.z``)
-SETTING_HELP = "speed=1,2,3 | ARM.STEP.n_basis=10,30 | ARM.STEP.offset.(x|y|z)=-0.01,0"
+SETTING_HELP = "speed=1,2,3 | n_basis=10,30 | ARM.STEP.n_basis=10,30 | ARM.STEP.offset.(x|y|z)=-0.01,0"
+#: Hz: the smoothing measure's cut-off at the demonstration's pace (a person's tremor is 8-10 Hz)
+SMOOTHING_CUTOFF_HZ = 5.0
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,9 @@ def parse_sweep(text: str, task_file: TaskFile) -> Sweep:
     if key == "speed":
         if not all(0.05 < v <= 5.0 for v in numbers):
             raise UsageError(f"--vary {text!r}: speeds are factors in (0.05, 5]")
+    elif key == "n_basis":
+        if not all(v == int(v) and 3 <= v <= 300 for v in numbers):
+            raise UsageError(f"--vary {text!r}: n_basis takes whole numbers from 3 to 300")
     elif len(parts) in (3, 4) and parts[0] in SIDES:
         names = [s.name for s in task_file.task.steps(parts[0])]
         if parts[1] not in names:
@@ -96,6 +101,12 @@ def apply_settings(task_file: TaskFile, settings: dict[str, float]) -> tuple[Tas
         return task_file, speed
     task = task_file.task.model_copy(deep=True)
     for key, value in changes.items():
+        if key == "n_basis":  # every step's
+            for arm in SIDES:
+                for step in task.steps(arm):
+                    assert step.dmp is not None  # the task's validation fills in defaults.dmp
+                    step.dmp = step.dmp.model_copy(update={"n_basis": int(value)})
+            continue
         arm, step_name, *rest = key.split(".")
         step = next(s for s in task.steps(arm) if s.name == step_name)
         if rest == ["n_basis"]:
@@ -106,6 +117,40 @@ def apply_settings(task_file: TaskFile, settings: dict[str, float]) -> tuple[Tas
             offset["xyz".index(rest[1])] = value
             step.goal = step.goal.model_copy(update={"offset": step.goal.offset.model_copy(update={"position": tuple(offset)})})
     return dataclasses.replace(task_file, task=task), speed
+
+
+def high_frequency_fraction(position: np.ndarray, rate_hz: float, cutoff_hz: float) -> float:
+    """The fraction of a path's velocity power (its mean removed) above ``cutoff_hz``: the
+    jitter in it. A DMP's few smooth kernels cannot follow a person's tremor (section 5.4, the
+    clean-up effect)."""
+    velocity = np.diff(np.asarray(position, float), axis=0) * rate_hz
+    velocity -= velocity.mean(axis=0)
+    power = (np.abs(np.fft.rfft(velocity, axis=0)) ** 2).sum(axis=1)
+    frequency = np.fft.rfftfreq(len(velocity), 1.0 / rate_hz)
+    total = power[frequency > 0].sum()
+    return float(power[frequency > cutoff_hz].sum() / total) if total > 0 else 0.0
+
+
+def smoothing(task_file: TaskFile, recordings: Sequence[Any]) -> dict[str, float]:
+    """Per executed step, its path's jitter over its demonstration's (``high_frequency_fraction``,
+    the cut-off scaled by the execution's pace: 2x runs every frequency twice as high); below 1:
+    smoother than taught. The mean over the steps is ``smoothing``."""
+    from dmpctl.task.recording import load
+
+    ratios: dict[str, float] = {}
+    for recording in recordings:
+        key = f"smoothing:{recording.arm}.{recording.step}"
+        if key in ratios or recording.n_samples < 64:
+            continue
+        demo = load(task_file.recording_path(recording.arm, recording.step))
+        pace = (demo.duration / recording.duration) if recording.duration > 0 else 1.0
+        executed = high_frequency_fraction(recording.tcp_pos, recording.rate_hz, SMOOTHING_CUTOFF_HZ * pace)
+        taught = high_frequency_fraction(demo.tcp_pos, demo.rate_hz, SMOOTHING_CUTOFF_HZ)
+        if taught > 0:
+            ratios[key] = executed / taught
+    if ratios:
+        ratios["smoothing"] = float(np.mean(list(ratios.values())))
+    return ratios
 
 
 def trial_seed(study_seed: int, trial: int) -> int:
@@ -184,7 +229,7 @@ def _learned_for(task_file: TaskFile, settings: dict[str, float]) -> Any:
     from dmpctl.task.learning import learn
     from dmpctl.task.staleness import load_learned
 
-    key = json.dumps({k: v for k, v in settings.items() if k.endswith("n_basis")}, sort_keys=True)
+    key = json.dumps({k: v for k, v in settings.items() if k.endswith("n_basis")}, sort_keys=True)  # n_basis too
     cache = _WORKER.setdefault("learned", {})
     if key not in cache:
         if key == "{}":
@@ -243,6 +288,7 @@ def run_trial(task_path: str, spec: TrialSpec) -> dict[str, Any]:
             row[f"check:{check.name}"] = check.passed
             for figure, value in check.figures.items():
                 row[f"figure:{check.name}:{figure}"] = value
+        row.update(smoothing(task_file, result.recordings))
         row["simulated_s"] = round(result.simulated_seconds, 6)
     row["wall_s"] = round(time.perf_counter() - began, 3)
     row["cpu_s"] = round(time.process_time() - cpu, 3)
@@ -417,9 +463,11 @@ def summarize(rows: Sequence[dict[str, Any]], grid: list[dict[str, float]]) -> d
         succeeded = sum(bool(r["success"]) for r in ran)
         low, high = wilson(succeeded, len(ran))
         causes = Counter(r["first_failed"] or r["reason"] or "unknown" for r in ran if not r["success"])
+        smooth = [float(r["smoothing"]) for r in ran if r.get("smoothing") not in (None, "")]
         return {"trials": len(selected), "succeeded": succeeded, "refused": len(selected) - len(ran),
                 "success_rate": succeeded / len(ran) if ran else None, "ci95": [low, high],
-                "failures_by_first_check": dict(causes.most_common())}
+                "failures_by_first_check": dict(causes.most_common()),
+                "smoothing_mean": float(np.mean(smooth)) if smooth else None}
 
     per_setting = [{"settings": settings, **block([r for r in rows if r["setting"] == k])} for k, settings in enumerate(grid)]
     return {**block(list(rows)), "per_setting": per_setting}

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from dmpctl.task.loading import TaskFile
-from dmpctl.task.study import wilson
+from dmpctl.task.study import SMOOTHING_CUTOFF_HZ, wilson
 
 COLOURS = {"success": "#2a9d3a", "failed": "#d1342f", "refused": "#9a9a9a"}
 
@@ -77,8 +77,10 @@ def draw_study(task_file: TaskFile, folder: Path) -> list[Path]:
     settings = summary["per_setting"]
     keys = list(settings[0]["settings"]) if settings else []
     if keys:
-        figure, axes = plt.subplots(1, len(keys), figsize=(4.6 * len(keys), 3.6), squeeze=False)
-        for ax, key in zip(axes[0], keys):
+        smooth = any(r.get("smoothing") not in (None, "") for r in rows)
+        figure, axes = plt.subplots(2 if smooth else 1, len(keys), figsize=(4.6 * len(keys), 3.6 * (2 if smooth else 1)), squeeze=False)
+        for column, key in enumerate(keys):
+            ax = axes[0, column]
             values = sorted({block["settings"][key] for block in settings})
             rates, lows, highs = [], [], []
             for value in values:
@@ -91,6 +93,18 @@ def draw_study(task_file: TaskFile, folder: Path) -> list[Path]:
                 highs.append(high - rate_k)
             ax.errorbar(values, rates, yerr=[lows, highs], marker="o", capsize=4)
             ax.set(xlabel=key, ylabel="success rate", ylim=(-0.05, 1.05), title="with its 95 % Wilson interval")
+            if smooth:  # the clean-up effect: the executions' jitter over the demonstrations'
+                ax = axes[1, column]
+                for value in values:
+                    ratios = [float(r["smoothing"]) for r in rows if float(r[key]) == value and r.get("smoothing") not in (None, "")]
+                    ax.scatter([value] * len(ratios), ratios, s=12, color="#9a9a9a")
+                means = [np.mean([float(r["smoothing"]) for r in rows if float(r[key]) == value and r.get("smoothing") not in (None, "")] or [np.nan])
+                         for value in values]
+                ax.plot(values, means, marker="o", color="#4a78c2", label="mean")
+                ax.axhline(1.0, color="black", lw=0.8, ls=":")
+                ax.set(xlabel=key, ylabel="jitter executed / taught",
+                       title=f"velocity power above {SMOOTHING_CUTOFF_HZ:g} Hz (at the taught pace)")
+                ax.legend(fontsize=7)
         figure.tight_layout()
         written.append(_save(figure, folder / "success_by_setting.png"))
         plt.close(figure)
