@@ -496,19 +496,26 @@ def evaluate(
     study = Study(task_file, folder, trials, seed, sweeps, None if grid is None else parse_grid(grid, task_file))
     workers = jobs or os.cpu_count() or 1
 
+    from dmpctl.viz.hooks import progress_bar
+
     tally = {"ran": 0, "succeeded": 0}
+    bar = progress_bar(None, "rate")  # on a terminal; a line per trial on stderr otherwise
+    task_id = bar.add_task(f"eval {task_file.task.name}", total=study.trials * len(study.grid), rate="")
 
     def progress(row: dict, done: int, total: int) -> None:
         mark = "refused" if row["refused"] else ("ok" if row["success"] else f"FAILED ({row['first_failed'] or row['reason']})")
         tally["ran"] += not row["refused"]
         tally["succeeded"] += bool(row["success"])
         rate = f"{100 * tally['succeeded'] / tally['ran']:.0f} % so far" if tally["ran"] else "none ran yet"
-        setting = ", ".join(f"{k}={row[k]:g}" for k in (s.key for s in sweeps))
-        typer.echo(f"  [{done}/{total}] trial {row['trial']}{' ' + setting if setting else ''}: {mark} ({rate} of this run's)", err=True)
+        bar.update(task_id, completed=done, total=total, rate=f"{tally['succeeded']}/{tally['ran']} succeeded ({rate})")
+        if bar.disable:
+            setting = ", ".join(f"{k}={row[k]:g}" for k in (s.key for s in sweeps))
+            typer.echo(f"  [{done}/{total}] trial {row['trial']}{' ' + setting if setting else ''}: {mark} ({rate} of this run's)", err=True)
 
     from dmpctl.task.study import ray_runner
 
-    summary = study.run(jobs=workers, progress=progress, runner=None if ray is None else ray_runner(str(task_file.path), ray))
+    with bar:
+        summary = study.run(jobs=workers, progress=progress, runner=None if ray is None else ray_runner(str(task_file.path), ray))
     if figures:
         from dmpctl.viz.study_figures import draw_study
 
