@@ -206,3 +206,14 @@ def test_cli_refusals_are_one_line(task_copy, args, message) -> None:
     lines = [line for line in result.output.splitlines() if line.startswith("error:")]
     assert len(lines) == 1 and message in lines[0], result.output
     assert "Traceback" not in result.output
+
+
+def test_each_execution_records_the_cut_depth_after_it(full_run) -> None:
+    """What a study of strokes reads (dmpctl eval's cut_depth columns): the depth of the cut
+    after each execution, 0 before the first stroke, the full 40 mm once it is through."""
+    _, directory = full_run
+    depth = {p.stem: load(p).extra["cut_depth"] for p in directory.glob("*.npz")}
+    assert depth["right-position_knife"] == 0.0 and depth["left-grasp_eggplant"] == 0.0
+    strokes = [depth["right-cut"], depth["right-cut-2"], depth["right-cut-3"]]
+    assert strokes == sorted(strokes) and strokes[-1] == pytest.approx(0.04, abs=1e-9)
+    assert depth["left-final"] == strokes[-1]

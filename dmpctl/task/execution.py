@@ -378,6 +378,7 @@ def execute(
             "goal": {"position": log.goal_position, "quaternion": log.goal_quaternion,
                      "fingers": [float(v) for v in current.motion.goal_fingers]},
             "reference": {"duration": current.motion.duration, "n_samples": len(current.motion)},
+            **({} if sim.cutting is None else {"cut_depth": float(sim.cutting.depth)}),  # after this execution
         })
         log.end = current.recorder.time_start + (recording.n_samples - 1) / CONTROL_RATE_HZ
         log.goal_error_mm = float(np.linalg.norm(recording.tcp_pos[-1] - current.motion.goal.position) * 1e3)

@@ -289,6 +289,10 @@ def run_trial(task_path: str, spec: TrialSpec) -> dict[str, Any]:
             for figure, value in check.figures.items():
                 row[f"figure:{check.name}:{figure}"] = value
         row.update(smoothing(task_file, result.recordings))
+        for recording in result.recordings:  # the cut's depth after each execution (a scene with a cutting model)
+            if "cut_depth" in recording.extra:
+                repeat = recording.extra.get("run", {}).get("repeat", 1)
+                row[f"cut_depth:{recording.arm}.{recording.step}#{repeat}"] = recording.extra["cut_depth"]
         row["simulated_s"] = round(result.simulated_seconds, 6)
     row["wall_s"] = round(time.perf_counter() - began, 3)
     row["cpu_s"] = round(time.process_time() - cpu, 3)

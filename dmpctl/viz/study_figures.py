@@ -109,6 +109,23 @@ def draw_study(task_file: TaskFile, folder: Path) -> list[Path]:
         written.append(_save(figure, folder / "success_by_setting.png"))
         plt.close(figure)
 
+    depth_columns = [c for c in (list(rows[0]) if rows else []) if c.startswith("cut_depth:")]
+    repeated = {c.split(":", 1)[1].rsplit("#", 1)[0] for c in depth_columns if not c.endswith("#1")}
+    depth_columns = [c for c in depth_columns if c.split(":", 1)[1].rsplit("#", 1)[0] in repeated]  # the repeated step's strokes
+    if depth_columns and keys:
+        figure, ax = plt.subplots(figsize=(6.0, 4.0))
+        key = keys[0]
+        for value in sorted({block["settings"][key] for block in settings}):
+            chosen = [r for r in rows if float(r[key]) == value and r.get(depth_columns[0]) not in (None, "")]
+            means = [1e3 * np.mean([float(r[c]) for r in chosen if r.get(c) not in (None, "")] or [np.nan]) for c in depth_columns]
+            ax.plot(range(1, len(depth_columns) + 1), means, marker="o", label=f"{key} = {value:g}")
+        ax.set(xlabel=f"stroke ({', '.join(sorted(repeated))})", ylabel="cut depth after it (mm)", xticks=range(1, len(depth_columns) + 1),
+               title="the cut after each stroke, mean over the trials")
+        ax.legend(fontsize=7)
+        figure.tight_layout()
+        written.append(_save(figure, folder / "cut_depth.png"))
+        plt.close(figure)
+
     # each measured figure that has a limit beside it (``rise`` and ``rise_min``)
     columns_ = list(rows[0]) if rows else []
     pairs = [c[len("figure:"):] for c in columns_ if c.startswith("figure:") and not c.endswith(("_max", "_min"))
