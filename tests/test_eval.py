@@ -228,3 +228,36 @@ def test_n_basis_for_every_step(box) -> None:
         parse_sweep("n_basis=1", box)
     changed, _ = apply_settings(box, {"n_basis": 17})
     assert {s.dmp.n_basis for arm in ("left", "right") for s in changed.task.steps(arm)} == {17}
+
+
+def test_wider_kernels_give_a_smoother_primitive_and_are_saved_with_it(tmp_path) -> None:
+    from dmpctl.dmp import DMP
+    from dmpctl.dmp.io import load, save
+    from dmpctl.task.study import high_frequency_fraction
+
+    t = np.linspace(0.0, 10.0, 10_001)
+    s = t / t[-1]
+    path = np.stack([0.3 * (10 * s**3 - 15 * s**4 + 6 * s**5) + 0.002 * np.sin(2 * np.pi * 3.0 * t), 0.1 * s], axis=1)
+    jitter = {}
+    for scale in (0.5, 1.0, 2.0):
+        dmp = DMP.fit(t, path, n_basis=60, width_scale=scale)
+        jitter[scale] = high_frequency_fraction(dmp.rollout(dt=0.001).y, 1000.0, 2.0)
+        save(dmp, tmp_path / f"w{scale}.npz")
+        back = load(tmp_path / f"w{scale}.npz")
+        assert back.width_scale == scale and np.array_equal(back.widths, dmp.widths)
+        assert np.array_equal(back.rollout(dt=0.001).y, dmp.rollout(dt=0.001).y)
+    assert jitter[2.0] < jitter[1.0] < jitter[0.5], jitter  # 60 kernels over 10 s follow a 3 Hz wiggle less when wider
+    params, _ = DMP.fit(t, path, n_basis=60).to_arrays()
+    assert "width_scale" not in params  # files of the default width are written as before
+
+
+def test_kernel_width_is_a_setting_that_relearns(box) -> None:
+    from dmpctl.task.learning import dmp_settings
+
+    assert parse_sweep("kernel_width=0.5,2", box).values == (0.5, 2.0)
+    with pytest.raises(UsageError, match="factors from 0.25 to 4"):
+        parse_sweep("kernel_width=8", box)
+    changed, _ = apply_settings(box, {"kernel_width": 2.0})
+    step = changed.task.step("right", "grasp")
+    assert dmp_settings(step)["kernel_width"] == 2.0
+    assert "kernel_width" not in dmp_settings(box.task.step("right", "grasp"))  # the default: primitives stay current

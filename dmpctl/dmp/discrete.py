@@ -46,8 +46,9 @@ class Trajectory(NamedTuple):
     ydd: NDArray[np.float64]
 
 
-def kernel_centres(n_basis: int, alpha_x: float) -> tuple[NDArray, NDArray]:
-    """Centres (equally spaced in time) and widths ``h_i = 1 / (c_{i+1} - c_i)^2`` in phase.
+def kernel_centres(n_basis: int, alpha_x: float, width_scale: float = 1.0) -> tuple[NDArray, NDArray]:
+    """Centres (equally spaced in time) and widths ``h_i = 1 / (s (c_{i+1} - c_i))^2`` in phase,
+    ``s = width_scale`` (1: the default; 2: kernels twice as wide, a smoother forcing term).
 
     Neighbouring kernels then cross at exp(-1/4) of their peak: enough overlap for a smooth
     forcing term, narrow enough for the paper's per-kernel regression (measured: best
@@ -58,7 +59,7 @@ def kernel_centres(n_basis: int, alpha_x: float) -> tuple[NDArray, NDArray]:
         return centres, np.ones(1)
     gaps = np.abs(np.diff(centres))
     gaps = np.append(gaps, gaps[-1])
-    widths = 1.0 / gaps**2
+    widths = 1.0 / (width_scale * gaps) ** 2
     return centres, widths
 
 
@@ -90,7 +91,8 @@ HOLD_FRACTION = 0.2
 
 
 @lru_cache(maxsize=32)
-def _grid_response(alpha_z: float, beta_z: float, alpha_x: float, n_basis: int, n_grid: int) -> tuple[NDArray, NDArray]:
+def _grid_response(alpha_z: float, beta_z: float, alpha_x: float, n_basis: int, n_grid: int,
+                   width_scale: float = 1.0) -> tuple[NDArray, NDArray]:
     """Rollout response to each weight and free responses to e0 and z0 on a uniform grid.
 
     The grid covers the normalized duration [0, 1] with ``n_grid`` samples and continues with
@@ -98,7 +100,7 @@ def _grid_response(alpha_z: float, beta_z: float, alpha_x: float, n_basis: int, 
     (n_grid + n_hold, 2). Both depend only on the DMP's constants, not on the data, so
     demonstrations on the same grid share them (the cached arrays are read-only).
     """
-    centres, widths = kernel_centres(n_basis, alpha_x)
+    centres, widths = kernel_centres(n_basis, alpha_x, width_scale)
     h = 1.0 / (n_grid - 1)
     n_hold = int(round(HOLD_FRACTION / h))
     grid = np.arange(n_grid + n_hold) * h
@@ -134,6 +136,7 @@ class DMP(Storable):
         scale_forcing: bool = False,
         amplitude: ArrayLike | None = None,
         amplitude_floor: ArrayLike | None = None,
+        width_scale: float = 1.0,
     ) -> None:
         self.weights = np.array(weights, dtype=float)
         if self.weights.ndim != 2 or self.weights.shape[0] < 1:
@@ -151,7 +154,8 @@ class DMP(Storable):
         self.scale_forcing = bool(scale_forcing)
         self.amplitude = as_vector(amplitude, self.goal - self.start, "amplitude")
         self.amplitude_floor = as_vector(amplitude_floor, zeros, "amplitude_floor")
-        self.centres, self.widths = kernel_centres(n_basis, self.alpha_x)
+        self.width_scale = positive(width_scale, "width_scale")
+        self.centres, self.widths = kernel_centres(n_basis, self.alpha_x, self.width_scale)
         self.reset()
 
     # ------------------------------------------------------------------ properties
@@ -182,6 +186,7 @@ class DMP(Storable):
         max_jump_speed: float = DEFAULT_MAX_JUMP_SPEED,
         goal: ArrayLike | None = None,
         hold: bool | None = None,
+        width_scale: float = 1.0,
     ) -> DMP:
         """Learn a DMP from one demonstration: times ``t`` (n,), positions ``Y`` (n, D).
 
@@ -211,6 +216,7 @@ class DMP(Storable):
             max_jump_speed=max_jump_speed,
             goal=goal,
             hold=hold,
+            width_scale=width_scale,
         )
 
     @classmethod
@@ -230,6 +236,7 @@ class DMP(Storable):
         max_jump_speed: float = DEFAULT_MAX_JUMP_SPEED,
         goal: ArrayLike | None = None,
         hold: bool | None = None,
+        width_scale: float = 1.0,
     ) -> DMP:
         """Learn one DMP from several demonstrations ``[(t, Y), ...]`` of the same step.
 
@@ -275,6 +282,7 @@ class DMP(Storable):
             beta_z=beta_z,
             alpha_x=alpha_x,
             scale_forcing=scale_forcing,
+            width_scale=width_scale,
         )
         # The floor needs only an approximate range: a subsample of at most ~2000 rows is enough.
         ranges = np.max([np.ptp(Y[:: max(1, len(Y) // 2000)], axis=0) for _, Y in checked], axis=0)
@@ -303,7 +311,7 @@ class DMP(Storable):
             steps = np.diff(u)
             uniform = np.ptp(steps) <= 1e-9 * steps.mean()
             n_grid = len(t) if (uniform and len(t) <= n_grid_max) else n_grid_max
-            full_response, full_free = _grid_response(self.alpha_z, self.beta_z, self.alpha_x, self.n_basis, n_grid)
+            full_response, full_free = _grid_response(self.alpha_z, self.beta_z, self.alpha_x, self.n_basis, n_grid, self.width_scale)
             response, free = full_response[:n_grid], full_free[:n_grid]
             initial = np.stack((y0 - g, tau * v0))  # (2, D): the free motion is free @ initial
             # target = R^T S^T (Y - g - S free initial); Y - g is never formed (large temporaries are slow)
@@ -500,6 +508,8 @@ class DMP(Storable):
             "alpha_x": self.alpha_x,
             "scale_forcing": self.scale_forcing,
         }
+        if self.width_scale != 1.0:  # written only when set: files of the default width stay as they were
+            params["width_scale"] = self.width_scale
         arrays = {
             "weights": self.weights,
             "start": self.start,
@@ -525,6 +535,7 @@ class DMP(Storable):
             scale_forcing=params["scale_forcing"],
             amplitude=arrays["amplitude"],
             amplitude_floor=arrays["amplitude_floor"],
+            width_scale=params.get("width_scale", 1.0),
         )
 
 

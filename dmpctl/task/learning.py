@@ -44,7 +44,10 @@ MAX_TCP_SPEED = 2.0
 def dmp_settings(step: Step) -> dict[str, Any]:
     """The step's resolved DMP settings (the task's defaults filled in by the schema)."""
     assert step.dmp is not None  # Task's validation fills in defaults.dmp
-    return {"n_basis": step.dmp.n_basis, "orientation": step.dmp.orientation, "forcing_scaling": step.dmp.forcing_scaling}
+    settings: dict[str, Any] = {"n_basis": step.dmp.n_basis, "orientation": step.dmp.orientation, "forcing_scaling": step.dmp.forcing_scaling}
+    if step.dmp.kernel_width != 1.0:  # only when set: primitives learned before the key existed stay current
+        settings["kernel_width"] = step.dmp.kernel_width
+    return settings
 
 
 def finger_source(recording: Recording) -> str:
@@ -113,6 +116,7 @@ def fit_recording(recording: Recording, settings: dict[str, Any], where: str) ->
             n_basis=settings["n_basis"],
             orientation_mode=settings["orientation"],
             scale_forcing=settings["forcing_scaling"] == "goal_distance",
+            width_scale=settings.get("kernel_width", 1.0),
             max_jump_speed=math.inf,  # checked above
         )
     except ValueError as error:

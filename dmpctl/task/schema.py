@@ -332,6 +332,8 @@ class DmpSettings(StrictModel):
     """How a step's demonstration becomes DMPs (keys left out inherit from ``defaults.dmp``)."""
 
     n_basis: Whole = Field(30, ge=3, le=300, description="Gaussian kernels per DMP")
+    kernel_width: Number = Field(1.0, ge=0.25, le=4.0, description="the kernels' width relative to the default (neighbours crossing at "
+                                 "exp(-1/4) of their peak): wider kernels, a smoother primitive")
     orientation: Literal["so3", "components"] = Field(
         "so3",
         description="so3: one orientation DMP on the rotation group (Ude 2014); components: 4 DMPs "

@@ -41,7 +41,7 @@ STUDY_FORMAT = "dmpctl-study"
 STUDY_VERSION = 1
 #: what a setting may change: the speed of every step, or one step's number of kernels or one
 #: axis of its goal offset (``left.grasp_eggplant.n_basis``, ``left.grasp_eggplant.offset.z``)
-SETTING_HELP = "speed=1,2,3 | n_basis=10,30 | ARM.STEP.n_basis=10,30 | ARM.STEP.offset.(x|y|z)=-0.01,0"
+SETTING_HELP = "speed=1,2,3 | n_basis=10,30 | kernel_width=0.5,1,2 | ARM.STEP.n_basis=10,30 | ARM.STEP.offset.(x|y|z)=-0.01,0"
 #: Hz: the smoothing measure's cut-off at the demonstration's pace (a person's tremor is 8-10 Hz)
 SMOOTHING_CUTOFF_HZ = 5.0
 
@@ -74,6 +74,9 @@ def parse_sweep(text: str, task_file: TaskFile) -> Sweep:
     elif key == "n_basis":
         if not all(v == int(v) and 3 <= v <= 300 for v in numbers):
             raise UsageError(f"--vary {text!r}: n_basis takes whole numbers from 3 to 300")
+    elif key == "kernel_width":
+        if not all(0.25 <= v <= 4.0 for v in numbers):
+            raise UsageError(f"--vary {text!r}: kernel_width takes factors from 0.25 to 4")
     elif len(parts) in (3, 4) and parts[0] in SIDES:
         names = [s.name for s in task_file.task.steps(parts[0])]
         if parts[1] not in names:
@@ -101,11 +104,11 @@ def apply_settings(task_file: TaskFile, settings: dict[str, float]) -> tuple[Tas
         return task_file, speed
     task = task_file.task.model_copy(deep=True)
     for key, value in changes.items():
-        if key == "n_basis":  # every step's
+        if key in ("n_basis", "kernel_width"):  # every step's
             for arm in SIDES:
                 for step in task.steps(arm):
                     assert step.dmp is not None  # the task's validation fills in defaults.dmp
-                    step.dmp = step.dmp.model_copy(update={"n_basis": int(value)})
+                    step.dmp = step.dmp.model_copy(update={key: int(value) if key == "n_basis" else float(value)})
             continue
         arm, step_name, *rest = key.split(".")
         step = next(s for s in task.steps(arm) if s.name == step_name)
@@ -229,7 +232,7 @@ def _learned_for(task_file: TaskFile, settings: dict[str, float]) -> Any:
     from dmpctl.task.learning import learn
     from dmpctl.task.staleness import load_learned
 
-    key = json.dumps({k: v for k, v in settings.items() if k.endswith("n_basis")}, sort_keys=True)  # n_basis too
+    key = json.dumps({k: v for k, v in settings.items() if k.endswith(("n_basis", "kernel_width"))}, sort_keys=True)
     cache = _WORKER.setdefault("learned", {})
     if key not in cache:
         if key == "{}":
