@@ -391,8 +391,11 @@ def run(
         given = [name for name, value in (("--place", place), ("--randomize", randomize), ("--snapshots", snapshots), ("--video", video),
                                           ("--rrd", rrd), ("--rerun", rerun), ("--connect", connect)) if value]
         if given:
-            raise DmpctlError(f"{', '.join(given)}: not with --server (the server places and logs: dmpctl serve --rrd ...; "
-                              "place objects with the client's reset)")
+            raise DmpctlError(f"{', '.join(given)}: not with --server yet (log on the server: dmpctl serve TASK --rrd FILE; "
+                              "to move objects, a script can send the server a reset with placements: dmpctl.remote.client.Client.reset)")
+        from dmpctl.remote.client import parse_url
+
+        parse_url(server)  # before anything is printed
         _run_on_server(task, server, speed, out, secret_file)
         return
     if secret_file is not None:
@@ -506,16 +509,20 @@ def evaluate(
         mark = "refused" if row["refused"] else ("ok" if row["success"] else f"FAILED ({row['first_failed'] or row['reason']})")
         tally["ran"] += not row["refused"]
         tally["succeeded"] += bool(row["success"])
-        rate = f"{100 * tally['succeeded'] / tally['ran']:.0f} % so far" if tally["ran"] else "none ran yet"
+        rate = f"{100 * tally['succeeded'] / tally['ran']:.0f} % of those run so far" if tally["ran"] else "none run yet"
         bar.update(task_id, completed=done, total=total, rate=f"{tally['succeeded']}/{tally['ran']} succeeded ({rate})")
         if bar.disable:
             setting = ", ".join(f"{k}={row[k]:g}" for k in (s.key for s in sweeps))
-            typer.echo(f"  [{done}/{total}] trial {row['trial']}{' ' + setting if setting else ''}: {mark} ({rate} of this run's)", err=True)
+            typer.echo(f"  [{done}/{total}] trial {row['trial']}{' ' + setting if setting else ''}: {mark} ({rate})", err=True)
 
     from dmpctl.task.study import ray_runner
 
-    with bar:
-        summary = study.run(jobs=workers, progress=progress, runner=None if ray is None else ray_runner(str(task_file.path), ray))
+    try:
+        with bar:
+            summary = study.run(jobs=workers, progress=progress, runner=None if ray is None else ray_runner(str(task_file.path), ray))
+    except KeyboardInterrupt:
+        typer.echo(f"interrupted: the finished trials are kept in {folder}; run the same command again to do the rest", err=True)
+        raise typer.Exit(130) from None
     if figures:
         from dmpctl.viz.study_figures import draw_study
 

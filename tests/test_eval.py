@@ -261,3 +261,26 @@ def test_kernel_width_is_a_setting_that_relearns(box) -> None:
     step = changed.task.step("right", "grasp")
     assert dmp_settings(step)["kernel_width"] == 2.0
     assert "kernel_width" not in dmp_settings(box.task.step("right", "grasp"))  # the default: primitives stay current
+
+
+def test_the_figures_of_a_study_whose_first_trial_was_refused(box, tmp_path) -> None:
+    """A refused trial has no checks: the figures take the limits from a trial that ran (the
+    first trial refused made it crash), and the timings are the CSV's last columns."""
+    from dmpctl.viz.study_figures import draw_study
+
+    def runner(specs):
+        for spec in specs:
+            row = {"trial": spec.trial, "setting": spec.setting, **spec.settings, "seed": spec.seed, "refused": spec.trial == 0,
+                   "success": spec.trial != 0, "reason": "placement refused: out of reach" if spec.trial == 0 else "", "first_failed": "",
+                   "box.x": 0.5 + 0.01 * spec.trial, "box.y": 0.0, "box.yaw_deg": 0.0}
+            if spec.trial:
+                row.update({"check:placed": True, "figure:placed:position": 0.002 * spec.trial, "figure:placed:position_max": 0.03,
+                            "simulated_s": 20.0})
+            row.update(wall_s=1.0, cpu_s=1.0)
+            yield row
+
+    Study(box, tmp_path / "s", 4, 0, [parse_sweep("speed=2,3", box)]).run(runner=runner)
+    drawn = draw_study(box, tmp_path / "s")
+    assert [p.name for p in drawn] == ["success_map.png", "success_by_setting.png", "checks.png"]
+    header = (tmp_path / "s" / "trials.csv").read_text().splitlines()[0].split(",")
+    assert header[-3:] == ["simulated_s", "wall_s", "cpu_s"]

@@ -351,9 +351,10 @@ class Study:
             earlier = json.loads(header_path.read_text())
         except (OSError, ValueError) as error:
             raise UsageError(f"{header_path}: not a dmpctl study header ({error})") from None
-        if earlier != self.header():
-            raise UsageError(f"--out {self.out}: holds another study (task, its file, trials, seed or --vary differ); "
-                             "give another folder to start a new one")
+        header = self.header()
+        if earlier != header:
+            differ = [f"{key}: {earlier.get(key)!r} in the folder, {header[key]!r} given" for key in header if earlier.get(key) != header[key]]
+            raise UsageError(f"--out {self.out}: holds another study ({'; '.join(differ)}); give another folder to start a new one")
         rows: dict[str, dict[str, Any]] = {}
         if rows_path.exists():
             for line in rows_path.read_text().splitlines():
@@ -441,9 +442,13 @@ def ray_runner(task_path: str, address: str) -> Callable[[Sequence[TrialSpec]], 
 
 
 def to_csv(rows: Sequence[dict[str, Any]]) -> str:
+    """The rows as CSV: the columns in the order they first appear, the simulated time and the
+    timings last (whether or not the first trial ran)."""
+    tail = ("simulated_s", *TIMING_COLUMNS)
     columns: list[str] = []
     for row in rows:
-        columns += [c for c in row if c not in columns]
+        columns += [c for c in row if c not in columns and c not in tail]
+    columns += [c for c in tail if any(c in row for row in rows)]
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
     writer.writeheader()

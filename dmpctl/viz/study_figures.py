@@ -62,8 +62,10 @@ def draw_study(task_file: TaskFile, folder: Path) -> list[Path]:
             if points:
                 xs, ys = zip(*points)
                 ax.scatter(xs, ys, s=22, c=colour, marker="o" if kind != "refused" else "x", label=f"{kind} ({len(points)})")
-        reach = sum(1 for r in rows if _outcome(r) == "refused" and "reach" in r["reason"] and r.get(f"{name}.x") not in (None, ""))
-        ax.set(title=f"{name}: where it was placed" + (f" ({reach} out of reach)" if reach else ""), xlabel="x (m)", ylabel="y (m)",
+        refused = [r for r in rows if _outcome(r) == "refused" and r.get(f"{name}.x") not in (None, "")]
+        reach = sum("reach" in r["reason"] for r in refused)
+        note = f" ({len(refused)} refused, {reach} out of reach)" if refused else ""
+        ax.set(title=f"{name}: where it was placed{note}", xlabel="x (m), away from the robot (leftwards)", ylabel="y (m), the robot's left",
                aspect="equal", xlim=(ws.x[0] - 0.05, ws.x[1] + 0.05), ylim=(ws.y[0] - 0.05, ws.y[1] + 0.05))
         ax.invert_xaxis()  # seen from above, the robot at the bottom: x away from it, y to its left
         ax.legend(fontsize=7, loc="best")
@@ -101,8 +103,8 @@ def draw_study(task_file: TaskFile, folder: Path) -> list[Path]:
                 means = [np.mean([float(r["smoothing"]) for r in rows if float(r[key]) == value and r.get("smoothing") not in (None, "")] or [np.nan])
                          for value in values]
                 ax.plot(values, means, marker="o", color="#4a78c2", label="mean")
-                ax.axhline(1.0, color="black", lw=0.8, ls=":")
-                ax.set(xlabel=key, ylabel="jitter executed / taught",
+                ax.set_ylim(bottom=0)
+                ax.set(xlabel=key, ylabel="jitter executed / taught (1: as taught)",
                        title=f"velocity power above {SMOOTHING_CUTOFF_HZ:g} Hz (at the taught pace)")
                 ax.legend(fontsize=7)
         figure.tight_layout()
@@ -137,7 +139,11 @@ def draw_study(task_file: TaskFile, folder: Path) -> list[Path]:
         for ax, pair in zip(axes.ravel(), pairs):
             measured = np.array([float(r[f"figure:{pair}"]) for r in rows if r.get(f"figure:{pair}") not in (None, "")])
             limit_key = f"figure:{pair}_max" if f"figure:{pair}_max" in rows[0] else f"figure:{pair}_min"
-            limit = float(rows[0][limit_key])
+            limits = [float(r[limit_key]) for r in rows if r.get(limit_key) not in (None, "")]  # refused trials have none
+            if not len(measured) or not limits:
+                ax.axis("off")
+                continue
+            limit = limits[0]
             low, high = min(0.0, measured.min(), limit), max(measured.max(), limit) * 1.05 + 1e-12
             ax.hist(measured, bins=np.linspace(low, high, 31), color="#4a78c2")  # on the limit's scale
             ax.axvline(limit, color="#d1342f", ls="--", label=f"{'max' if limit_key.endswith('_max') else 'min'} {limit:g}")
