@@ -69,12 +69,12 @@ def main() -> None:
         robot = Client(url, timeout=1.0)
         time.sleep(args.seconds)
         idle = robot.status()
-        lateness = np.array(server._lateness)  # the idle phase's ticks
+        lateness = server.lateness.samples()  # the idle phase's ticks
         results["idle"] = (lateness, idle["counters"]["overruns"], idle["wall_minus_sim_ms"], idle["counters"]["ticks"])
-        server._latency.clear()
+        server.latency.clear()
         for k in range(args.commands):
             robot.stop("left" if k % 2 else "right")
-        results["latency"] = np.array(server._latency)
+        results["latency"] = server.latency.samples()
         arm = robot.status()["arms"]["left"]
         goal = np.asarray(arm["tcp_position"]) + [0.0, 0.0, 0.05]
         before = robot.status()["counters"]

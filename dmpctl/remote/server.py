@@ -23,12 +23,12 @@ from __future__ import annotations
 import contextlib
 import ipaddress
 import logging
+import math
 import queue
 import socket
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
@@ -64,6 +64,39 @@ ARGUMENTS: dict[str, set[str]] = {
     "execute": {"side", "primitive", "goal", "offset", "finger_offset", "duration", "start_velocity", "record", "frame"},
     "stop": {"side"}, "reset": {"placements"}, "stream": {"side", "position", "quaternion"}, "state": set(),
 }
+
+
+class _Window:
+    """The last ``size`` values of a quantity the loop measures, in a numpy ring it writes into
+    (no allocation, no Python list), and their median and 99th percentile for status replies,
+    computed at most every ``every`` seconds: sorting two minutes of ticks for every status (a
+    client polls it at 200 Hz) took 8 ms of the interpreter each time, which the loop waited for."""
+
+    def __init__(self, size: int, every: float = 0.25) -> None:
+        self.values = np.zeros(size)
+        self.n = 0  # values written so far
+        self.every = every
+        self._cached: tuple[float, tuple[float, float] | None] = (-math.inf, None)
+
+    def add(self, value: float) -> None:
+        self.values[self.n % len(self.values)] = value
+        self.n += 1
+
+    def samples(self) -> np.ndarray:
+        """The values kept, in no particular order (a copy: the loop writes meanwhile)."""
+        return self.values[:min(self.n, len(self.values))].copy()
+
+    def clear(self) -> None:
+        self.n = 0
+
+    def percentiles(self) -> tuple[float, float] | None:
+        """(p50, p99) of the values kept (None: none yet), at most ``every`` s old."""
+        now = time.monotonic()
+        if now - self._cached[0] >= self.every:
+            samples = self.samples()
+            result = (float(np.percentile(samples, 50)), float(np.percentile(samples, 99))) if len(samples) else None
+            self._cached = (now, result)
+        return self._cached[1]
 
 
 class Refused(Exception):
@@ -185,8 +218,8 @@ class Server:
         self._next_recording = 1
         self._lock = threading.Lock()
         self._snapshot: dict[str, Any] = {}
-        self._lateness: deque[float] = deque(maxlen=120_000)  # ms, the last two minutes of ticks
-        self._latency: deque[float] = deque(maxlen=10_000)  # ms, send to the first tick applying the command
+        self.lateness = _Window(120_000)  # ms, the last two minutes of ticks
+        self.latency = _Window(10_000)  # ms, send to the first tick applying the command
         self._reassembler = protocol.Reassembler()
         self._start_ns: int | None = None
         # The first tick loads the compiled control law (a few hundred ms): paid here, before the
@@ -224,7 +257,7 @@ class Server:
                     time.sleep((deadline - now) * 1e-9)
                     now = clock()
                 lateness = (now - deadline) * 1e-6
-                self._lateness.append(lateness)
+                self.lateness.add(lateness)
                 if lateness > CONTROL_PERIOD * 1e3:
                     counters.overruns += 1
                 counters.max_lateness_ms = max(counters.max_lateness_ms, lateness)
@@ -294,7 +327,7 @@ class Server:
             self._sampling[handover.recording_id] = _ServedRecording(side, future, self._bodies, sim.get_state())
         for command in handover.commands:
             sim.submit(command)
-        self._latency.append((self.clock() - handover.sent_ns) * 1e-6)
+        self.latency.add((self.clock() - handover.sent_ns) * 1e-6)
         sides = SIDES if handover.side is None else (handover.side,)
         for side in sides:
             activity = self._activity[side]
@@ -471,8 +504,8 @@ class Server:
 
     def _command_status(self, header: protocol.Header, args: dict[str, Any]) -> dict[str, Any]:
         counters = self.counters
-        lateness = np.array(self._lateness) if self._lateness else np.zeros(1)
-        latency = np.array(self._latency)  # one copy: the loop appends meanwhile
+        lateness = self.lateness.percentiles() or (0.0, 0.0)
+        latency = self.latency.percentiles() or (None, None)
         return {
             **self._snapshot,
             "last_error": self._last_error,
@@ -481,9 +514,8 @@ class Server:
                          "duplicates": counters.duplicates, "dropped": dict(counters.dropped),
                          "dropped_total": sum(counters.dropped.values()), "overruns": counters.overruns,
                          "ticks": counters.ticks, "max_lateness_ms": counters.max_lateness_ms},
-            "timing": {"lateness_ms_p50": float(np.percentile(lateness, 50)), "lateness_ms_p99": float(np.percentile(lateness, 99)),
-                       "latency_ms_p50": float(np.percentile(latency, 50)) if len(latency) else None,
-                       "latency_ms_p99": float(np.percentile(latency, 99)) if len(latency) else None},
+            "timing": {"lateness_ms_p50": lateness[0], "lateness_ms_p99": lateness[1],
+                       "latency_ms_p50": latency[0], "latency_ms_p99": latency[1]},
         }
 
     def _side(self, args: dict[str, Any]) -> str:
