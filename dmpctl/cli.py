@@ -230,6 +230,8 @@ def record(
     teacher: Annotated[TeacherKind, typer.Option(help="scripted: a virtual teacher drags the arm; viewer: you do, in the MuJoCo viewer")] = TeacherKind.scripted,
     seed: Annotated[int | None, typer.Option(help="the scripted teacher's seed (default: the task file's teacher.seed)")] = None,
     force: Annotated[bool, typer.Option(help="replace existing recordings")] = False,
+    server: Annotated[str | None, typer.Option(help="teach on a dmpctl serve of this task's scene (udp://HOST:PORT), learning each step while the next is taught")] = None,
+    secret_file: Annotated[Path | None, typer.Option(help="with --server: the shared secret the server was started with")] = None,
     rerun: RerunSpawn = False,
     rrd: RerunSave = None,
     connect: RerunConnect = None,
@@ -270,12 +272,36 @@ def record(
 
     from dmpctl.viz.hooks import RecordVisualizer
 
+    if server is None and secret_file is not None:
+        raise DmpctlError("--secret-file goes with --server")
+    if server is not None:
+        from dmpctl.remote.client import parse_url
+        from dmpctl.task.remote_record import check_sequence
+
+        parse_url(server)  # before anything is printed
+        if teacher is not TeacherKind.scripted:
+            raise DmpctlError("--teacher viewer with --server: not supported yet (the scripted teacher stands at the served "
+                              "robot; to teach by hand, record in the viewer here)")
+        check_sequence(task_file, chosen)
     with RecordVisualizer(task_file, len(chosen), spawn=rerun, rrd=rrd, connect=connect) as viz:
         def on_step(result) -> None:
             viz.on_step(result)
             progress(result)
 
-        results = record_steps(task_file, chosen, seed=seed, teacher=teacher.value, force=force, progress=on_step)
+        if server is not None:
+            from dmpctl.task.remote_record import record_on_server
+
+            typer.echo(f"teaching {task_file.task.name} on {server} (the teacher at the robot, 1 kHz on the wall clock; "
+                       "each step learned here while the next is taught)")
+
+            def on_learned(item) -> None:
+                typer.echo(f"  learned {item.learned.arm}.{item.learned.step} -> {item.path} "
+                           f"({item.learned_at - item.taught_at:.1f} s after its recording)")
+
+            results, _ = record_on_server(task_file, server, chosen, seed=seed, force=force, secret_file=secret_file,
+                                          progress=on_step, learned=on_learned)
+        else:
+            results = record_steps(task_file, chosen, seed=seed, teacher=teacher.value, force=force, progress=on_step)
     if rrd is not None:
         typer.echo(f"wrote {rrd}")
     if not all_steps and results:
@@ -569,7 +595,7 @@ def serve(
         from dmpctl.task.initial_state import initial_simulation
         from dmpctl.task.loading import load_task
 
-        sim, _ = initial_simulation(load_task(task))
+        sim, _ = initial_simulation(load_task(task, check_scene=True))  # a scene that does not compile: one clear line
     else:
         from dmpctl.sim import Simulation
 

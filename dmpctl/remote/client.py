@@ -152,14 +152,19 @@ class Client:
     def hand(self, side: str, fingers: Any, duration: float = 0.5) -> dict[str, Any]:
         return self.call("hand", side=side, fingers=np.asarray(fingers, float), duration=duration)
 
-    def teach_start(self, side: str) -> dict[str, Any]:
-        """Gravity compensation with recording on (kinesthetic teaching)."""
-        return self.call("teach_start", side=side)
+    def teach_start(self, side: str, teacher: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Gravity compensation with recording on (kinesthetic teaching). ``teacher``: a scripted
+        person at the robot, ``{waypoints: [{position, quaternion, fingers, duration, dwell}],
+        seed, timing_jitter, drift, tremor, total_range}`` (world poses); the teaching then ends
+        by itself when the demonstration does (else: ``teach_stop``)."""
+        if teacher is None:
+            return self.call("teach_start", side=side)
+        return self.call("teach_start", side=side, teacher=teacher)
 
     def teach_stop(self, side: str) -> dict[str, Any]:
         return self.call("teach_stop", side=side)
 
-    def recording(self, number: int, timeout: float = 10.0) -> dict[str, np.ndarray]:
+    def recording(self, number: int, timeout: float = 10.0) -> dict[str, Any]:
         """A finished recording's 1 kHz arrays (time, joint_position, ..., fingers), fetched in
         chunks; waits up to ``timeout`` for it to finish."""
         deadline = time.monotonic() + timeout
@@ -179,7 +184,7 @@ class Client:
             start += len(chunk["time"])
         arrays: dict[str, Any] = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
         arrays["side"] = first["side"]
-        for name in ("object_names", "state_start", "state_end"):
+        for name in ("object_names", "state_start", "state_end", "teacher"):
             if name in first:
                 arrays[name] = first[name]
         return arrays

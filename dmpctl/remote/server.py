@@ -43,7 +43,9 @@ from dmpctl.remote import protocol
 from dmpctl.remote.protocol import COMMAND_NAMES, ProtocolError
 from dmpctl.robot.contract import CONTROL_PERIOD, SIDES
 from dmpctl.sim import ArmRecording, ExecuteReference, GoToPosture, GravityCompensation, Reference, SetFingers, Simulation, Stop
+from dmpctl.sim.controller import ArmMode
 from dmpctl.sim.simulation import minimum_jerk
+from dmpctl.sim.teacher import HumanVariability, TeachWaypoint, VirtualTeacher, plan_demonstration
 
 log = logging.getLogger("dmpctl.serve")
 
@@ -51,6 +53,10 @@ DEFAULT_PORT = 47707
 PERIOD_NS = round(CONTROL_PERIOD * 1e9)
 #: Largest step a streamed target may jump from the measured TCP (m).
 MAX_STREAM_STEP = 0.05
+#: A scripted teacher's limits: waypoints, a waypoint's duration or dwell (s), the whole demonstration (s).
+MAX_TEACH_WAYPOINTS, MAX_TEACH_SEGMENT, MAX_TEACH_SECONDS = 64, 60.0, 120.0
+_TEACHER_KEYS = {"waypoints", "seed", "timing_jitter", "drift", "tremor", "total_range"}
+_WAYPOINT_KEYS = {"position", "quaternion", "fingers", "duration", "dwell"}
 #: Samples of a recording per ``recording`` reply (42 floats a sample: about 84 kB, 70 packets).
 RECORDING_CHUNK = 250
 _RECORDING_FIELDS = ("time", "joint_position", "joint_velocity", "tcp_position", "tcp_quaternion", "tcp_velocity", "fingers")
@@ -60,7 +66,7 @@ _RECORDING_FIELDS = ("time", "joint_position", "joint_velocity", "tcp_position",
 ARGUMENTS: dict[str, set[str]] = {
     "status": set(), "joint_posture": {"side", "joints", "fingers", "duration"},
     "cartesian_posture": {"side", "position", "quaternion", "duration"}, "hand": {"side", "fingers", "duration"},
-    "teach_start": {"side"}, "teach_stop": {"side"}, "recording": {"id", "start", "count"},
+    "teach_start": {"side", "teacher"}, "teach_stop": {"side"}, "recording": {"id", "start", "count"},
     "execute": {"side", "primitive", "goal", "offset", "finger_offset", "duration", "start_velocity", "record", "frame"},
     "stop": {"side"}, "reset": {"placements"}, "stream": {"side", "position", "quaternion"}, "state": set(),
 }
@@ -150,6 +156,7 @@ class _Handover:
     recording_id: int | None = None
     stream: bool = False
     placements: dict[str, np.ndarray] | None = None  # a reset's object poses
+    teacher: VirtualTeacher | None = None  # a scripted person at the robot (teach_start)
     applied: threading.Event = field(default_factory=threading.Event)  # set by the loop
     query: Callable[[], dict[str, Any]] | None = None  # read on the loop, between two ticks
     result: dict[str, Any] | None = None
@@ -169,6 +176,16 @@ class _ServedRecording:
     finger_targets: list[np.ndarray] = field(default_factory=list)
     state_end: np.ndarray | None = None
     arm: ArmRecording | None = None
+    teacher: VirtualTeacher | None = None  # who taught it, when a scripted teacher did
+
+
+@dataclass
+class _Teaching:
+    """A scripted teacher dragging an arm on the loop: ``ticks`` of its plan done so far."""
+
+    teacher: VirtualTeacher
+    recording_id: int
+    ticks: int = 0
 
 
 @dataclass
@@ -214,6 +231,7 @@ class Server:
         self._recordings: dict[int, _ServedRecording] = {}
         self._sampling: dict[int, _ServedRecording] = {}  # recordings running (loop thread only)
         self._pending_recordings: dict[int, tuple[str, Future]] = {}
+        self._teaching: dict[str, _Teaching] = {}  # loop thread only
         self._bodies = np.array([sim.model.body(b).id for b in sim.mocap.bodies], dtype=int)
         self._next_recording = 1
         self._lock = threading.Lock()
@@ -293,6 +311,12 @@ class Server:
                 activity.stream_deadline = None
                 activity.command = "idle"
                 self._last_error = f"{side}: the streamed target was not refreshed within {self.config.stream_timeout:g} s: holding"
+        for teaching in self._teaching.values():  # the person's force of this tick, let go at the last sample
+            if teaching.ticks == len(teaching.teacher.plan) - 1:
+                teaching.teacher.release()
+            else:
+                teaching.teacher.apply()
+            teaching.ticks += 1
         try:
             sim.step()
         except Exception as error:  # a blow-up: reset to the start, tell the clients
@@ -305,6 +329,11 @@ class Server:
             self._events_seen = len(sim.events)
         if self.on_tick is not None:
             self.on_tick(sim)
+        for side, teaching in list(self._teaching.items()):
+            if teaching.ticks >= len(teaching.teacher.plan) or sim.mode(side) is not ArmMode.GRAVITY_COMPENSATION:
+                self._end_teaching(side)  # the demonstration is over (or a safety stop ended it): hold
+                sim.submit(Stop(side))
+                self._activity[side].command = "idle"
         if self._sampling:
             self._sample()
         for side, activity in self._activity.items():
@@ -321,10 +350,16 @@ class Server:
         if handover.query is not None:  # a read of the state, between two ticks
             handover.result = handover.query()
             return
+        for side in (SIDES if handover.side is None else (handover.side,)):
+            if side in self._teaching and handover.name not in ("status", "state"):
+                self._end_teaching(side)  # a new command for a taught arm: the teacher lets go
         if handover.recording_id is not None:
             with self._lock:
                 side, future = self._pending_recordings.pop(handover.recording_id)
-            self._sampling[handover.recording_id] = _ServedRecording(side, future, self._bodies, sim.get_state())
+            self._sampling[handover.recording_id] = _ServedRecording(side, future, self._bodies, sim.get_state(),
+                                                                     teacher=handover.teacher)
+            if handover.teacher is not None:
+                self._teaching[side] = _Teaching(handover.teacher, handover.recording_id)
         for command in handover.commands:
             sim.submit(command)
         self.latency.add((self.clock() - handover.sent_ns) * 1e-6)
@@ -361,12 +396,20 @@ class Server:
     def _reset(self, placements: dict[str, np.ndarray]) -> None:
         """The scene as the server started it, then the objects placed (between two ticks)."""
         sim = self.sim
+        for side in list(self._teaching):
+            self._end_teaching(side)
         sim.set_state(self.initial_state, finger_targets=self._initial_fingers)
         for body, pose in placements.items():
             sim.place_body(body, pose[:3], pose[3:])
         self._events_seen = len(sim.events)
         self._last_error = ""  # a new start
         self._publish()
+
+    def _end_teaching(self, side: str) -> None:
+        """The scripted teacher of an arm lets go (its force taken off) and is forgotten."""
+        teaching = self._teaching.pop(side, None)
+        if teaching is not None:
+            teaching.teacher.release()
 
     def _hold_all(self) -> None:
         """Stop every arm where it is (the server is stopping) and run one tick so it takes effect."""
@@ -584,11 +627,64 @@ class Server:
         return number, future
 
     def _command_teach_start(self, header, args):
+        """Gravity compensation with recording on. Without ``teacher`` a person moves the arm (the
+        server's viewer) until ``teach_stop``; with it, a scripted person at the robot drags the
+        hand through forces along world waypoints (:class:`~dmpctl.sim.teacher.VirtualTeacher`)
+        and the teaching ends by itself with the demonstration."""
         side = self._side(args)
+        teacher = None if args.get("teacher") is None else self._scripted_teacher(side, args["teacher"])
         number, future = self._new_recording(side)
         self._hand_over(_Handover("teach_start", header.session, header.sequence, header.timestamp_ns, side,
-                                  [GravityCompensation(side, record=True, result=future)], recording_id=number))
-        return {"command_id": header.sequence, "recording": number}
+                                  [GravityCompensation(side, record=True, result=future)], recording_id=number,
+                                  teacher=teacher, ticks=None if teacher is None else len(teacher.plan)))
+        reply = {"command_id": header.sequence, "recording": number}
+        if teacher is not None:
+            reply["samples"] = len(teacher.plan)
+        return reply
+
+    def _scripted_teacher(self, side: str, spec: Any) -> VirtualTeacher:
+        """The teacher of a ``teach_start``: its plan from the arm's pose now (checked, bounded)."""
+        if not isinstance(spec, dict):
+            raise Refused("teacher must be an object {waypoints, seed, timing_jitter, drift, tremor, total_range}")
+        unknown = sorted(set(spec) - _TEACHER_KEYS)
+        if unknown:
+            raise Refused(f"unknown teacher key {unknown[0]!r} (expected: {', '.join(sorted(_TEACHER_KEYS))})")
+        points = spec.get("waypoints")
+        if not isinstance(points, list) or not 0 < len(points) <= MAX_TEACH_WAYPOINTS:
+            raise Refused(f"teacher.waypoints must be a list of 1 to {MAX_TEACH_WAYPOINTS} waypoints")
+        waypoints = []
+        for k, point in enumerate(points):
+            if not isinstance(point, dict) or set(point) - _WAYPOINT_KEYS:
+                raise Refused(f"teacher.waypoints[{k}] must be an object with keys among {', '.join(sorted(_WAYPOINT_KEYS))}")
+            where = f"teacher.waypoints[{k}]."
+            try:
+                position = self._vector(point, "position", 3)
+                quaternion = None if point.get("quaternion") is None else self._vector(point, "quaternion", 4)
+                fingers = None if point.get("fingers") is None else self._vector(point, "fingers", 15)
+            except Refused as refusal:
+                raise Refused(where + str(refusal)) from None
+            if quaternion is not None and abs(np.linalg.norm(quaternion) - 1) > 1e-3:
+                raise Refused(where + "quaternion must be a unit quaternion (w, x, y, z)")
+            duration = _number(point, "duration", 1.0, CONTROL_PERIOD, MAX_TEACH_SEGMENT, where)
+            dwell = _number(point, "dwell", 0.0, 0.0, MAX_TEACH_SEGMENT, where)
+            waypoints.append(TeachWaypoint(position, quaternion, fingers, duration, dwell))
+        seed = spec.get("seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+            raise Refused("teacher.seed must be a whole number from 0 to 2^63 - 1")
+        variability = HumanVariability(seed=seed, timing_jitter=_number(spec, "timing_jitter", 0.12, 0.0, 0.5, "teacher."),
+                                       drift=_number(spec, "drift", 0.003, 0.0, 0.05, "teacher."),
+                                       tremor=_number(spec, "tremor", 0.0005, 0.0, 0.01, "teacher."))
+        total_range = spec.get("total_range")
+        if total_range is not None:
+            bounds = self._vector({"total_range": total_range}, "total_range", 2)
+            if not 0 < bounds[0] <= bounds[1] <= MAX_TEACH_SECONDS:
+                raise Refused(f"teacher.total_range must be [shortest, longest] within (0, {MAX_TEACH_SECONDS:g}] s")
+            total_range = (float(bounds[0]), float(bounds[1]))
+        state = self._arm_state(side)
+        plan = plan_demonstration(state["tcp_position"], state["tcp_quaternion"], waypoints, variability, total_range)
+        if plan.duration > MAX_TEACH_SECONDS:
+            raise Refused(f"the demonstration would last {plan.duration:.1f} s, more than {MAX_TEACH_SECONDS:g} s")
+        return VirtualTeacher(self.sim, side, plan)
 
     def _command_teach_stop(self, header, args):
         side = self._side(args)
@@ -616,6 +712,14 @@ class Server:
         if start == 0:
             assert record.state_end is not None  # set when the recording ended
             reply.update(object_names=list(self.sim.mocap.bodies), state_start=record.state_start, state_end=record.state_end)
+            if record.teacher is not None:
+                plan, gains = record.teacher.plan, record.teacher.gains
+                reply["teacher"] = {"lag": record.teacher.lag.summary(),
+                                    "segments": [[round(a, 4), round(b, 4)] for a, b in plan.durations],
+                                    "reference_end": [float(v) for v in plan.position[-1]],
+                                    "gains": {"stiffness": gains.stiffness, "damping": gains.damping,
+                                              "rotational_stiffness": gains.rotational_stiffness,
+                                              "rotational_damping": gains.rotational_damping}}
         return reply
 
     def _command_state(self, header, args):
@@ -710,6 +814,14 @@ class Server:
             poses[body] = pose
         return self._hand_over(_Handover("reset", header.session, header.sequence, header.timestamp_ns, None,
                                          [Stop(None)], placements=poses))
+
+
+def _number(args: dict[str, Any], name: str, default: float, low: float, high: float, where: str = "") -> float:
+    """A number argument within [low, high] (refused otherwise, naming it)."""
+    value = args.get(name, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+        raise Refused(f"{where}{name} must be a number from {low:g} to {high:g}, got {value!r}")
+    return float(value)
 
 
 def rollout_reference(primitive: Any, start: np.ndarray, start_velocity: np.ndarray, goal: np.ndarray, duration: float,

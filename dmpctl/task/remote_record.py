@@ -1,0 +1,208 @@
+"""``dmpctl record TASK --all --server udp://HOST:PORT``: kinesthetic teaching through ``dmpctl
+serve``, learning each step here while the next one is taught (paper, section 4: the recording
+is returned to the client, which learns the DMP weights while the next step is demonstrated).
+
+Teaching happens where the robot is: the server puts the arm into gravity compensation and
+records at 1 kHz (``teach_start``), and the person who moves it stands at the robot. In the
+simulation that person is the scripted teacher (:class:`~dmpctl.sim.teacher.VirtualTeacher`)
+running on the server's loop; this side resolves the step's waypoints from the objects' tracked
+poses in the server's status (as an in-process ``record`` does from its motion capture) and
+sends them as world poses with the teacher's seed and variability. When the demonstration is
+over the server holds the arm, this side fetches the recording, saves it as an in-process
+``record`` would, and hands it to a learning thread, which fits and writes the step's
+primitives while the next step is taught.
+
+A robot cannot be put back into an earlier state, so every step is taught from where the one
+before it in the teaching order ended on the server (the chaining rule of
+:mod:`dmpctl.task.teaching`): the sequence starts with a ``reset`` to the task's initial state
+and goes on from there. Only a sequence that starts at the first step can be taught this way.
+"""
+
+from __future__ import annotations
+
+import threading
+import time as wallclock
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dmpctl import __version__
+from dmpctl.errors import DmpctlError
+from dmpctl.robot.contract import CONTROL_RATE_HZ, SIDES
+from dmpctl.task.learned import LearnedStep
+from dmpctl.task.loading import TaskFile
+from dmpctl.task.recording import Recording, save
+from dmpctl.task.schema import TEACH_DURATION_RANGE
+from dmpctl.task.teaching import StepResult, _model_identity, resolve_waypoints, step_seed, teaching_order
+
+
+@dataclass
+class LearnedResult:
+    """A step learned while the next one was taught: what, and when (s since teaching began)."""
+
+    learned: LearnedStep
+    path: Path
+    taught_at: float  # its recording was saved
+    learned_at: float  # its primitives file was written
+
+
+def check_sequence(task_file: TaskFile, steps: list[tuple[str, str]]) -> list[tuple[str, str]]:
+    """The steps in teaching order, refused unless they are the order's first ones (see module doc)."""
+    order = teaching_order(task_file.task)
+    steps = sorted(steps, key=order.index)
+    if steps != order[:len(steps)]:
+        first = next(s for k, s in enumerate(steps) if s != order[k])
+        raise DmpctlError(f"{first[0]}.{first[1]} is taught from where {order[order.index(first) - 1][0]}."
+                          f"{order[order.index(first) - 1][1]} ended, and a robot cannot be put back into that state: "
+                          "through a server, teach the whole sequence (--all)")
+    return steps
+
+
+def record_on_server(
+    task_file: TaskFile,
+    url: str,
+    steps: list[tuple[str, str]],
+    seed: int | None = None,
+    force: bool = False,
+    secret_file: str | Path | None = None,
+    progress: Callable[[StepResult], None] | None = None,
+    learned: Callable[[LearnedResult], None] | None = None,
+) -> tuple[list[StepResult], list[LearnedResult]]:
+    """Teach ``steps`` on the server in the teaching order, each learned while the next is taught.
+
+    Each recording is written as soon as it is fetched and each primitives file as soon as it is
+    learned, both atomically: Ctrl-C keeps every step finished so far. A step the learning thread
+    refuses (a recording it cannot fit) is reported at the end; the recordings stay.
+    """
+    import mujoco
+
+    from dmpctl.remote.client import Client
+    from dmpctl.task.initial_state import load_simulation
+    from dmpctl.task.learning import learn_step
+    from dmpctl.task.outputs import check_replaceable_npz
+    from dmpctl.task.primitives_file import FORMAT as PRIMITIVES_FORMAT
+    from dmpctl.task.primitives_file import primitives_path
+    from dmpctl.task.primitives_file import save as save_primitives
+    from dmpctl.task.recorder import applied_force_slices
+    from dmpctl.task.recording import FORMAT as RECORDING_FORMAT
+
+    task = task_file.task
+    steps = check_sequence(task_file, steps)
+    missing = [f"{s}.{n}" for s, n in steps if task.step(s, n).teach is None]
+    if missing:
+        raise DmpctlError(f"{', '.join(missing)}: no teach.waypoints for the scripted teacher at the robot "
+                          "(a person teaching through the server is not supported yet: record those in the viewer)")
+    if not force:
+        existing = [str(task_file.recording_path(*s)) for s in steps if task_file.recording_path(*s).exists()]
+        if existing:
+            raise DmpctlError(f"recordings exist already: {', '.join(existing)} (pass --force to replace them)")
+    for s in steps:  # even --force replaces only recordings and primitives, never another file
+        check_replaceable_npz(task_file.recording_path(*s), RECORDING_FORMAT, "dmpctl recording")
+        check_replaceable_npz(primitives_path(task_file, *s), PRIMITIVES_FORMAT, "dmpctl primitives file")
+    task_file.scene_model  # noqa: B018 (the scene compiles and has every name the task uses: checked before anything moves)
+    local = load_simulation(task_file, keyframe=None)  # the scene here: the state's size, the model's identity
+    identity = _model_identity(local)
+    bodies = {name: obj.body for name, obj in task.scene.objects.items()}
+    seed = task.teacher.seed if seed is None else seed
+    client = Client(url, secret_file=secret_file, timeout=1.0)
+    served = client.status()["objects"]
+    absent = sorted(set(bodies.values()) - set(served))
+    if absent:
+        raise DmpctlError(f"the server's scene tracks no {', '.join(absent)}: serve this task's scene (dmpctl serve {task_file.path})")
+    if len(client.state()["state"]) != len(local.get_state()):
+        raise DmpctlError("the server's scene is not this task's (its state has another size): serve this task's scene")
+    client.reset()  # the task's initial state: the first step starts from its initial posture
+    began = wallclock.perf_counter()
+    results: list[StepResult] = []
+    learned_results: list[LearnedResult] = []
+    problems: list[str] = []
+    lock = threading.Lock()
+
+    def learn_and_save(side: str, name: str, taught_at: float) -> None:
+        try:
+            item = learn_step(task_file, side, name)
+            path = primitives_path(task_file, side, name)
+            save_primitives(item, path)
+        except DmpctlError as error:
+            with lock:
+                problems.append(str(error))
+            return
+        result = LearnedResult(item, path, taught_at, wallclock.perf_counter() - began)
+        with lock:
+            learned_results.append(result)
+        if learned is not None:
+            learned(result)
+
+    jobs: list[Future] = []
+    settings = task.teacher
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="dmpctl-learn") as pool:
+        before: tuple[str, str] | None = None
+        for side, name in steps:
+            step = task.step(side, name)
+            started = wallclock.perf_counter()
+            status = client.status()
+            arm = status["arms"][side]
+            poses = {n: (np.asarray(status["objects"][b][:3]), np.asarray(status["objects"][b][3:])) for n, b in bodies.items()}
+            waypoints = resolve_waypoints(task, side, step, poses, np.asarray(arm["tcp_quaternion"]))
+            this_seed = step_seed(seed, side, name, task)
+            teacher = {"waypoints": [{"position": w.position, "quaternion": w.quaternion, "fingers": w.fingers,
+                                      "duration": w.duration, "dwell": w.dwell} for w in waypoints],
+                       "seed": this_seed, "timing_jitter": settings.timing_jitter, "drift": settings.drift,
+                       "tremor": settings.tremor, "total_range": list(TEACH_DURATION_RANGE)}
+            reply = client.teach_start(side, teacher)
+            try:  # the demonstration runs on the server's wall clock: wait for it, then for the hold
+                wallclock.sleep(max(0.0, reply["samples"] / CONTROL_RATE_HZ - 0.2))
+                client.wait(side, command_id=reply["command_id"], timeout=30.0)
+            except KeyboardInterrupt:
+                client.stop(side)  # the teacher at the robot lets go; the arm holds where it is
+                raise
+            data = client.recording(reply["recording"])
+            final = client.status()
+            names = list(data["object_names"])
+            pick = [names.index(body) for body in bodies.values()]
+            n = len(data["time"])
+            if n < 2:
+                raise DmpctlError(f"{side}.{name}: the server recorded nothing (last error: {final['last_error'] or 'none'})")
+            state_end = np.asarray(data["state_end"], float).copy()
+            for part in applied_force_slices(local.model):
+                state_end[part] = 0.0  # the teacher has let go: no force left over for the next step
+            info: dict[str, Any] = data.get("teacher") or {}
+            extra: dict[str, Any] = {
+                "teacher": {"kind": "scripted", "where": "server", "server": url, "seed": this_seed,
+                            "variability": {"timing_jitter": settings.timing_jitter, "drift": settings.drift, "tremor": settings.tremor},
+                            **{k: v for k, v in info.items() if k != "lag"}},
+                "started_from": "the initial posture" if before is None else f"{before[0]}.{before[1]}",
+                "finger_targets_end": {s: [float(v) for v in final["arms"][s]["finger_targets"]] for s in SIDES},
+                "sim_time_start": float(data["time"][0]),
+                "model": identity,
+                "safety_events": [final["last_error"]] if final["last_error"] else [],
+            }
+            if info.get("lag"):
+                extra["teacher"]["lag"] = info["lag"]
+            recording = Recording(
+                task=task.name, step=name, arm=side, t=np.arange(n) / CONTROL_RATE_HZ,
+                arm_q=data["joint_position"], hand_q=data["fingers"], hand_target=data["finger_targets"],
+                tcp_pos=data["tcp_position"], tcp_quat=data["tcp_quaternion"], objects=data["objects"][:, pick],
+                object_names=tuple(bodies), rate_hz=CONTROL_RATE_HZ, source="simulated",
+                created_by=f"dmpctl {__version__} record --server", state_start=np.asarray(data["state_start"], float),
+                state_end=state_end, state_spec=int(mujoco.mjtState.mjSTATE_INTEGRATION), extra=extra)
+            path = task_file.recording_path(side, name)
+            save(recording, path)
+            result = StepResult(recording, path, info.get("lag") or {}, wallclock.perf_counter() - started)
+            results.append(result)
+            if progress is not None:
+                progress(result)
+            if final["last_error"]:
+                raise DmpctlError(f"{side}.{name}: {final['last_error']}: teaching stopped after it "
+                                  f"(its recording is in {path}; the steps before it are learned)")
+            jobs.append(pool.submit(learn_and_save, side, name, wallclock.perf_counter() - began))
+            before = (side, name)
+        for job in jobs:
+            job.result()
+    if problems:
+        raise DmpctlError("\n".join(problems))
+    return results, learned_results
