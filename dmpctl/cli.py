@@ -215,6 +215,11 @@ RerunSave = Annotated[Path | None, typer.Option("--rrd", help="log to Rerun: sav
 RerunConnect = Annotated[str | None, typer.Option("--connect", help="log to Rerun: stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy")]
 
 
+class Dynamics(str, Enum):
+    mujoco = "mujoco"
+    pinocchio = "pinocchio"
+
+
 class TeacherKind(str, Enum):
     scripted = "scripted"
     viewer = "viewer"
@@ -574,6 +579,7 @@ def serve(
     secret_file: Annotated[Path | None, typer.Option(help="a file holding the shared secret every packet is authenticated with (HMAC-SHA256)")] = None,
     seconds: Annotated[float | None, typer.Option(help="stop after this many seconds of wall time (default: until Ctrl-C)")] = None,
     viewer: Annotated[bool, typer.Option(help="show the MuJoCo viewer (needs a display)")] = False,
+    dynamics: Annotated[Dynamics, typer.Option(help="the controller's kinematics and dynamics: MuJoCo's forward pass, or Pinocchio from the joint state alone (the robot behind its interface, as a real Darias)")] = Dynamics.mujoco,
     rerun: RerunSpawn = False,
     rrd: RerunSave = None,
     connect: RerunConnect = None,
@@ -595,11 +601,11 @@ def serve(
         from dmpctl.task.initial_state import initial_simulation
         from dmpctl.task.loading import load_task
 
-        sim, _ = initial_simulation(load_task(task, check_scene=True))  # a scene that does not compile: one clear line
+        sim, _ = initial_simulation(load_task(task, check_scene=True), dynamics=dynamics.value)  # a scene that does not compile: one clear line
     else:
         from dmpctl.sim import Simulation
 
-        sim = Simulation.load()
+        sim = Simulation.load(dynamics=dynamics.value)
     from dmpctl.remote.server import Server
     from dmpctl.viz.rerun_log import RerunLogger
 
@@ -610,9 +616,9 @@ def serve(
         hooks.append(logger.tick)
     window = None
     if viewer:
-        import mujoco.viewer
+        from dmpctl.sim.viewer import close_viewer, open_viewer
 
-        window = mujoco.viewer.launch_passive(sim.model, sim.data, show_left_ui=False, show_right_ui=False)
+        window = open_viewer(sim.model, sim.data, show_left_ui=False, show_right_ui=False)
         hooks.append(lambda s: window.sync() if s.tick % 33 == 0 and window.is_running() else None)
     def on_tick(s: Any) -> None:
         for hook in hooks:
@@ -630,7 +636,7 @@ def serve(
         counters = server.serve(seconds=seconds)
     finally:
         if window is not None:
-            window.close()
+            close_viewer(window)
         logger.close("served")
     typer.echo(f"stopped after {counters.ticks / 1000:.1f} s: the arms hold; {counters.messages} commands, "
                f"{sum(counters.dropped.values())} packets dropped, {counters.overruns} overruns "

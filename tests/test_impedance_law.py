@@ -31,6 +31,7 @@ from dmpctl.sim import (  # noqa: E402
 from dmpctl.sim import controller as controller_module  # noqa: E402
 from dmpctl.sim import impedance_law as law  # noqa: E402
 from dmpctl.sim.controller import TICK_KERNELS, ImpedanceController  # noqa: E402
+from dmpctl.sim.plant import MujocoPlant  # noqa: E402
 from dmpctl.sim.scripted import minimum_jerk_reference  # noqa: E402
 
 JIT_ON = TICK_KERNELS["compiled"] is not TICK_KERNELS["python"]
@@ -219,12 +220,12 @@ def _random_targets(c: ImpedanceController, arm: int, rng) -> None:
     c.joint_target[arm] = c.q[arm] + rng.normal(0.0, 0.3, 7)  # q_n or q_d
     if c.modes[arm] is ArmMode.JOINT:  # q̇_t = 0 in the other modes (set_mode's contract)
         c.joint_velocity_target[arm] = rng.normal(0.0, 0.5, 7)
-    c.finger_target[arm] = rng.uniform(c.index.finger_lower, c.index.finger_upper)
+    c.finger_target[arm] = rng.uniform(c.plant.index.finger_lower, c.plant.index.finger_upper)
 
 
 def _expected(c: ImpedanceController, gains: CartesianGains, state: dict, arm: int) -> tuple[np.ndarray, np.ndarray]:
     """The reference's torque and finger targets for one arm of the controller ``c``."""
-    cfg, ix = c.config, c.index
+    cfg, ix = c.config, c.plant.index
     K = np.r_[np.full(3, gains.translational_stiffness), np.full(3, gains.rotational_stiffness)]
     x_err = law.pose_error(c.position_target[arm], c.quaternion_target[arm], state["p"], state["quat"])
     tau = law.arm_torque(
@@ -256,7 +257,7 @@ def test_the_loop_computes_the_reference_law_on_random_gains_and_states(bare_sim
     for draw in range(12 * len(MODE_PAIRS)):
         modes = MODE_PAIRS[draw % len(MODE_PAIRS)]
         _random_state(sim, rng)
-        c = ImpedanceController(sim.model, d, ix, _random_config(rng), kernel=kernel)
+        c = ImpedanceController(MujocoPlant(sim.model, d, ix), _random_config(rng), kernel=kernel)
         gains = [_random_config(rng).cartesian for _ in modes]  # per arm, not the config's
         for arm, mode in enumerate(modes):
             c.set_cartesian_gains(arm, gains[arm])
@@ -293,7 +294,7 @@ def test_the_loop_computes_the_reference_law_on_random_gains_and_states(bare_sim
 def test_the_monitor_flags_exactly_the_values_beyond_their_bounds(bare_sim):
     sim, rng = bare_sim, np.random.default_rng(5)
     _random_state(sim, rng)
-    c = ImpedanceController(sim.model, sim.data, sim.index, _random_config(rng))
+    c = ImpedanceController(MujocoPlant(sim.model, sim.data, sim.index), _random_config(rng))
     for arm in range(2):
         c.set_mode(arm, ArmMode.CARTESIAN)
         _random_targets(c, arm, rng)
@@ -313,7 +314,7 @@ def test_the_monitor_flags_exactly_the_values_beyond_their_bounds(bare_sim):
 
 def test_an_unknown_kernel_is_refused(bare_sim):
     with pytest.raises(ValueError, match="unknown kernel 'fast'"):
-        ImpedanceController(bare_sim.model, bare_sim.data, bare_sim.index, kernel="fast")
+        ImpedanceController(MujocoPlant(bare_sim.model, bare_sim.data, bare_sim.index), kernel="fast")
 
 
 # --- the two kernels against each other -------------------------------------------------------------

@@ -66,6 +66,7 @@ from dmpctl.sim.controller import (  # noqa: E402
     ImpedanceController,
     JointGains,
 )
+from dmpctl.sim.plant import MujocoPlant  # noqa: E402
 from dmpctl.sim.safety import SafetyLimits  # noqa: E402
 
 TOLERANCES = {"position": 1e-12, "rotation": 1e-12, "jacobian": 1e-12, "velocity": 1e-11, "inertia": 1e-12,
@@ -177,7 +178,7 @@ def random_targets(c: ImpedanceController, arm: int, rng: np.random.Generator) -
 def commanded_torque(x: ArmQuantities, c: ImpedanceController, arm: int) -> np.ndarray:
     """The plain law's torque for the controller ``c``'s mode, gains and targets of ``arm``, from the
     arm's quantities ``x`` (from Pinocchio: the controller's torque where no MuJoCo runs)."""
-    cfg, ix = c.config, c.index
+    cfg, ix = c.config, c.plant.index
     x_err = law.pose_error(c.position_target[arm], c.quaternion_target[arm], x.position, x.quaternion)
     return law.arm_torque(
         c.modes[arm], **x.law_inputs(), x_err=x_err, v_d=c.velocity_target[arm], q_t=c.joint_target[arm],
@@ -228,7 +229,7 @@ def compare(sc: Scene, arms: dict[str, ArmDynamics], kind: str, seed: int, draws
     for draw in range(draws):
         random_state(sc, rng)
         q, v = dynamics.joint_state(arms[SIDES[0]].model, *joint_state_by_name(sc))
-        c = ImpedanceController(m, d, ix, random_config(rng), kernel="python")
+        c = ImpedanceController(MujocoPlant(m, d, ix), random_config(rng), kernel="python")
         modes = MODE_PAIRS[draw % len(MODE_PAIRS)]
         for arm, mode in enumerate(modes):
             c.set_cartesian_gains(arm, random_config(rng).cartesian)

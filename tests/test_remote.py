@@ -412,6 +412,42 @@ def test_dmpctl_serve_stops_on_ctrl_c_holding_and_closes(tmp_path) -> None:
     assert "Traceback" not in err
 
 
+def _serve_child(args: list[str], env: dict) -> tuple[subprocess.Popen, int]:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    process = subprocess.Popen([sys.executable, "-m", "dmpctl.cli", "serve", "--port", str(port), *args], env=env,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return process, port
+
+
+def test_dmpctl_serve_logs_to_rerun_what_the_arms_did(tmp_path) -> None:
+    """``serve --rrd``: the scene once, then the arms' series on the sim_time timeline, as ``run`` logs them."""
+    pytest.importorskip("rerun")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from test_rerun_log import read_rrd, scalars_of
+
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    env.pop("DISPLAY", None)
+    rrd = tmp_path / "served.rrd"
+    process, port = _serve_child(["--rrd", str(rrd), "--seconds", "6"], env)
+    try:
+        with Client(f"udp://127.0.0.1:{port}", timeout=0.5, retries=40) as robot:
+            start = robot.status()["arms"]["left"]
+            goal = np.asarray(start["tcp_position"]) + [0.0, 0.0, 0.06]
+            robot.wait("left", robot.cartesian_posture("left", goal, start["tcp_quaternion"], duration=0.6)["command_id"], timeout=10)
+        out, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 0 and "Traceback" not in err, err
+    chunks = read_rrd(rrd)
+    assert any(path.startswith("/world/bodies/") for path in chunks)  # the scene
+    t, z = scalars_of(chunks["/arms/left/position/actual"], 3)
+    assert t[-1] - t[0] > 3.0  # the whole time served, not one tick
+    assert z[:, 2].max() - z[0, 2] == pytest.approx(0.06, abs=0.01)  # the hand rose as commanded
+
+
 # --------------------------------------------------------------------------------------------
 # A task planned here, executed by the server
 

@@ -224,4 +224,36 @@ def test_a_person_teaches_a_step_in_the_viewer_with_the_mouse(display: dict[str,
     executed = load(run_dir / log["executions"][0]["path"])
     assert np.linalg.norm(executed.tcp_pos[-1] - rec.tcp_pos[-1]) < 0.03, (executed.tcp_pos[-1], rec.tcp_pos[-1])
 
+def test_dmpctl_serve_shows_the_served_robot_in_the_viewer(display: dict[str, str]) -> None:
+    """``serve --viewer``: a MuJoCo window on the display while the server runs at 1 kHz; a command
+    over UDP moves the arm there; the server stops on time and closes the window."""
+    import socket
+
+    from dmpctl.remote.client import Client
+
+    env = display
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    served = subprocess.Popen([*DMPCTL, "serve", "--viewer", "--port", str(port), "--seconds", "12"], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        window = subprocess.run(["xdotool", "search", "--sync", "--name", "^MuJoCo"], env=env, capture_output=True,
+                                text=True, timeout=30, check=True).stdout.split()[0]
+        assert window
+        with Client(f"udp://127.0.0.1:{port}", timeout=0.5, retries=40) as robot:
+            start = robot.status()["arms"]["right"]
+            goal = np.asarray(start["tcp_position"]) + [0.0, 0.0, 0.05]
+            robot.wait("right", robot.cartesian_posture("right", goal, start["tcp_quaternion"], duration=0.5)["command_id"], timeout=10)
+            time.sleep(0.3)
+            assert np.linalg.norm(np.asarray(robot.status()["arms"]["right"]["tcp_position"]) - goal) < 0.01
+        out, err = served.communicate(timeout=60)
+    finally:
+        if served.poll() is None:
+            served.kill()
+            served.wait()
+    assert served.returncode == 0 and "Traceback" not in err, err
+    assert "serving the simulated Darias" in out and "stopped after 12.0 s" in err, (out, err)
+
+
 pytestmark = pytest.mark.slow  # whole task runs or a simulated teaching (deselect: -m 'not slow')

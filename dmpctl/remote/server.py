@@ -32,7 +32,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -42,10 +42,13 @@ from dmpctl.maths.rotations import canonical, matrix_from_quat, quat_conjugate, 
 from dmpctl.remote import protocol
 from dmpctl.remote.protocol import COMMAND_NAMES, ProtocolError
 from dmpctl.robot.contract import CONTROL_PERIOD, SIDES
-from dmpctl.sim import ArmRecording, ExecuteReference, GoToPosture, GravityCompensation, Reference, SetFingers, Simulation, Stop
+from dmpctl.sim.commands import ArmRecording, ExecuteReference, GoToPosture, GravityCompensation, Reference, SetFingers, Stop
 from dmpctl.sim.controller import ArmMode
-from dmpctl.sim.simulation import minimum_jerk
-from dmpctl.sim.teacher import HumanVariability, TeachWaypoint, VirtualTeacher, plan_demonstration
+from dmpctl.sim.robot import Robot, minimum_jerk
+
+if TYPE_CHECKING:  # the simulator's, imported where a simulated robot needs them (MuJoCo)
+    from dmpctl.sim.simulation import Simulation
+    from dmpctl.sim.teacher import VirtualTeacher
 
 log = logging.getLogger("dmpctl.serve")
 
@@ -214,12 +217,20 @@ class Counters:
 
 
 class Server:
-    """The simulated robot behind a UDP socket. ``serve()`` runs the loop in the calling thread
-    until ``stop()`` (from any thread or a signal handler) or for ``seconds`` of wall time."""
+    """A robot behind a UDP socket. ``serve()`` runs the loop in the calling thread until
+    ``stop()`` (from any thread or a signal handler) or for ``seconds`` of wall time.
 
-    def __init__(self, sim: Simulation, config: ServerConfig | None = None,
-                 on_tick: Callable[[Simulation], None] | None = None, clock: Callable[[], int] = time.monotonic_ns) -> None:
+    ``sim``: the commanded robot, any :class:`~dmpctl.sim.robot.Robot`: the simulated Darias
+    (:class:`~dmpctl.sim.Simulation`, with its objects, a state to reset to and the scripted
+    teacher) or a robot behind :class:`~dmpctl.robot.interface.RobotIO` (joint state in, torques
+    and finger targets out, kinematics and dynamics from Pinocchio), which has no objects to
+    track here and refuses ``reset``, ``state`` and a scripted teacher."""
+
+    def __init__(self, sim: Robot, config: ServerConfig | None = None,
+                 on_tick: Callable[[Robot], None] | None = None, clock: Callable[[], int] = time.monotonic_ns) -> None:
         self.sim, self.config, self.on_tick, self.clock = sim, config or ServerConfig(), on_tick, clock
+        #: the same robot when it is the simulator (its state, objects, scripted teacher), else None
+        self.simulation: Simulation | None = cast("Simulation", sim) if sim.simulated else None
         self.counters = Counters()
         self._initial_fingers = sim.controller.finger_target.copy()
         self._queue: queue.Queue[_Handover] = queue.Queue(maxsize=self.config.queue_size)
@@ -232,7 +243,9 @@ class Server:
         self._sampling: dict[int, _ServedRecording] = {}  # recordings running (loop thread only)
         self._pending_recordings: dict[int, tuple[str, Future]] = {}
         self._teaching: dict[str, _Teaching] = {}  # loop thread only
-        self._bodies = np.array([sim.model.body(b).id for b in sim.mocap.bodies], dtype=int)
+        self._simulated = self.simulation is not None
+        simulation = self.simulation
+        self._bodies = np.array([] if simulation is None else [simulation.model.body(b).id for b in simulation.mocap.bodies], dtype=np.int64)
         self._next_recording = 1
         self._lock = threading.Lock()
         self._snapshot: dict[str, Any] = {}
@@ -243,7 +256,7 @@ class Server:
         # The first tick loads the compiled control law (a few hundred ms): paid here, before the
         # clock starts, so it is not the loop's first overrun.
         sim.step()
-        self.initial_state = sim.get_state()
+        self.initial_state = None if simulation is None else simulation.get_state()
         self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         try:
@@ -319,10 +332,15 @@ class Server:
             teaching.ticks += 1
         try:
             sim.step()
-        except Exception as error:  # a blow-up: reset to the start, tell the clients
-            self._last_error = f"simulation: {error}; the scene was reset"
+        except Exception as error:  # a blow-up: reset to the start (a real robot: hold), tell the clients
+            if self.simulation is not None:
+                self._last_error = f"simulation: {error}; the scene was reset"
+                assert self.initial_state is not None  # taken from the simulation at the start
+                self.simulation.set_state(self.initial_state, finger_targets=self._initial_fingers)
+            else:
+                self._last_error = f"robot: {error}; holding"
+                sim.submit(Stop(None))
             log.error("%s", self._last_error)
-            sim.set_state(self.initial_state, finger_targets=self._initial_fingers)
             self._events_seen = len(sim.events)
         if len(sim.events) > self._events_seen:
             self._last_error = str(sim.events[-1])
@@ -356,7 +374,7 @@ class Server:
         if handover.recording_id is not None:
             with self._lock:
                 side, future = self._pending_recordings.pop(handover.recording_id)
-            self._sampling[handover.recording_id] = _ServedRecording(side, future, self._bodies, sim.get_state(),
+            self._sampling[handover.recording_id] = _ServedRecording(side, future, self._bodies, self._state(),
                                                                      teacher=handover.teacher)
             if handover.teacher is not None:
                 self._teaching[side] = _Teaching(handover.teacher, handover.recording_id)
@@ -379,23 +397,32 @@ class Server:
     def _sample(self) -> None:
         """One row of each running recording, as the arm's recorder took it this tick (a
         recording that ended this tick took no row of it)."""
-        d, targets = self.sim.data, self.sim.controller.finger_target
+        targets = self.sim.controller.finger_target
         for number, record in list(self._sampling.items()):
             if record.future.done():
                 record.arm = record.future.result()
-                record.state_end = self.sim.get_state()
+                record.state_end = self._state()
                 del self._sampling[number]
                 with self._lock:
                     self._recordings[number] = record
                     while len(self._recordings) > 64:  # bounded: the oldest go
                         del self._recordings[min(self._recordings)]
                 continue
-            record.objects.append(np.concatenate([d.xpos[record.bodies], d.xquat[record.bodies]], axis=1))
-            record.finger_targets.append(targets[self.sim.index.side_index(record.side)].copy())
+            if self.simulation is not None:
+                d = self.simulation.data
+                record.objects.append(np.concatenate([d.xpos[record.bodies], d.xquat[record.bodies]], axis=1))
+            else:
+                record.objects.append(np.zeros((0, 7)))
+            record.finger_targets.append(targets[self.sim.side_index(record.side)].copy())
+
+    def _state(self) -> np.ndarray:
+        """The simulator's whole state (a robot's: none)."""
+        return np.zeros(0) if self.simulation is None else self.simulation.get_state()
 
     def _reset(self, placements: dict[str, np.ndarray]) -> None:
         """The scene as the server started it, then the objects placed (between two ticks)."""
-        sim = self.sim
+        sim = self.simulation
+        assert sim is not None and self.initial_state is not None  # reset is refused for a robot that is not simulated
         for side in list(self._teaching):
             self._end_teaching(side)
         sim.set_state(self.initial_state, finger_targets=self._initial_fingers)
@@ -426,7 +453,7 @@ class Server:
         sim, ctrl = self.sim, self.sim.controller
         arms = {}
         for side in SIDES:
-            arm = sim.index.side_index(side)
+            arm = sim.side_index(side)
             activity = self._activity[side]
             progress = None
             if activity.ticks:
@@ -438,12 +465,14 @@ class Server:
                 "tcp_velocity": ctrl.tcp_velocity[arm].copy(), "joints": ctrl.q[arm].copy(),
                 "fingers": ctrl.fingers[arm].copy(), "finger_targets": ctrl.finger_target[arm].copy(),
             }
-        objects = {body: np.concatenate([pose.position, pose.quaternion]) for body, pose in sim.mocap.poses().items()}
+        simulation = self.simulation
+        objects = {} if simulation is None else {
+            body: np.concatenate([pose.position, pose.quaternion]) for body, pose in simulation.mocap.poses().items()}
         wall = None if self._start_ns is None else (self.clock() - self._start_ns) * 1e-9
         drift = None if wall is None else (wall - self.counters.ticks * CONTROL_PERIOD) * 1e3  # ticks served, whatever a reset did to sim.time
         snapshot: dict[str, Any] = {"time": sim.time, "tick": sim.tick, "wall_time": wall, "wall_minus_sim_ms": drift, "arms": arms, "objects": objects}
-        if sim.cutting is not None:
-            snapshot["cut"] = {"depth": float(sim.cutting.depth), "through": bool(sim.cutting.cut_through)}
+        if simulation is not None and simulation.cutting is not None:
+            snapshot["cut"] = {"depth": float(simulation.cutting.depth), "through": bool(simulation.cutting.cut_through)}
         self._snapshot = snapshot  # one reference swap: the receive thread reads whole snapshots
 
     # --- the receive thread ---------------------------------------------------------------------
@@ -590,7 +619,7 @@ class Server:
     def _command_joint_posture(self, header, args):
         side = self._side(args)
         joints = self._vector(args, "joints", 7)
-        lower, upper = self.sim.index.arm_range[self.sim.index.side_index(side)].T
+        lower, upper = self.sim.controller.plant.arm_range[self.sim.side_index(side)].T
         if np.any(joints < lower) or np.any(joints > upper):
             raise Refused("joints outside the arm's joint ranges")
         fingers = None if args.get("fingers") is None else self._vector(args, "fingers", 15)
@@ -644,6 +673,10 @@ class Server:
 
     def _scripted_teacher(self, side: str, spec: Any) -> VirtualTeacher:
         """The teacher of a ``teach_start``: its plan from the arm's pose now (checked, bounded)."""
+        if self.simulation is None:
+            raise Refused("a scripted teacher drags the simulated robot only: here a person moves the arm (teach_start without a teacher)")
+        from dmpctl.sim.teacher import HumanVariability, TeachWaypoint, VirtualTeacher, plan_demonstration
+
         if not isinstance(spec, dict):
             raise Refused("teacher must be an object {waypoints, seed, timing_jitter, drift, tremor, total_range}")
         unknown = sorted(set(spec) - _TEACHER_KEYS)
@@ -684,7 +717,7 @@ class Server:
         plan = plan_demonstration(state["tcp_position"], state["tcp_quaternion"], waypoints, variability, total_range)
         if plan.duration > MAX_TEACH_SECONDS:
             raise Refused(f"the demonstration would last {plan.duration:.1f} s, more than {MAX_TEACH_SECONDS:g} s")
-        return VirtualTeacher(self.sim, side, plan)
+        return VirtualTeacher(self.simulation, side, plan)
 
     def _command_teach_stop(self, header, args):
         side = self._side(args)
@@ -711,7 +744,7 @@ class Server:
         reply = {"side": recording.side, "samples": n, "start": start, "arrays": part}
         if start == 0:
             assert record.state_end is not None  # set when the recording ended
-            reply.update(object_names=list(self.sim.mocap.bodies), state_start=record.state_start, state_end=record.state_end)
+            reply.update(object_names=[] if self.simulation is None else list(self.simulation.mocap.bodies), state_start=record.state_start, state_end=record.state_end)
             if record.teacher is not None:
                 plan, gains = record.teacher.plan, record.teacher.gains
                 reply["teacher"] = {"lag": record.teacher.lag.summary(),
@@ -725,7 +758,9 @@ class Server:
     def _command_state(self, header, args):
         """The simulator's whole state, read between two ticks: a client with the same scene
         rebuilds the physics from it (the final state a run is judged in)."""
-        sim = self.sim
+        sim = self.simulation
+        if sim is None:
+            raise Refused("this robot is not simulated: it has no state to send (status has the arms')")
 
         def read() -> dict[str, Any]:
             return {"time": sim.time, "state": sim.get_state(), "ctrl": sim.data.ctrl.copy(),
@@ -800,10 +835,12 @@ class Server:
         return self._hand_over(_Handover("stop", header.session, header.sequence, header.timestamp_ns, side, [Stop(side)]))
 
     def _command_reset(self, header, args):
+        if self.simulation is None:
+            raise Refused("this robot is not simulated: it cannot be reset (move it with joint_posture)")
         placements = args.get("placements", {})
         if not isinstance(placements, dict):
             raise Refused("placements must map body names to [x, y, z, qw, qx, qy, qz]")
-        tracked = set(self.sim.mocap.bodies)
+        tracked = set(self.simulation.mocap.bodies)
         poses = {}
         for body, pose in placements.items():
             if body not in tracked:

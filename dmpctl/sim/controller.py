@@ -12,12 +12,15 @@ The 15 finger DoF of each hand are always under joint impedance, run by the hand
 the DLR-HIT II (its firmware): the model's finger actuators are position servos, the loop writes
 their targets into ``ctrl``, and ``FingerGains`` sets the servos' gains.
 
-Kinematics and dynamics come from MuJoCo's own forward pass of the same tick (``mj_step1``
-computes positions, Jacobian inputs, the mass matrix and the bias forces anyway, and fills the
-model's state sensors: joints, TCP pose and velocity), so a tick does one kinematics update and
-no second model (Pinocchio agrees with it to ~1e-13, see the robot's
-consistency test). ``bias`` is ``qfrc_bias`` (gravity + Coriolis) minus what the model already
-compensates through ``gravcomp`` (the fingers' weight, by the hand): never both.
+Its inputs and outputs are a *plant*'s arrays (``dmpctl.sim.plant``). In the simulator
+(``MujocoPlant``) kinematics and dynamics come from MuJoCo's own forward pass of the same tick
+(``mj_step1`` computes positions, Jacobian inputs, the mass matrix and the bias forces anyway, and
+fills the model's state sensors: joints, TCP pose and velocity), so a tick does one kinematics
+update and no second model. Behind a robot interface (``InterfacePlant``: joint state in, torques
+and finger targets out, as on a real Darias) they come from Pinocchio instead, which agrees with
+MuJoCo to ~1e-13 (``tests/test_pinocchio_dynamics.py``, ``tests/test_plant.py``). ``bias`` is
+gravity + Coriolis minus what the robot already carries itself (``gravcomp``: the fingers'
+weight, by the hand): never both.
 
 The same law written once in plain numpy, one formula a line, is ``dmpctl.sim.impedance_law``:
 the reference this loop is tested against (``tests/test_impedance_law.py``, random gains and
@@ -33,11 +36,12 @@ import enum
 import math
 from dataclasses import dataclass, field
 
-import mujoco
 import numba
 import numpy as np
 
-from dmpctl.robot.index import RobotIndex
+from dmpctl.robot.contract import CONTROL_PERIOD
+from dmpctl.sim import plant as _plant
+from dmpctl.sim.plant import Plant
 from dmpctl.sim.safety import SafetyEvent, SafetyLimits
 
 
@@ -75,24 +79,6 @@ def _inverse_into(a: np.ndarray, out: np.ndarray) -> None:
         np.copyto(out, np.linalg.inv(a))
     else:
         _lapack_inverse(a, out, signature="d->d")
-
-
-def _rows_view(array: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """A view of ``array`` (flattened) equal to ``array.ravel()[index]`` for an (n, k) index whose
-    rows are consecutive and equally spaced (the robot's layout in MuJoCo's arrays), so that a
-    tick copies from MuJoCo with one call instead of gathering. Raises if the layout differs."""
-    flat = array.reshape(-1)
-    index = np.asarray(index)
-    start = int(index[0, 0])
-    row_step = int(index[1, 0] - index[0, 0]) if len(index) > 1 else 0
-    expected = start + row_step * np.arange(len(index))[:, None] + np.arange(index.shape[1])[None, :]
-    if row_step < 0 or not np.array_equal(index, expected):
-        raise ValueError("the robot's joints are not laid out as generate.py writes them "
-                         f"(rows of consecutive addresses): {index.tolist()}")
-    s = flat.strides[0]
-    view = np.lib.stride_tricks.as_strided(flat[start:], shape=index.shape, strides=(row_step * s, s))
-    assert np.shares_memory(view, array)
-    return view
 
 
 class ArmMode(enum.Enum):
@@ -160,7 +146,9 @@ class ControllerConfig:
 # q_t is the null-space posture in Cartesian mode and the joint target in joint mode; q̇_t is 0
 # outside joint mode.
 _T_FINGERS, _T_QUAT, _T_PD, _T_VD, _T_Q, _T_QD, _T_END = 0, 15, 19, 22, 28, 35, 64
-_M_QUAT, _M_FINGERS, _M_P, _M_V, _M_Q, _M_QD, _M_SPEED, _M_FSPEED, _M_END = 0, 4, 19, 22, 28, 35, 42, 49, 64
+_M_QUAT, _M_FINGERS, _M_P, _M_V, _M_Q, _M_QD, _M_SPEED, _M_FSPEED, _M_END = (  # the plant's measured row
+    _plant.ROW_QUAT, _plant.ROW_FINGERS, _plant.ROW_POSITION, _plant.ROW_VELOCITY, _plant.ROW_Q, _plant.ROW_QD,
+    _plant.ROW_MOTOR_SPEED, _plant.ROW_SERVO_SPEED, _plant.ROW_END)
 _B_BIAS, _B_TAUC, _B_WRENCH, _B_EROT, _B_EP, _B_VERR, _B_QERR, _B_QDERR = 0, 7, 14, 20, 23, 26, 32, 39
 _B_SPEED, _B_FSPEED, _B_NORMS, _B_END = 46, 53, 68, 72
 _Z_END = _B_SPEED  # the law reads z = row[:, :_Z_END]
@@ -267,9 +255,8 @@ class ImpedanceController:
     over ``ctrl``; the diagnosis per arm runs only when either trips.
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, index: RobotIndex,
-                 config: ControllerConfig | None = None, kernel: str = "compiled") -> None:
-        self.model, self.data, self.index = model, data, index
+    def __init__(self, plant: Plant, config: ControllerConfig | None = None, kernel: str = "compiled") -> None:
+        self.plant = plant
         self.config = config or ControllerConfig()
         if kernel not in TICK_KERNELS:
             raise ValueError(f"unknown kernel {kernel!r}: one of {sorted(TICK_KERNELS)}")
@@ -277,9 +264,8 @@ class ImpedanceController:
         self._tick_kernel = TICK_KERNELS[kernel]
         if self.config.dynamics_period < 1:
             raise ValueError("dynamics_period must be at least 1 tick")
-        self.sides = index.sides
+        self.sides = plant.sides
         n_arms = len(self.sides)
-        nv = model.nv
         self.modes = [ArmMode.GRAVITY_COMPENSATION] * n_arms
         # Targets: one row per arm.
         self.target_rows = np.zeros((n_arms, _T_END))
@@ -291,9 +277,9 @@ class ImpedanceController:
         self.velocity_target = t[:, _T_VD:_T_Q]
         self.nullspace_posture = self.joint_target = t[:, _T_Q:_T_QD]  # one slot: see the layout
         self.joint_velocity_target = t[:, _T_QD:_T_QD + 7]
-        # Measured state of this tick (read by recorders and callers): one row per arm, MuJoCo's
-        # state sensors in place (mj_step1 fills them; mj_step2 leaves them).
-        self.measured_rows = _rows_view(data.sensordata, index.state_sensor_adr[:, None] + np.arange(_M_END)[None, :])
+        # Measured state of this tick (read by recorders and callers): one row per arm, the plant's
+        # (in the simulator: MuJoCo's state sensors in place, mj_step1 fills them, mj_step2 leaves them).
+        self.measured_rows = plant.measured_rows
         ms = self.measured_rows
         self.tcp_quaternion = ms[:, _M_QUAT:_M_FINGERS]
         self.fingers = ms[:, _M_FINGERS:_M_P]
@@ -316,22 +302,14 @@ class ImpedanceController:
         self._monitor = b[:, _MONITOR]
         self._monitor_flags = np.zeros(self._monitor.shape, bool)
         self._monitor_bound = np.full(self._monitor.shape, np.inf)
-        self._wrench_filter = model.opt.timestep / 0.010  # 10 ms low-pass
+        self._wrench_filter = CONTROL_PERIOD / 0.010  # 10 ms low-pass
         # [a J̄ᵀ, (1 − a) I]: the filtered wrench from τ_c and itself.
         self._wrench_law = np.zeros((n_arms, 6, 13))
         self._wrench_law[:, :, 7:] = (1.0 - self._wrench_filter) * np.eye(6)
         self._jbar_T_filter = self._wrench_law[:, :, :7]
-        # Views into MuJoCo's arrays (no gathering).
-        d = data
-        self._mj_bias = _rows_view(d.qfrc_bias, index.arm_dof)
-        self._mj_gravcomp = _rows_view(d.qfrc_gravcomp, index.arm_dof)
-        self._mj_constraint = _rows_view(d.qfrc_constraint, index.arm_dof)
-        self._ctrl_arm = _rows_view(d.ctrl, index.arm_actuator)
-        self._ctrl_fingers = _rows_view(d.ctrl, index.hand_actuator)
-        robot_actuators = np.sort(np.concatenate([index.arm_actuator.ravel(), index.hand_actuator.ravel()]))
-        if not np.array_equal(robot_actuators, np.arange(robot_actuators[0], robot_actuators[0] + len(robot_actuators))):
-            raise ValueError("the robot's actuators are not consecutive")
-        self._ctrl_robot = d.ctrl[robot_actuators[0]:robot_actuators[-1] + 1]
+        # The plant's arrays (in the simulator: views into MuJoCo's, no gathering).
+        self._mj_bias, self._mj_gravcomp, self._mj_constraint = plant.bias, plant.gravcomp, plant.constraint
+        self._ctrl_arm, self._ctrl_fingers, self._ctrl_robot = plant.ctrl_arm, plant.ctrl_fingers, plant.ctrl_robot
         # Gains, per arm.
         self.stiffness = np.tile(self.config.cartesian.stiffness_vector(), (n_arms, 1))
         self.damping_ratio = np.full(n_arms, self.config.cartesian.damping_ratio)
@@ -355,22 +333,8 @@ class ImpedanceController:
         self._stiffness = np.zeros((n_arms, 6))  # K, zero for an arm in another mode
         self._two_zeta = np.zeros((n_arms, 6))
         self._damping_work = np.zeros((n_arms, 6))
-        self._arm_dof = index.arm_dof
-        # [0]: the TCP Jacobians (full width), [1]: (M^-1 J^T)^T with M^-1 from MuJoCo's
-        # factorization of the whole tree (so the hand's inertia counts).
-        self._jac_and_minv = np.zeros((2, n_arms, 6, nv))
-        self._jac_full, self._minv_jt_full = self._jac_and_minv
-        self._jac_rows = [(self._jac_full[arm, :3], self._jac_full[arm, 3:], int(site))
-                          for arm, site in enumerate(index.tcp_site)]
-        self._jac_flat = self._jac_full.reshape(n_arms * 6, nv)
-        self._minv_flat = self._minv_jt_full.reshape(n_arms * 6, nv)
-        # The arms' columns of both, as one view (each arm's dofs are consecutive).
-        _rows_view(np.zeros(nv), index.arm_dof)  # checks the layout
-        dof0 = int(index.arm_dof[0, 0])
-        step = int(index.arm_dof[-1, 0] - index.arm_dof[0, 0]) if n_arms > 1 else 0
-        s = self._jac_and_minv.strides
-        self._jac_and_minv_arm = np.lib.stride_tricks.as_strided(
-            self._jac_and_minv[..., dof0:], shape=(2, n_arms, 6, 7), strides=(s[0], s[1] + step * s[3], s[2], s[3]))
+        # The arms' TCP Jacobians and (M⁻¹ Jᵀ)ᵀ, the plant's at each refresh.
+        self._jac_and_minv_arm = np.zeros((2, n_arms, 6, 7))
         self._arm_jacobian, self._arm_minv_jt_T = self._jac_and_minv_arm
         self._arm_minv_jt = self._arm_minv_jt_T.transpose(0, 2, 1)
         # Configuration-dependent matrices.
@@ -384,9 +348,9 @@ class ImpedanceController:
         self._eye7 = np.eye(7)
         # Limits and the velocity barrier (arms: torque; fingers: a shift of the servo target).
         sl = self.config.safety
-        self._velocity_soft = self.config.velocity_margin * index.arm_velocity_limit
-        self._velocity_stop = sl.max_velocity_ratio * index.arm_velocity_limit
-        self._finger_velocity_soft = self.config.velocity_margin * index.finger_velocity_limit
+        self._velocity_soft = self.config.velocity_margin * plant.arm_velocity_limit
+        self._velocity_stop = sl.max_velocity_ratio * plant.arm_velocity_limit
+        self._finger_velocity_soft = self.config.velocity_margin * plant.finger_velocity_limit
         self._barrier = self.config.velocity_barrier_damping
         self._finger_barrier = self.config.velocity_barrier_damping * 0.01
         self._set_finger_gains(self.config.fingers)
@@ -466,13 +430,8 @@ class ImpedanceController:
         self._set_cartesian_law(arm)
 
     def _set_finger_gains(self, gains: FingerGains) -> None:
-        """Set the hand servos' gains: force = K (target − q) − D q̇."""
-        m = self.model
-        actuators = self.index.hand_actuator.ravel()
-        m.actuator_gainprm[actuators, 0] = gains.stiffness
-        m.actuator_biasprm[actuators, 0] = 0.0
-        m.actuator_biasprm[actuators, 1] = -gains.stiffness
-        m.actuator_biasprm[actuators, 2] = -gains.damping
+        """Set the hand servos' gains: force = K (target − q) − D q̇ (the hand's own impedance)."""
+        self.plant.set_finger_gains(gains.stiffness, gains.damping)
         self._finger_stiffness = float(gains.stiffness)
 
     # --- the tick ------------------------------------------------------------------------------
@@ -485,11 +444,8 @@ class ImpedanceController:
 
     def refresh_dynamics(self) -> None:
         """J, Λ = (J M⁻¹ Jᵀ)⁻¹, J̄ᵀ = Λ J M⁻¹, N = I − Jᵀ J̄ᵀ, D = 2ζ√(K Λ_ii), and G."""
-        m, d = self.model, self.data
-        for jac_pos, jac_rot, site in self._jac_rows:
-            mujoco.mj_jacSite(m, d, jac_pos, jac_rot, site)
-        mujoco.mj_solveM(m, d, self._minv_flat, self._jac_flat)
-        J, minv_jt_T = self._arm_jacobian, self._arm_minv_jt_T  # views made once
+        J, minv_jt_T = self._arm_jacobian, self._arm_minv_jt_T
+        self.plant.refresh_kinematics(J, minv_jt_T)
         np.copyto(self.jacobian, J)
         inverse_inertia = self._inverse_inertia
         np.matmul(J, self._arm_minv_jt, inverse_inertia)
@@ -574,7 +530,7 @@ class ImpedanceController:
                 if e_joint > s.max_joint_error:
                     reason = f"joint tracking error {e_joint:.2f} rad beyond {s.max_joint_error:.2f} rad"
             if reason is not None:
-                events.append(SafetyEvent(side, self.data.time, reason))
+                events.append(SafetyEvent(side, self.plant.time, reason))
                 self.hold(arm)
                 self.stopped[arm] = True
                 # This tick already holds safely: gravity compensation with joint damping, the
@@ -586,7 +542,7 @@ class ImpedanceController:
     def _contact_wrench(self, arm: int) -> np.ndarray:
         """The external wrench of this step without the reaction of joint limits (no contact)."""
         tau_c = self._mj_constraint[arm].copy()
-        lower, upper = self.index.arm_range[arm].T
+        lower, upper = self.plant.arm_range[arm].T
         margin = 0.02
         tau_c[(self.q[arm] < lower + margin) | (self.q[arm] > upper - margin)] = 0.0
         return self._jbar_T[arm] @ tau_c

@@ -70,18 +70,19 @@ def grips(task: Task) -> list[Grip]:
     return out
 
 
-def load_simulation(task_file: TaskFile, keyframe: str | None = "home") -> Simulation:
+def load_simulation(task_file: TaskFile, keyframe: str | None = "home", dynamics: str = "mujoco") -> Simulation:
     """The task's scene (``scene.model`` or the shipped one) with its physics features on and
-    motion capture of its objects, from ``keyframe`` (None: as compiled)."""
+    motion capture of its objects, from ``keyframe`` (None: as compiled); ``dynamics``: where
+    the controller's come from (``Simulation``)."""
     from dmpctl.sim import SCENE_PATH, Simulation
 
     task = task_file.task
     tracked = tuple(dict.fromkeys(obj.body for obj in task.scene.objects.values()))
     return Simulation.load(task_file.scene_model_path() or SCENE_PATH, keyframe=keyframe,
-                           cutting=cutting_spec(task), tracked=tracked)
+                           cutting=cutting_spec(task), tracked=tracked, dynamics=dynamics)
 
 
-def initial_simulation(task_file: TaskFile) -> tuple[Simulation, dict[str, np.ndarray]]:
+def initial_simulation(task_file: TaskFile, dynamics: str = "mujoco") -> tuple[Simulation, dict[str, np.ndarray]]:
     """The task's scene in its initial posture: the keyframe, with the objects a hand holds
     from the start already held through friction (section 5.2; :mod:`dmpctl.sim.held_start`);
     then the arm joint overrides and the hand shapes of the hands that hold nothing.
@@ -95,7 +96,7 @@ def initial_simulation(task_file: TaskFile) -> tuple[Simulation, dict[str, np.nd
     task = task_file.task
     posture = task.initial_posture
     try:
-        sim = load_simulation(task_file, keyframe=posture.keyframe)
+        sim = load_simulation(task_file, keyframe=posture.keyframe, dynamics=dynamics)
     except KeyError:
         raise DmpctlError(f"{task_file.where(('initial_posture', 'keyframe'))}: the scene has no keyframe {posture.keyframe!r}") from None
     _check_tracked(task_file, sim)

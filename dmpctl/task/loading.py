@@ -30,6 +30,7 @@ from pydantic import BaseModel, ValidationError
 from dmpctl.errors import DataFileError, TaskFileError
 from dmpctl.fileio import MAX_SCENE_FILE_BYTES, MAX_TASK_FILE_BYTES, read_bytes, regular_file
 from dmpctl.robot.contract import CONTROL_PERIOD, SIDES
+from dmpctl.robot.files import DEFAULT_SCENE_XML
 from dmpctl.task import consistency
 from dmpctl.task.paths import TaskPaths
 from dmpctl.task.schema import Task, TaskConsistencyError
@@ -47,7 +48,7 @@ MAX_NESTING = 64
 MAX_VALUES = 200_000
 #: The Darias scene dmpctl ships, used when ``scene.model`` is absent (= ``dmpctl.sim.SCENE_PATH``,
 #: not imported from there: that would import the simulator; a test keeps them equal).
-DEFAULT_SCENE = Path(__file__).resolve().parents[2] / "robots" / "darias" / "scene.xml"
+DEFAULT_SCENE = DEFAULT_SCENE_XML
 _STR_TAG = "tag:yaml.org,2002:str"
 
 

@@ -176,10 +176,11 @@ def teach_in_viewer(task: Task, sim: Simulation, side: str, step: Step, finger_t
     import mujoco
 
     from dmpctl.sim import GravityCompensation, SetFingers
+    from dmpctl.sim.viewer import close_viewer, open_viewer
 
     require_display()
     try:
-        import mujoco.viewer
+        import mujoco.viewer  # noqa: F401  (is the viewer there: glfw and a GLFW library)
     except (ImportError, RuntimeError) as error:  # no glfw package, or no GLFW library
         raise DmpctlError(f"--teacher viewer: the MuJoCo viewer is not available ({error})") from None
     _check_window()
@@ -193,13 +194,10 @@ def teach_in_viewer(task: Task, sim: Simulation, side: str, step: Step, finger_t
     dragged: list[str] = []
     label = f"{side}.{step.name}"
     sim.submit(GravityCompensation(side, record=False))  # takes effect at the first tick
-    threads = set(threading.enumerate())
     try:
-        viewer = mujoco.viewer.launch_passive(sim.model, sim.data, key_callback=keys.put,
-                                              show_left_ui=False, show_right_ui=False)
+        viewer = open_viewer(sim.model, sim.data, key_callback=keys.put, show_left_ui=False, show_right_ui=False)
     except Exception as error:  # display refused after the check: one line, no traceback
         raise DmpctlError(f"--teacher viewer: cannot open the viewer ({error})") from None
-    viewer_threads = set(threading.enumerate()) - threads  # its render thread
     with viewer.lock():
         set_teaching_view(viewer.cam, sim, side)
     print(f"teaching {label} in the viewer: {VIEWER_KEYS}", flush=True)
@@ -282,10 +280,7 @@ def teach_in_viewer(task: Task, sim: Simulation, side: str, step: Step, finger_t
                 wallclock.sleep(max(0.0, _FRAME_S - (wallclock.perf_counter() - frame_start)))
     finally:
         overlay.close()
-        # close() only asks the render thread to stop: wait for it, or the interpreter's exit
-        # (GLFW's atexit terminate) races the window's teardown and the process may segfault
-        for thread in viewer_threads:
-            thread.join(timeout=5.0)
+        close_viewer(viewer)  # the window closed (by ``with``) and its render thread waited for
     if recorder is None:
         raise DmpctlError(f"{label}: the demonstration ended before anything was recorded (drag the hand, or press Space, to start it)")
     duration = recorder.n / CONTROL_RATE_HZ
