@@ -7,7 +7,10 @@ the client's send to the first tick that applies it: p50, p99), and a flood of 1
 packets while an arm executes a motion (overruns, drift, and whether the motion ended at its
 goal). The table gives each figure as a fraction of the period.
 
-    python bench/bench_serve.py [--seconds 60] [--commands 500]
+    python bench/bench_serve.py [--seconds 60] [--commands 500] [--dynamics pinocchio]
+
+``--dynamics pinocchio``: the controller behind the robot interface, its kinematics and dynamics
+from Pinocchio (what a real Darias' controller computes), instead of MuJoCo's forward pass.
 """
 
 from __future__ import annotations
@@ -60,8 +63,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--commands", type=int, default=500)
+    parser.add_argument("--dynamics", choices=("mujoco", "pinocchio"), default="mujoco")
     args = parser.parse_args()
-    server = Server(Simulation.load(), ServerConfig(port=0))
+    server = Server(Simulation.load(dynamics=args.dynamics), ServerConfig(port=0))
     url = f"udp://127.0.0.1:{server.address[1]}"
     results: dict[str, object] = {}
 
@@ -100,7 +104,8 @@ def main() -> None:
     latency = results["latency"]
     f_overruns, f_drift, f_dropped, f_seconds, reached = results["flood"]  # type: ignore[misc]
     period = 1.0
-    print(f"dmpctl serve, the shipped scene; the limit: the control period ({period:.0f} ms)")
+    print(f"dmpctl serve, the shipped scene, the controller's dynamics from {args.dynamics}; "
+          f"the limit: the control period ({period:.0f} ms)")
     print(f"{'measure':58} {'value':>12} {'/ period':>9}")
     rows = [
         (f"idle {ticks / 1000:.0f} s: tick lateness p50 (ms)", np.percentile(lateness, 50)),

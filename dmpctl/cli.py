@@ -468,7 +468,9 @@ def run(
 def _echo_execution(log) -> None:
     """One finished execution, as run prints it while the task runs."""
     waited = "" if log.waited_from is None else f" after waiting {log.start - log.waited_from:.2f} s"
-    typer.echo(f"  {log.label}: {log.start:.3f}-{log.end:.3f} s{waited}, ends {log.goal_error_mm:.1f} mm / {log.goal_error_deg:.1f}° from its goal")
+    until = "" if log.until is None else (f"; '{log.until['check']}' {'holds' if log.until['held'] else 'not yet'}: "
+                                          f"{log.until['detail']}")
+    typer.echo(f"  {log.label}: {log.start:.3f}-{log.end:.3f} s{waited}, ends {log.goal_error_mm:.1f} mm / {log.goal_error_deg:.1f}° from its goal{until}")
 
 
 def _echo_outcome(result) -> None:

@@ -96,7 +96,7 @@ arms:
 
     # (e) after the cut, open the hand and move it up and away from the knife.
     - name: release
-      wait_for: [cut]         # a step of the right arm: start only when its three strokes are done
+      wait_for: [cut]         # a step of the right arm: start only when its strokes are done
       goal:
         frame: board
       teach:
@@ -126,7 +126,7 @@ arms:
     # (d) one sawing stroke in the eggplant's cut plane: down onto it, then push, pull, push, pull
     - name: cut
       wait_for: [place_on_board]      # the eggplant must lie on the board first
-      repeat: 3
+      repeat: {until: cut through, max: 8}   # stroke after stroke until the halves part
       goal:
         frame: eggplant
         path: frame           # the stroke turns with the eggplant (along the blade, across the eggplant)

@@ -118,10 +118,12 @@ FAILING = ("traceback", "hang", "crash", "unclean")
 
 def _shipped_steps() -> tuple[tuple[tuple[str, str], ...], dict[tuple[str, str], int]]:
     """(arm, step) of the shipped task in order, and each step's repeats (its recordings and
-    primitives are named after them)."""
+    primitives are named after them); a step repeated until a check holds counts once (it runs
+    at least once: the files the cases corrupt must exist in every run)."""
     data = yaml.safe_load(SHIPPED_TASK.read_text(encoding="utf-8"))
     steps = tuple((arm, step["name"]) for arm in ("left", "right") for step in data["arms"][arm])
-    repeats = {(arm, step["name"]): int(step.get("repeat", 1)) for arm in ("left", "right") for step in data["arms"][arm]}
+    repeats = {(arm, step["name"]): (1 if isinstance(step.get("repeat", 1), dict) else int(step.get("repeat", 1)))
+               for arm in ("left", "right") for step in data["arms"][arm]}
     return steps, repeats
 
 

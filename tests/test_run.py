@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 from pathlib import Path
 
@@ -34,7 +35,9 @@ def test_full_run_prints_steps_and_outcome_and_exit_code_follows_it(full_run) ->
     assert "Traceback" not in run.output
     summary = json.loads((directory / "run.json").read_text())
     assert run.completed.returncode == (0 if summary["succeeded"] else 1), run.output
-    assert "right.cut [3/3]" in run.output
+    cuts = [e for e in summary["executions"] if e["step"] == "cut"]
+    assert 1 <= len(cuts) <= 8 and "right.cut [1, at most 8]" in run.output  # repeated until the cut is through
+    assert f"right.cut: {len(cuts)} execution(s) until 'cut through' held" in run.output
     assert ("task succeeded" if summary["succeeded"] else "task FAILED") in run.output
     for name in ("grasped and lifted", "placed on the board", "held still during the cut", "cut through",
                  "knife still in hand", "arms at the final posture", "no safety stop"):
@@ -53,7 +56,10 @@ def test_the_task_succeeds_at_the_demonstrated_placement_at_1x(task_copy, tmp_pa
 
     result = run_task(load_task(task_copy), speed=1.0, out=tmp_path / "run")
     assert result.succeeded, result.outcome.table()
-    assert result.simulated_seconds > 80.0  # as slow as taught: about 87 s
+    # as slow as taught: every execution lasts as long as its demonstration (about 61 s in all)
+    for e in result.executions:
+        demo = load(task_copy.parent.parent / "recordings" / "cut_eggplant" / f"{e.arm}-{e.step}.npz")
+        assert e.end - e.start == pytest.approx(demo.duration, abs=2e-3), e.label
 
 
 #: Eggplant and board moved by up to 10 cm, the eggplant turned by up to 45° (the issue's target:
@@ -97,11 +103,15 @@ def test_every_execution_is_recorded_like_a_demonstration(full_run) -> None:
 
     task_file = load_task(task_copy)
     names = sorted(p.name for p in directory.glob("*.npz"))
+    summary = json.loads((directory / "run.json").read_text())
+    strokes = sum(e["step"] == "cut" for e in summary["executions"])
+    cut_files = ["right-cut.npz"] + [f"right-cut-{k}.npz" for k in range(2, strokes + 1)]
     assert names == sorted(["left-grasp_eggplant.npz", "left-place_on_board.npz", "left-release.npz", "left-final.npz",
-                            "right-position_knife.npz", "right-cut.npz", "right-cut-2.npz", "right-cut-3.npz", "right-final.npz"])
+                            "right-position_knife.npz", *cut_files, "right-final.npz"])
+    assert sorted(e["path"] for e in summary["executions"]) == names
     assert execution_path(task_file, "right", "cut", 2) == directory / "right-cut-2.npz"
     cuts = load_execution(task_file, "right", "cut")
-    assert len(cuts) == 3
+    assert len(cuts) == strokes
     demo = load(task_file.recording_path("right", "cut"))
     for cut in cuts:
         assert cut.source == "executed" and cut.object_names == demo.object_names
@@ -119,15 +129,15 @@ def test_waits_are_honoured(full_run) -> None:
         start = rec.extra["sim_time_start"]
         return start, start + rec.duration
 
+    summary = json.loads((directory / "run.json").read_text())
     place = span("left-place_on_board.npz")
-    cuts = [span(f"right-cut{s}.npz") for s in ("", "-2", "-3")]
+    cuts = [span(e["path"]) for e in summary["executions"] if e["step"] == "cut"]
     release = span("left-release.npz")
     knife = span("right-position_knife.npz")
     assert cuts[0][0] > place[1]  # the cut starts only after the eggplant is placed
     assert cuts[0][0] > knife[1]  # ... and after the arm's previous step
-    assert cuts[1][0] > cuts[0][1] and cuts[2][0] > cuts[1][1]  # repeats in a row
-    assert release[0] > cuts[2][1]  # the left hand lets go after all three strokes
-    summary = json.loads((directory / "run.json").read_text())
+    assert all(later[0] > earlier[1] for earlier, later in itertools.pairwise(cuts))  # repeats in a row
+    assert release[0] > cuts[-1][1]  # the left hand lets go after the last stroke
     waits = {e["step"]: e for e in summary["executions"] if e["waited_from"] is not None}
     assert set(waits) == {"cut", "release"}
     # meanwhile the left hand held the eggplant: from the end of the place step to the start of
@@ -167,7 +177,7 @@ def test_ctrl_c_leaves_no_partial_file_and_same_seed_gives_same_run(task_copy, t
                       on_tick=lambda sim: seen.update(ticks=seen["ticks"] + 1))
     assert seen["start"] == 1 and seen["ticks"] == round(result.simulated_seconds * 1000)
     before = _digest(first)
-    assert result.stop is None and len(before) == 9  # at 4x with this seed the task runs to its end
+    assert result.stop is None and len(before) == len(result.executions) >= 7  # at 4x with this seed the task runs to its end
 
     def interrupt(log) -> None:
         if len(list(first.parent.glob(".first.*.staging/*.npz"))) >= 2:
@@ -214,6 +224,6 @@ def test_each_execution_records_the_cut_depth_after_it(full_run) -> None:
     _, directory = full_run
     depth = {p.stem: load(p).extra["cut_depth"] for p in directory.glob("*.npz")}
     assert depth["right-position_knife"] == 0.0 and depth["left-grasp_eggplant"] == 0.0
-    strokes = [depth["right-cut"], depth["right-cut-2"], depth["right-cut-3"]]
+    strokes = [depth[stem] for stem in sorted(depth) if stem.startswith("right-cut")]
     assert strokes == sorted(strokes) and strokes[-1] == pytest.approx(0.04, abs=1e-9)
     assert depth["left-final"] == strokes[-1]

@@ -52,7 +52,9 @@ def test_example_task_is_valid_and_resolves_defaults(path: Path) -> None:
     assert [s.name for s in task.steps("left")] == ["grasp_eggplant", "place_on_board", "release", "final"]
     assert [s.name for s in task.steps("right")] == ["position_knife", "cut", "final"]
     cut = task.step("right", "cut")
-    assert cut.repeat == 3 and cut.wait_for == ["place_on_board"]
+    assert cut.wait_for == ["place_on_board"]
+    # the shipped cut repeats until its check holds (at most 8 strokes); the frozen example, three times
+    assert (cut.until, cut.repeats) == (("cut through", 8) if path == SHIPPED else (None, 3))
     assert cut.dmp.forcing_scaling == "none" and cut.dmp.n_basis == 30  # own setting + inherited one
     assert task.step("left", "release").wait_for == ["cut"]
     assert all(step.speed == 2.0 for side in ("left", "right") for step in task.steps(side))

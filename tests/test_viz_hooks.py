@@ -60,7 +60,8 @@ def test_rrd_of_a_run_holds_every_step_event_and_the_whole_run(viewed_run) -> No
         label = f"{execution['arm']}.{execution['step']}"
         starts = [e for e in events if e.startswith(label) and " starts" in e]
         ends = [e for e in events if e.startswith(f"{label} ends")]
-        assert len(starts) == len(ends) == execution["repeats"], (label, events)
+        executed = sum((e["arm"], e["step"]) == (execution["arm"], execution["step"]) for e in summary["executions"])
+        assert len(starts) == len(ends) == executed, (label, events)
     waits = sum(e["waited_from"] is not None for e in summary["executions"])
     assert sum(" waits before " in e for e in events) == waits
     assert events[-1] == ("outcome: success" if summary["succeeded"] else "outcome: failed")

@@ -216,6 +216,11 @@ class _Rules:
                         (loc + ("goal", "offset", "position"), f"{axis} offset {value:g} m exceeds ±{MAX_POSITION_OFFSET} m: teach that goal instead")
                     )
             self._check_fingers(step.goal.offset.fingers, loc + ("goal", "offset", "fingers"), side, False, problems)
+            if step.until is not None:
+                titles = [entry.title for entry in self.task.checks or []]
+                if step.until not in titles:
+                    problems.append((loc + ("repeat", "until"), f"no check named {step.until!r} "
+                                     f"(the task's checks: {', '.join(titles) or 'none'})"))
             for k, awaited in enumerate(step.wait_for):
                 if awaited not in other_names:
                     own = any(s.name == awaited for s in steps)

@@ -42,11 +42,11 @@ from dmpctl.robot.contract import CONTROL_RATE_HZ, SIDES
 from dmpctl.task.learned import LearnedStep
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.objects import simulated_poses, tracked_poses
-from dmpctl.task.outcome import Outcome, evaluate_run
+from dmpctl.task.outcome import Outcome, check_now, evaluate_run
 from dmpctl.task.paths import execution_file
 from dmpctl.task.planning import ArmState, ExecutionSettings, PlannedMotion, execution_duration, plan_step
 from dmpctl.task.recording import Recording, save
-from dmpctl.task.runlog import ExecutionLog, RunStop
+from dmpctl.task.runlog import ExecutionLog, RunStop, repeated_until
 from dmpctl.task.scheduler import PlannedExecution, StepScheduler, step_orders
 
 if TYPE_CHECKING:
@@ -96,6 +96,7 @@ class RunResult:
             "executions": [
                 {k: v for k, v in vars(e).items()} for e in self.executions
             ],
+            "repeated_until": repeated_until(self.executions),
             "outcome": None if self.outcome is None else self.outcome.to_json(),
             "succeeded": self.succeeded,
             "profile": self.profile,
@@ -326,7 +327,7 @@ def execute(
         raise DmpctlError(f"no learned primitives for {', '.join(missing)}: run dmpctl learn {task_file.path}")
     bodies = {name: sim.model.body(obj.body).id for name, obj in task.scene.objects.items()}
     # At most every execution of both arms one after the other: one buffer, never grown.
-    ticks = sum(step.repeat * (round(execution_duration(learned[(side, step.name)],
+    ticks = sum(step.repeats * (round(execution_duration(learned[(side, step.name)],
                                                          ExecutionSettings.of_step(task, side, step.name, speed=speed)) * CONTROL_RATE_HZ) + 1)
                 for side in SIDES for step in task.steps(side))
     samples = RunSamples(sim, bodies, capacity=min(ticks, int(round(max_seconds * CONTROL_RATE_HZ))) + int(round(SETTLE_AFTER * CONTROL_RATE_HZ)) + 1)
@@ -363,12 +364,13 @@ def execute(
             on_step_start(log, motion, learned[(side, planned.step)])
 
     def finish(side: str, complete: bool) -> None:
-        """The arm's execution ended: its recording, log and file."""
+        """The arm's execution ended: its recording, log and file; for a step repeated until a
+        check holds, the check on the run so far decides whether it runs again."""
         current = running[side]
         running[side] = None
-        scheduler.finish(side, complete)
         assert current is not None  # called for a running execution only
         if current.recorder.n < 2:
+            scheduler.finish(side, complete)
             return
         log, planned = current.log, current.planned
         recording = current.recorder.finish(task.name, planned.step, {
@@ -391,6 +393,13 @@ def execute(
             timing["saving"] += wallclock.perf_counter() - t0
         executions.append(log)
         recordings.append(recording)
+        until = task.step(side, planned.step).until
+        satisfied = False
+        if until is not None and complete:
+            check = check_now(task_file, until, recordings, executions, sim)
+            satisfied = check.passed
+            log.until = {"check": until, "held": check.passed, "detail": check.detail, "figures": check.figures}
+        scheduler.finish(side, complete, satisfied)
         if progress is not None:
             progress(log)
 

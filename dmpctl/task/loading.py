@@ -149,12 +149,12 @@ def _check_scene_file(task_file: TaskFile) -> None:
 
 
 def format_loc(loc: Loc) -> str:
-    """``('arms', 'left', 2, 'goal')`` -> ``arms.left[2].goal``."""
+    """``('arms', 'left', 2, 'goal')`` -> ``arms.left[2].goal`` (the tags of unions left out)."""
     text = ""
     for part in loc:
         if isinstance(part, int):
             text += f"[{part}]"
-        elif part != "[key]":
+        elif not (part.startswith("[") and part.endswith("]")):  # pydantic's "[key]", a union's "[tag]"
             text += f".{part}" if text else str(part)
     return text or "(top level)"
 
@@ -815,8 +815,10 @@ def summary(task_file: TaskFile) -> str:
             timing = f"{step.duration:g} s" if step.duration is not None else f"speed {step.speed:g}x"
             path = " (path too)" if step.goal.path == "frame" and step.goal.frame != "world" else ""
             extras = [f"goal in {step.goal.frame}{path}", timing]
-            if step.repeat > 1:
-                extras.append(f"repeat {step.repeat}")
+            if step.until is not None:
+                extras.append(f"repeat until {step.until!r} (at most {step.repeats})")
+            elif step.repeats > 1:
+                extras.append(f"repeat {step.repeats}")
             if step.wait_for:
                 other = SIDES[1 - SIDES.index(side)]
                 extras.append("waits for " + ", ".join(f"{other}.{name}" for name in step.wait_for))

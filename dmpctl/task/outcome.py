@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from dmpctl.task.checks import Outcome, RunFacts, demonstrated_steps, evaluate, generic_checks
+from dmpctl.task.checks import Check, Outcome, RunFacts, demonstrated_steps, evaluate, generic_checks
 from dmpctl.task.recording import Recording
 from dmpctl.task.runlog import ExecutionLog, RunStop
 
@@ -104,6 +104,24 @@ def _descends(model, body: int, root: int) -> bool:
         if body == root:
             return True
     return False
+
+
+def check_now(task_file: TaskFile, name: str, recordings: Sequence[Recording], executions: Sequence[ExecutionLog],
+              sim: Simulation) -> Check:
+    """One of the task's checks (by name) on the run so far: its recordings and executions up to
+    now and the simulation as it is (not advanced: a pull runs on a copy). What ``repeat: {until}``
+    asks after each complete execution of its step."""
+    from dmpctl.task.checks import KINDS
+    from dmpctl.task.recording import load
+
+    entry = next(e for e in task_file.task.checks or [] if e.title == name)  # consistency: it exists
+    demonstrations: dict[str, Recording] = {}
+    for ref in demonstrated_steps([entry]):
+        path = task_file.recording_path(*ref.split(".", 1))
+        if path.exists():
+            demonstrations[ref] = load(path)
+    facts = RunFacts(recordings, executions, None, demonstrations, SimulatedFinalState(task_file, sim))
+    return KINDS[entry.kind](entry.title, entry.spec, facts)
 
 
 def evaluate_run(task_file: TaskFile, recordings: Sequence[Recording], executions: Sequence[ExecutionLog],

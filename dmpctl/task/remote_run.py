@@ -32,7 +32,7 @@ from dmpctl.robot.contract import CONTROL_RATE_HZ, SIDES
 from dmpctl.task.execution import SETTLE_AFTER, RunResult, _finite, _json_default, check_run_output, run_directory, staged_directory
 from dmpctl.task.frames import WORLD, compose, frame_pose, inverse
 from dmpctl.task.loading import TaskFile
-from dmpctl.task.outcome import evaluate_run
+from dmpctl.task.outcome import check_now, evaluate_run
 from dmpctl.task.paths import execution_file
 from dmpctl.task.planning import ExecutionSettings, execution_duration, step_goal
 from dmpctl.task.recording import Recording, save
@@ -81,6 +81,20 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
     status = client.status()
     start_time = status["time"]
 
+    local: list = []  # this process's copy of the scene, made on first use
+
+    def server_state():
+        """The server's whole state now, in this process's copy of the task's scene."""
+        final = client.state()
+        if not local:
+            local.append(load_simulation(task_file, keyframe=None))
+        sim = local[0]
+        if len(final["state"]) != len(sim.get_state()):
+            raise DmpctlError("the server's scene is not this task's (its state has another size): serve this task's scene")
+        sim.set_state(final["state"], finger_targets=np.asarray(final["finger_targets"]))
+        sim.data.ctrl[:] = final["ctrl"]
+        return sim
+
     with staged_directory(target, check=lambda folder: check_run_output(task_file, folder)) as staging:
 
         def start(side: str, planned: Any) -> None:
@@ -108,11 +122,11 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
         def finish(side: str, complete: bool) -> None:
             current = running[side]
             running[side] = None
-            scheduler.finish(side, complete)
             assert current is not None
             data = client.recording(current.recording)
             n = min(len(data["time"]), current.samples)
             if n < 2:
+                scheduler.finish(side, complete)
                 return
             names = list(data["object_names"])
             pick = [names.index(body) for body in bodies.values()]
@@ -139,6 +153,13 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
             log.path = path.name
             executions.append(log)
             recordings.append(recording)
+            until = task.step(side, log.step).until
+            satisfied = False
+            if until is not None and complete:  # judged on the server's state now, rebuilt here
+                check = check_now(task_file, until, recordings, executions, server_state())
+                satisfied = check.passed
+                log.until = {"check": until, "held": check.passed, "detail": check.detail, "figures": check.figures}
+            scheduler.finish(side, complete, satisfied)
             if progress is not None:
                 progress(log)
 
@@ -169,14 +190,9 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
                 break
             wallclock.sleep(poll)
         wallclock.sleep(SETTLE_AFTER)
-        final = client.state()
-        sim = load_simulation(task_file, keyframe=None)
-        if len(final["state"]) != len(sim.get_state()):
-            raise DmpctlError("the server's scene is not this task's (its state has another size): serve this task's scene")
-        sim.set_state(final["state"], finger_targets=np.asarray(final["finger_targets"]))
-        sim.data.ctrl[:] = final["ctrl"]
+        sim = server_state()
         result = RunResult(executions=executions, recordings=recordings, stop=stop, speed=speed, placements={},
-                           simulated_seconds=float(final["time"]) - start_time, wall_seconds=wallclock.perf_counter() - began,
+                           simulated_seconds=sim.time - start_time, wall_seconds=wallclock.perf_counter() - began,
                            start_time=start_time, directory=staging, profile={})
         result.outcome = evaluate_run(task_file, recordings, executions, stop, sim)
         summary = result.summary()

@@ -25,9 +25,14 @@ class ExecutionLog:
     goal_error_mm: float = float("nan")
     goal_error_deg: float = float("nan")
     path: str | None = None
+    #: for a step repeated until a check holds: the check's name, whether it held after this
+    #: execution and what it measured (None: a fixed count)
+    until: dict | None = None
 
     @property
     def label(self) -> str:
+        if self.until is not None:
+            return f"{self.arm}.{self.step} [{self.repeat}, at most {self.repeats}]"
         return f"{self.arm}.{self.step}" + (f" [{self.repeat}/{self.repeats}]" if self.repeats > 1 else "")
 
 
@@ -51,4 +56,17 @@ def format_executions(executions: Sequence[ExecutionLog]) -> str:
     for e in executions:
         waited = "" if e.waited_from is None else f"{e.start - e.waited_from:.3f}"
         lines.append(f"{e.label:<26} {e.start:8.3f} {e.end:8.3f} {waited:>9} {e.goal_error_mm:8.1f} {e.goal_error_deg:8.1f}")
+    lines += [f"{name}: {text}" for name, text in repeated_until(executions).items()]
     return "\n".join(lines)
+
+
+def repeated_until(executions: Sequence[ExecutionLog]) -> dict[str, str]:
+    """Per step repeated until a check holds: how many executions it took, in words."""
+    last: dict[str, ExecutionLog] = {}
+    for e in executions:
+        if e.until is not None:
+            last[f"{e.arm}.{e.step}"] = e
+    return {name: (f"{e.repeat} execution(s) until '{e.until['check']}' held" if e.until["held"]  # type: ignore[index]
+                   else f"'{e.until['check']}' did not hold after {e.repeat} execution(s) (at most {e.repeats})")  # type: ignore[index]
+            for name, e in last.items()}
+

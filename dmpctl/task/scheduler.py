@@ -1,6 +1,8 @@
 """Which step each arm executes next: the order of both arms' steps, their repeats and waits.
 
-Each arm runs its own steps in order, each ``repeat`` times in a row. A step with ``wait_for``
+Each arm runs its own steps in order, each ``repeat`` times in a row, or until a check holds
+(``repeat: {until, max}``: the run reports after each complete execution whether the check holds,
+and the step's remaining repeats are dropped once it does). A step with ``wait_for``
 starts only once every named step of the other arm has finished all its repeats (complete
 executions only: an interrupted one finishes nothing). No simulation here: the run loop asks
 :meth:`StepScheduler.start` at each boundary and reports each end with :meth:`finish`.
@@ -35,8 +37,9 @@ class StepOrder:
     """A step as the scheduler sees it: its name, how often it runs, which steps it waits for."""
 
     name: str
-    repeat: int = 1
+    repeat: int = 1  # at most, with ``until``
     wait_for: tuple[str, ...] = ()
+    until: str | None = None  # the check that ends the repeats
 
 
 class StepScheduler:
@@ -74,13 +77,18 @@ class StepScheduler:
         self._running[arm] = execution
         return execution
 
-    def finish(self, arm: str, complete: bool) -> PlannedExecution:
-        """The running execution of ``arm`` ended (``complete``: it ran to its last sample)."""
+    def finish(self, arm: str, complete: bool, satisfied: bool = False) -> PlannedExecution:
+        """The running execution of ``arm`` ended (``complete``: it ran to its last sample;
+        ``satisfied``: the check its step repeats until holds now, so its other repeats go)."""
         execution = self._running[arm]
         if execution is None:
             raise ValueError(f"the {arm} arm runs no execution")
         self._running[arm] = None
-        if complete and execution.repeat == execution.repeats:
+        if complete and satisfied:
+            queue = self._queue[arm]
+            while queue and queue[0][0] == execution.step and queue[0][1] > execution.repeat:
+                queue.pop(0)
+        if complete and (satisfied or execution.repeat == execution.repeats):
             self.finished[arm].add(execution.step)
         return execution
 
@@ -102,7 +110,8 @@ class StepScheduler:
 
 def step_orders(task: Task) -> dict[str, list[StepOrder]]:
     """Each arm's steps as the scheduler runs them."""
-    return {side: [StepOrder(step.name, step.repeat, tuple(step.wait_for)) for step in task.steps(side)] for side in SIDES}
+    return {side: [StepOrder(step.name, step.repeats, tuple(step.wait_for), step.until) for step in task.steps(side)]
+            for side in SIDES}
 
 
 def completion_order(steps: Mapping[str, Sequence[StepOrder]]) -> list[tuple[str, str]]:

@@ -29,11 +29,13 @@ from pydantic import (
     BaseModel,
     BeforeValidator,
     ConfigDict,
+    Discriminator,
     Field,
     StrictBool,
     StrictFloat,
     StrictInt,
     StringConstraints,
+    Tag,
     WithJsonSchema,
     field_validator,
     model_validator,
@@ -418,6 +420,13 @@ class TeachingScript(StrictModel):
         return self
 
 
+class RepeatUntil(StrictModel):
+    """Repeat a step until a check of the task holds (evaluated after each complete execution)."""
+
+    until: str = Field(description="the name of one of the task's checks (e.g. 'cut through')")
+    max: Whole = Field(8, ge=1, le=20, description="at most this many executions; the step ends there even if the check fails")
+
+
 class Step(StrictModel):
     name: Name
     description: str = ""
@@ -427,11 +436,24 @@ class Step(StrictModel):
         None, gt=0.05, le=5.0, description="execution speed relative to the demonstration (2: twice as fast)"
     )
     duration: Number | None = Field(None, gt=0.2, le=120.0, description="execution time in s, instead of speed")
-    repeat: Whole = Field(1, ge=1, le=20, description="how many times the step is executed in a row")
+    repeat: Annotated[
+        Annotated[Annotated[Whole, Field(ge=1, le=20)], Tag("[count]")] | Annotated[RepeatUntil, Tag("[until]")],
+        Discriminator(lambda v: "[until]" if isinstance(v, (dict, RepeatUntil)) else "[count]"),
+    ] = Field(1, description="how many times the step is executed in a row, or {until: CHECK, max: N}: until the check holds")
     wait_for: list[Name] = Field(
         default_factory=list, description="steps of the other arm that must have finished before this step starts"
     )
     teach: TeachingScript | None = Field(None, description="waypoints for the scripted teacher; absent: teach it in the viewer")
+
+    @property
+    def repeats(self) -> int:
+        """How many executions at most (``repeat``, or its ``max``)."""
+        return self.repeat.max if isinstance(self.repeat, RepeatUntil) else self.repeat
+
+    @property
+    def until(self) -> str | None:
+        """The check that ends the repeats when it holds (None: a fixed count)."""
+        return self.repeat.until if isinstance(self.repeat, RepeatUntil) else None
 
 
 class Arms(StrictModel):

@@ -125,7 +125,7 @@ def load_demonstration(task_file: TaskFile, arm: str, step: str) -> Recording:
 
 def load_execution(task_file: TaskFile, arm: str, step: str, run: str | Path = "latest") -> list[Recording]:
     """The executed recordings of a step, one per repeat file present (empty before ``run``)."""
-    repeats = task_file.task.step(arm, step).repeat
+    repeats = task_file.task.step(arm, step).repeats
     found = []
     for repeat in range(1, repeats + 1):
         path = execution_path(task_file, arm, step, repeat, run)

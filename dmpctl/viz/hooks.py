@@ -109,7 +109,7 @@ class RunVisualizer:
         self.snapshots: Any = None
         self.video: Any = None
         self.sim: Simulation | None = None
-        total = sum(step.repeat for side in ("left", "right") for step in task_file.task.steps(side))
+        total = sum(step.repeats for side in ("left", "right") for step in task_file.task.steps(side))
         self.bar = progress_bar(show_progress, "time")
         self._bar_task = self.bar.add_task(f"running {task_file.task.name}", total=total, time="t = 0.0 s")
         self._ticks: list[Callable[[Simulation], Any]] = []
