@@ -85,6 +85,7 @@ arms:
     - name: place_on_board
       goal:
         frame: board
+        follow: true            # a board bumped while the eggplant is carried over: the goal moves with it
         offset:
           position: [0.0, 0.0, -0.01]   # aim 1 cm into the board: the hand presses the eggplant down
           fingers: {thumb: 0.0, index: 0.0, middle: 0.0, ring: 0.0, little: 0.0}   # keep the grasp's squeeze

@@ -281,3 +281,46 @@ def test_path_frame_turns_the_whole_demonstrated_path_with_the_goal_frame(taught
     world = plan_step(item, moved_state, MOVED, dataclasses.replace(settings, path="world"))
     np.testing.assert_allclose(world.goal.position, turned.goal.position, atol=1e-12)  # the same goal ...
     assert np.linalg.norm(world.position - expected.position, axis=1).max() > 0.01  # ... another path
+
+
+def test_a_motion_continued_to_the_same_goal_is_the_motion(taught) -> None:
+    """``continue_step`` at any sample with the objects where they were: the same reference, to
+    rounding (the DMP's own state and phase at that sample, the forcing scaled from its start)."""
+    from dmpctl.task.planning import continue_step
+
+    task_file, learned = taught
+    for name, item in learned.items():
+        arm, step = name.split(".")
+        settings = ExecutionSettings.of_step(task_file.task, arm, step)
+        motion = plan_step(item, moving_state(item), MOVED, settings)
+        for k in (0, 1, len(motion) // 3, len(motion) - 1):
+            again = continue_step(item, motion, k, MOVED, settings)
+            assert len(again) == len(motion) and np.array_equal(again.t, motion.t)
+            np.testing.assert_allclose(again.position, motion.position, atol=1e-9, err_msg=f"{name} at {k}")
+            assert quat_angle(again.quaternion, motion.quaternion).max() < 1e-8
+            np.testing.assert_allclose(again.velocity, motion.velocity, atol=1e-7)
+            np.testing.assert_allclose(again.fingers, motion.fingers, atol=1e-9)
+
+
+def test_a_goal_that_moves_while_the_step_runs_is_followed_smoothly(taught) -> None:
+    """The eggplant moved by 3 cm a third into the grasp: the continued reference is the old one
+    up to the switch, continuous there (position and velocity), and ends at the goal of the new
+    pose, as a plan made for the new pose from the start would."""
+    from dmpctl.task.planning import continue_step
+
+    task_file, learned = taught
+    item = learned["left.grasp_eggplant"]
+    settings = ExecutionSettings.of_step(task_file.task, "left", "grasp_eggplant")
+    motion = plan_step(item, moving_state(item), MOVED, settings)
+    nudged = dict(MOVED, eggplant=MOVED["eggplant"] + np.array([0.03, -0.01, 0, 0, 0, 0, 0]))
+    k = len(motion) // 3
+    followed = continue_step(item, motion, k, nudged, settings)
+    np.testing.assert_array_equal(followed.position[:k], motion.position[:k])
+    np.testing.assert_allclose(followed.position[k], motion.position[k], atol=1e-12)  # no jump ...
+    np.testing.assert_allclose(followed.velocity[k], motion.velocity[k], atol=1e-9)  # ... in velocity either
+    step = np.linalg.norm(np.diff(followed.position, axis=0), axis=1)
+    assert step.max() < 1.5 * np.linalg.norm(np.diff(motion.position, axis=0), axis=1).max() + 1e-4  # smooth
+    fresh = plan_step(item, moving_state(item), nudged, settings)
+    np.testing.assert_allclose(followed.goal.position, fresh.goal.position, atol=1e-12)
+    assert np.linalg.norm(followed.position[-1] - fresh.goal.position) < 2e-3  # it gets there
+    assert np.linalg.norm(followed.goal.position - motion.goal.position) == pytest.approx(np.hypot(0.03, 0.01), abs=1e-9)

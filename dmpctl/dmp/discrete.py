@@ -400,6 +400,8 @@ class DMP(Storable):
         goal: ArrayLike | None = None,
         start_velocity: ArrayLike | None = None,
         tail: float = 0.0,
+        start_time: float = 0.0,
+        scale_start: ArrayLike | None = None,
     ) -> Trajectory:
         """The whole motion, sampled every ``dt`` from 0 to ``duration`` (+ ``tail`` seconds).
 
@@ -408,26 +410,34 @@ class DMP(Storable):
         ``duration`` is pure temporal scaling (same path, other speed); ``start_velocity`` lets
         a step begin while the arm still moves. Exact up to the linear interpolation of the
         forcing term within one sample; no Python loop over samples.
+
+        A motion continued from ``start_time`` s into it (its phase there, ``start`` and
+        ``start_velocity`` its state then) runs to ``duration`` with sample times counted from
+        ``start_time``; with a new ``goal`` it is the DMP's goal change while running, the
+        forcing scaled from ``scale_start`` (the motion's own start) as it was from the start.
         """
         dt = positive(self.dt if dt is None else dt, "dt")
         tau = positive(self.duration if duration is None else duration, "duration")
         tail = float(tail)
         if not np.isfinite(tail) or tail < 0:
             raise ValueError(f"tail must be >= 0, got {tail}")
+        t0 = float(start_time)
+        if not (np.isfinite(t0) and 0.0 <= t0 <= tau):
+            raise ValueError(f"start_time must be within [0, duration = {tau}], got {start_time}")
         y0 = as_vector(start, self.start, "start")
         g = as_vector(goal, self.goal, "goal")
         v0 = as_vector(start_velocity, self.start_velocity * (self.duration / tau), "start_velocity")
-        end = tau + tail
+        end = tau + tail - t0
         n = int(math.floor(end / dt + 1e-9)) + 1
         if n > 50_000_000:
             raise ValueError(f"rollout of {n} samples refused: dt = {dt} is too small for {end} s")
         t = np.arange(n, dtype=np.float64) * dt
-        scale = self.forcing_scale(y0, g)
-        x = np.exp(-self.alpha_x * t / tau)
+        scale = self.forcing_scale(as_vector(scale_start, y0, "scale_start"), g)
+        x = np.exp(-self.alpha_x * (t0 + t) / tau)
         f = self.forcing(x, scale)
         e, z = _lti.simulate(self.alpha_z, self.beta_z, dt / tau, y0 - g, tau * v0, f)
         if end - t[-1] > 1e-9 * max(end, 1.0):  # a last, shorter sample ends exactly at ``end``
-            x_end = math.exp(-self.alpha_x * end / tau)
+            x_end = math.exp(-self.alpha_x * (t0 + end) / tau)
             f_end = self.forcing([x_end], scale)[0]
             e_end, z_end = _lti.step_state(self.alpha_z, self.beta_z, (end - t[-1]) / tau, e[-1], z[-1], f[-1], f_end)
             t = np.append(t, end)

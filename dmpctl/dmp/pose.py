@@ -110,13 +110,20 @@ class PoseDMP(Storable):
         goal: ArrayLike | None = None,
         start_velocity: ArrayLike | None = None,
         tail: float = 0.0,
+        start_time: float = 0.0,
+        scale_start: ArrayLike | None = None,
     ) -> PoseTrajectory:
-        """The whole motion in the sample layout; defaults are the demonstration's."""
+        """The whole motion in the sample layout; defaults are the demonstration's. ``start_time``
+        and ``scale_start`` (a sample): a motion continued from that time into it with, possibly,
+        a new goal (:meth:`DMP.rollout <dmpctl.dmp.DMP.rollout>`)."""
         p0, q0 = _split(start, self.n_extra, "start")
         pg, qg = _split(goal, self.n_extra, "goal")
         pv, qv = _split_velocity(start_velocity, self.n_extra)
-        a = self.position.rollout(dt=dt, duration=duration, start=p0, goal=pg, start_velocity=pv, tail=tail)
-        b = self.orientation.rollout(dt=dt, duration=duration, start=q0, goal=qg, start_velocity=qv, tail=tail)
+        ps, qs = _split(scale_start, self.n_extra, "scale_start")
+        a = self.position.rollout(dt=dt, duration=duration, start=p0, goal=pg, start_velocity=pv, tail=tail,
+                                  start_time=start_time, scale_start=ps)
+        b = self.orientation.rollout(dt=dt, duration=duration, start=q0, goal=qg, start_velocity=qv, tail=tail,
+                                     start_time=start_time, scale_start=qs)
         y = np.concatenate((a.y[:, :3], b.q, a.y[:, 3:]), axis=1)
         yd = np.concatenate((a.yd[:, :3], b.omega, a.yd[:, 3:]), axis=1)
         ydd = np.concatenate((a.ydd[:, :3], b.omega_dot, a.ydd[:, 3:]), axis=1)

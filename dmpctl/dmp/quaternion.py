@@ -185,11 +185,17 @@ class QuaternionDMP(Storable):
         goal: ArrayLike | None = None,
         start_velocity: ArrayLike | None = None,
         tail: float = 0.0,
+        start_time: float = 0.0,
+        scale_start: ArrayLike | None = None,
     ) -> QuaternionTrajectory:
         """The whole orientation path; ``start``/``goal`` are unit quaternions, ``start_velocity``
-        a world-frame angular velocity (rad/s). Defaults are the demonstration's."""
+        a world-frame angular velocity (rad/s). Defaults are the demonstration's. ``start_time``
+        and ``scale_start`` (a quaternion): a motion continued from that time into it, as
+        :meth:`DMP.rollout <dmpctl.dmp.DMP.rollout>` explains."""
         y0, g_inner, yd0, g = self._initial(start, goal, start_velocity, duration)
-        traj = self.inner.rollout(dt=dt, duration=duration, start=y0, goal=g_inner, start_velocity=yd0, tail=tail)
+        inner_scale = None if scale_start is None else self._initial(scale_start, g, None, duration)[0]
+        traj = self.inner.rollout(dt=dt, duration=duration, start=y0, goal=g_inner, start_velocity=yd0, tail=tail,
+                                  start_time=start_time, scale_start=inner_scale)
         if self.mode == "so3":
             q = quat_multiply(quat_exp(traj.y), g)
             omega = np.einsum("nij,nj->ni", left_jacobian(traj.y), traj.yd)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -39,12 +40,13 @@ from dmpctl.errors import DmpctlError, OutputError
 from dmpctl.fileio import _umask, atomic_write_text
 from dmpctl.maths import quat_angle
 from dmpctl.robot.contract import CONTROL_RATE_HZ, SIDES
+from dmpctl.task.frames import WORLD, Pose, frame_pose
 from dmpctl.task.learned import LearnedStep
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.objects import simulated_poses, tracked_poses
 from dmpctl.task.outcome import Outcome, check_now, evaluate_run
 from dmpctl.task.paths import execution_file
-from dmpctl.task.planning import ArmState, ExecutionSettings, PlannedMotion, execution_duration, plan_step
+from dmpctl.task.planning import ArmState, ExecutionSettings, PlannedMotion, continue_step, execution_duration, plan_step
 from dmpctl.task.recording import Recording, save
 from dmpctl.task.runlog import ExecutionLog, RunStop, repeated_until
 from dmpctl.task.scheduler import PlannedExecution, StepScheduler, step_orders
@@ -54,6 +56,9 @@ if TYPE_CHECKING:
 
 #: Seconds both arms keep holding after the last step ends, so the final state has settled a little.
 SETTLE_AFTER = 0.2
+#: A step whose goal follows its object (``goal.follow``) checks the object every this many ticks
+#: and is replanned when it moved by more than these (motion capture's noise stays below them).
+FOLLOW_EVERY, FOLLOW_POSITION, FOLLOW_ANGLE = 10, 0.002, math.radians(1.0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -76,6 +81,7 @@ class RunResult:
     outcome: Outcome | None = None
     directory: Path | None = None
     profile: dict[str, float] = field(default_factory=dict)
+    nudges: list[dict[str, Any]] = field(default_factory=list)  # the bumps (--nudge) and where they moved their objects
 
     @property
     def succeeded(self) -> bool:
@@ -97,6 +103,7 @@ class RunResult:
                 {k: v for k, v in vars(e).items()} for e in self.executions
             ],
             "repeated_until": repeated_until(self.executions),
+            "nudges": self.nudges,
             "outcome": None if self.outcome is None else self.outcome.to_json(),
             "succeeded": self.succeeded,
             "profile": self.profile,
@@ -230,6 +237,8 @@ class _Execution:
     motion: PlannedMotion
     recorder: ExecutionRecorder
     log: ExecutionLog
+    frame: Pose | None = None  # the goal frame's pose the motion is planned for (when its goal follows it)
+    followed: list[dict[str, float]] = field(default_factory=list)  # each replanning: when, how far the frame had moved
 
 
 def arm_state(sim: Simulation, side: str) -> ArmState:
@@ -353,13 +362,17 @@ def execute(
         sim.submit(ExecuteReference(side, motion.reference()))
         timing["planning"] += wallclock.perf_counter() - t0
         recorder = ExecutionRecorder(samples, side, len(motion))
+        frame = None
+        step_spec = task.step(side, planned.step)
+        if step_spec.goal.follow and step_spec.goal.frame != WORLD:
+            frame = frame_pose(step_spec.goal.frame, tracked_poses(task, sim))
         log = ExecutionLog(
             arm=side, step=planned.step, repeat=planned.repeat, repeats=planned.repeats, start=sim.time,
             end=float("nan"), waited_from=planned.waited_from,
             goal_position=[float(v) for v in motion.goal.position],
             goal_quaternion=[float(v) for v in motion.goal.quaternion],
         )
-        running[side] = _Execution(planned, motion, recorder, log)
+        running[side] = _Execution(planned, motion, recorder, log, frame)
         if on_step_start is not None:
             on_step_start(log, motion, learned[(side, planned.step)])
 
@@ -381,6 +394,7 @@ def execute(
                      "fingers": [float(v) for v in current.motion.goal_fingers]},
             "reference": {"duration": current.motion.duration, "n_samples": len(current.motion)},
             **({} if sim.cutting is None else {"cut_depth": float(sim.cutting.depth)}),  # after this execution
+            **({"followed": current.followed} if current.followed else {}),
         })
         log.end = current.recorder.time_start + (recording.n_samples - 1) / CONTROL_RATE_HZ
         log.goal_error_mm = float(np.linalg.norm(recording.tcp_pos[-1] - current.motion.goal.position) * 1e3)
@@ -402,6 +416,29 @@ def execute(
         scheduler.finish(side, complete, satisfied)
         if progress is not None:
             progress(log)
+
+    def follow(side: str) -> None:
+        """Replan the rest of a running execution whose goal follows an object that has moved
+        (:func:`dmpctl.task.planning.continue_step`): from the sample the next tick plays."""
+        current = running[side]
+        if current is None or current.frame is None:
+            return
+        step_spec = task.step(side, current.planned.step)
+        now = frame_pose(step_spec.goal.frame, tracked_poses(task, sim))
+        moved = float(np.linalg.norm(now.position - current.frame.position))
+        turned = float(quat_angle(now.quaternion, current.frame.quaternion))
+        k = sim.tick - current.recorder.tick_start
+        if (moved < FOLLOW_POSITION and turned < FOLLOW_ANGLE) or not 0 < k < len(current.motion) - 1:
+            return
+        t0 = wallclock.perf_counter()
+        settings = ExecutionSettings.of_step(task, side, current.planned.step, speed=speed)
+        motion = continue_step(learned[(side, current.planned.step)], current.motion, k, tracked_poses(task, sim), settings)
+        sim.submit(ExecuteReference(side, motion.reference(k)))
+        timing["planning"] += wallclock.perf_counter() - t0
+        current.followed.append({"time": sim.time, "moved": moved, "turned_deg": math.degrees(turned)})
+        current.motion, current.frame = motion, now
+        current.log.goal_position = [float(v) for v in motion.goal.position]
+        current.log.goal_quaternion = [float(v) for v in motion.goal.quaternion]
 
     def interrupt(state_end: np.ndarray | None) -> None:
         """End every running execution where the run stops; keep what each did so far."""
@@ -429,7 +466,9 @@ def execute(
             interrupt(sim.get_state())
             break
         currents = [c for c in running.values() if c is not None]
-        boundary = min([c.recorder.last_tick for c in currents] + [deadline if settle_end is None else settle_end])
+        following = any(c.frame is not None for c in currents)
+        boundary = min([c.recorder.last_tick for c in currents] + [deadline if settle_end is None else settle_end]
+                       + ([sim.tick + FOLLOW_EVERY] if following else []))
         try:
             for _ in range(boundary - sim.tick):  # the ticks before the boundary
                 step()
@@ -459,6 +498,8 @@ def execute(
             execution = running[side]
             if execution is not None and execution.recorder.complete:
                 finish(side, complete=True)
+            elif execution is not None and execution.frame is not None:
+                follow(side)
     wall = wallclock.perf_counter() - begun
     timing["stepping"] = wallclock.perf_counter() - t_loop - timing["saving"] - timing["planning"]
     return RunResult(
@@ -470,6 +511,30 @@ def execute(
 
 # --------------------------------------------------------------------------------------------
 # The whole command
+
+
+def parse_nudge(text: str, task_file: TaskFile) -> Any:
+    """``OBJ=DX,DY[,YAWdeg]@T`` (m, m, degrees, simulated s) as a :class:`dmpctl.sim.push.Push`."""
+    from dmpctl.sim.push import Push
+
+    objects = task_file.task.scene.objects
+    shape = "--nudge OBJ=DX,DY[,YAWdeg]@T (metres, degrees, simulated seconds), e.g. board=0.03,0@14"
+    name, _, rest = text.partition("=")
+    move, _, when = rest.partition("@")
+    if name not in objects:
+        raise DmpctlError(f"--nudge {text!r}: no object {name!r} (known: {', '.join(objects)})")
+    parts = [part.strip() for part in move.split(",")]
+    try:
+        if len(parts) not in (2, 3) or not when:
+            raise ValueError
+        dx, dy = float(parts[0]), float(parts[1])
+        yaw = float(parts[2].removesuffix("deg")) if len(parts) == 3 else 0.0
+        start = float(when)
+    except ValueError:
+        raise DmpctlError(f"--nudge {text!r}: expected {shape}") from None
+    if not all(math.isfinite(v) for v in (dx, dy, yaw, start)) or start < 0 or math.hypot(dx, dy) > 0.2 or abs(yaw) > 90:
+        raise DmpctlError(f"--nudge {text!r}: a bump moves an object by at most 20 cm and 90 degrees, from T >= 0")
+    return Push(objects[name].body, np.array([dx, dy]), math.radians(yaw), start)
 
 
 def run_task(
@@ -484,10 +549,14 @@ def run_task(
     on_start: Callable[[Simulation], None] | None = None,
     on_tick: Callable[[Simulation], None] | None = None,
     on_step_start: Callable[[ExecutionLog, PlannedMotion, LearnedStep], None] | None = None,
+    nudge: list[str] | tuple[str, ...] = (),
 ) -> RunResult:
     """``dmpctl run``: learn what is stale, build the initial state, place the objects (refused
     before anything moves when unreachable or overlapping), execute, judge the outcome, and
     publish the executed recordings and ``run.json`` in the run directory.
+
+    ``nudge``: ``OBJ=DX,DY[,YAWdeg]@T`` each, a person bumping the object by that much at
+    simulated time T s (:class:`dmpctl.sim.push.Push`: a push through forces).
 
     ``on_start(sim)`` is called once the objects are placed, just before the arms move, and
     ``on_tick(sim)`` after every tick, ``on_step_start`` as in :func:`execute` (hooks for
@@ -503,6 +572,7 @@ def run_task(
     task_file.scene_model  # noqa: B018 (the scene compiles and has every name the task uses: checked before anything moves)
     target = check_run_output(task_file, run_directory(task_file, out))
     placements = placement.parse_placements(place, task_file.task)
+    pushes = [parse_nudge(text, task_file) for text in nudge]
     if learned is None:
         learned, reasons = load_learned(task_file)
         for reason in reasons:
@@ -517,11 +587,22 @@ def run_task(
     placement.prepare(task_file, learned, sim, placements, speed)
     if on_start is not None:
         on_start(sim)
+    if pushes:
+        hook = on_tick
+
+        def on_tick(s: Simulation) -> None:
+            for push in pushes:
+                push.apply(s)
+            if hook is not None:
+                hook(s)
     failure: DmpctlError | None = None
     with staged_directory(target, check=lambda folder: check_run_output(task_file, folder)) as staging:
         result = execute(task_file, learned, sim, speed=speed, directory=staging, progress=progress, on_tick=on_tick,
                          on_step_start=on_step_start)
         result.placements = {name: p.to_json() for name, p in placements.items()}
+        result.nudges = [{"body": push.body, "shift": [float(v) for v in push.shift], "yaw_deg": math.degrees(push.yaw),
+                          "time": push.start, "began": push.began, "moved": None if push.moved is None else
+                          {"x": push.moved[0], "y": push.moved[1], "yaw_deg": math.degrees(push.moved[2])}} for push in pushes]
         try:
             result.outcome = evaluate_run(task_file, result.recordings, result.executions, result.stop, sim)
         except DmpctlError as error:  # keep what was executed, for plot and debugging, marked failed

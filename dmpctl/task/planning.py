@@ -136,11 +136,13 @@ class PlannedMotion:
     def __len__(self) -> int:
         return len(self.t)
 
-    def reference(self) -> Any:
-        """The :class:`dmpctl.sim.commands.Reference` the simulator executes (imports MuJoCo)."""
+    def reference(self, first: int = 0) -> Any:
+        """The :class:`dmpctl.sim.commands.Reference` the simulator executes, from sample ``first``."""
         from dmpctl.sim.commands import Reference
 
-        return Reference(position=self.position, quaternion=self.quaternion, velocity=self.velocity, fingers=self.fingers)
+        rest = slice(first, None)
+        return Reference(position=self.position[rest], quaternion=self.quaternion[rest], velocity=self.velocity[rest],
+                         fingers=self.fingers[rest])
 
 
 def execution_duration(learned: LearnedStep, settings: ExecutionSettings) -> float:
@@ -171,6 +173,36 @@ def plan_step(learned: LearnedStep, state: ArmState, objects: Mapping[str, Any],
     pair, a 7-vector or anything with ``.position`` and ``.quaternion``); only the goal frame's
     is used. Deterministic: same inputs, same reference.
     """
+    return _roll(learned, state, objects, settings)
+
+
+def continue_step(learned: LearnedStep, motion: PlannedMotion, k: int, objects: Mapping[str, Any],
+                  settings: ExecutionSettings) -> PlannedMotion:
+    """``motion`` from its sample ``k`` on, its goal replanned at the objects' poses now: the DMP's
+    goal changed while it runs (paper's eq. 1 with a new g), from its own state at ``k`` (the
+    commanded pose, velocity and fingers there) at its phase there, the forcing still scaled from
+    the motion's start. Samples ``0 .. k`` are kept, so the result is as long as ``motion`` and
+    continuous at ``k``; with ``path: frame`` the rest of the path turns with the frame's new pose."""
+    if not 0 <= k < len(motion):
+        raise ValueError(f"sample {k} is outside the motion's {len(motion)} samples")
+    state = ArmState(motion.position[k], motion.quaternion[k], motion.fingers[k], motion.velocity[k], motion.finger_velocity[k])
+    origin = ArmState(motion.position[0], motion.quaternion[0], motion.fingers[0])
+    rest = _roll(learned, state, objects, settings, start_time=float(motion.t[k]), scale_from=origin)
+    keep = slice(0, k)
+    return PlannedMotion(
+        step=motion.step, t=motion.t,
+        position=np.concatenate((motion.position[keep], rest.position)),
+        quaternion=np.concatenate((motion.quaternion[keep], rest.quaternion)),
+        velocity=np.concatenate((motion.velocity[keep], rest.velocity)),
+        fingers=np.concatenate((motion.fingers[keep], rest.fingers)),
+        finger_velocity=np.concatenate((motion.finger_velocity[keep], rest.finger_velocity)),
+        goal=rest.goal, goal_fingers=rest.goal_fingers)
+
+
+def _roll(learned: LearnedStep, state: ArmState, objects: Mapping[str, Any], settings: ExecutionSettings,
+          start_time: float = 0.0, scale_from: ArmState | None = None) -> PlannedMotion:
+    """The rollout of ``learned`` from ``state`` at ``start_time`` s into the execution (0: its
+    start) to the goal at ``objects``' poses; samples from ``start_time`` to the end."""
     goal, goal_fingers = step_goal(learned, objects, settings)
     duration = execution_duration(learned, settings)
     # With ``path: frame`` the primitive runs where it was taught: start and goal are carried by
@@ -186,16 +218,22 @@ def plan_step(learned: LearnedStep, state: ArmState, objects: Mapping[str, Any],
     start = np.concatenate((start_pose.position, start_pose.quaternion, state.fingers))
     target = np.concatenate((goal_pose.position, goal_pose.quaternion, goal_fingers))
     start_velocity = np.concatenate((turn @ state.velocity[:3], turn @ state.velocity[3:], state.finger_velocity))
-    rollout = learned.primitive.rollout(dt=CONTROL_PERIOD, duration=duration, start=start, goal=target, start_velocity=start_velocity)
-    n = round(duration / CONTROL_PERIOD) + 1
-    if len(rollout.t) != n:  # the engine samples 0..duration inclusive at dt; anything else is a bug
-        raise RuntimeError(f"rollout of {duration} s gave {len(rollout.t)} samples, expected {n}")
+    scale_start = None
+    if scale_from is not None:
+        origin = compose(to_demo, Pose(scale_from.position, scale_from.quaternion))
+        scale_start = np.concatenate((origin.position, origin.quaternion, scale_from.fingers))
+    rollout = learned.primitive.rollout(dt=CONTROL_PERIOD, duration=duration, start=start, goal=target, start_velocity=start_velocity,
+                                        start_time=start_time, scale_start=scale_start)
+    first = round(start_time / CONTROL_PERIOD)
+    n = round(duration / CONTROL_PERIOD) + 1 - first
+    if len(rollout.t) != n:  # the engine samples start_time..duration inclusive at dt; anything else is a bug
+        raise RuntimeError(f"rollout of {duration} s from {start_time} s gave {len(rollout.t)} samples, expected {n}")
     y, yd = rollout.y, rollout.yd
     path = compose(inverse(to_demo), Pose(y[:, :3], y[:, 3:7]))  # renormalized (the paper, section 5.2)
     velocity = np.concatenate((yd[:, :3] @ turn, yd[:, 3:6] @ turn), axis=1)  # rows times turn⁻¹ᵀ = turn
     return PlannedMotion(
         step=learned.name,
-        t=np.arange(n, dtype=np.float64) * CONTROL_PERIOD,
+        t=(first + np.arange(n, dtype=np.float64)) * CONTROL_PERIOD,
         position=np.ascontiguousarray(path.position),
         quaternion=np.ascontiguousarray(path.quaternion),
         velocity=np.ascontiguousarray(velocity),

@@ -368,6 +368,9 @@ class Goal(StrictModel):
         "object is now (a sawing stroke stays along the blade however the eggplant lies)",
     )
     offset: GoalOffset = GoalOffset()
+    follow: StrictBool = Field(
+        False, description="the goal follows its object while the step runs (replanned when the object moves, "
+        "smoothly: the DMP's goal change); false: planned once, at the step's start")
 
 
 class Waypoint(StrictModel):

@@ -1,0 +1,81 @@
+"""Goals that follow a moved object while a step runs (``goal.follow``), and ``run --nudge``: a
+person bumping an object at a simulated time, through forces (``dmpctl.sim.push.Push``).
+
+The shipped place step follows the board: bumped by 3 cm while the eggplant is carried over it,
+the eggplant still ends where it was demonstrated on the board, where the same run without
+following ends 30 mm off and fails its check. An eggplant bumped while the hand approaches it is
+grasped when the grasp follows it too (the shipped grasp does not: following the eggplant also
+follows the hand's own push while the fingers close, 17 replannings in an undisturbed run)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import SHIPPED_RECORDINGS, copy_shipped_task
+
+from dmpctl.task.recording import load
+
+DMPCTL = [sys.executable, "-m", "dmpctl.cli"]
+
+
+def _run(task: Path, *args: str) -> tuple[subprocess.CompletedProcess, dict]:
+    done = subprocess.run([*DMPCTL, "run", str(task), *args], capture_output=True, text=True, timeout=600)
+    directory = task.parent / "cut_eggplant" / "runs" / "latest"
+    return done, json.loads((directory / "run.json").read_text()) if (directory / "run.json").exists() else {}
+
+
+@pytest.mark.parametrize(("nudge", "message"), [
+    ("bowl=0.03,0@13", "no object 'bowl'"),
+    ("board=0.03@13", "expected --nudge OBJ=DX,DY[,YAWdeg]@T"),
+    ("board=0.03,0", "expected --nudge OBJ=DX,DY[,YAWdeg]@T"),
+    ("board=0.5,0@13", "at most 20 cm and 90 degrees"),
+    ("board=0.03,0,x@13", "expected --nudge"),
+])
+def test_a_wrong_nudge_is_one_line(tmp_path, nudge, message) -> None:
+    task = copy_shipped_task(tmp_path, recordings=False, primitives=False)
+    done = subprocess.run([*DMPCTL, "run", str(task), "--nudge", nudge], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and message in done.stderr and "Traceback" not in done.stderr, done.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not SHIPPED_RECORDINGS.is_dir(), reason="no shipped recordings")
+def test_the_place_follows_a_bumped_board(tmp_path) -> None:
+    task = copy_shipped_task(tmp_path / "follow")
+    assert "follow: true" in task.read_text()  # the shipped place step follows the board
+    done, summary = _run(task, "--nudge", "board=0.03,0@13")
+    assert done.returncode == 0 and summary["succeeded"], done.stdout + done.stderr
+    (bump,) = summary["nudges"]
+    assert bump["body"] == "cutting_board" and bump["began"] == pytest.approx(13.0, abs=2e-3)
+    assert 0.02 < bump["moved"]["x"] < 0.035 and abs(bump["moved"]["y"]) < 0.005  # a bump, not a teleport
+    place = load(task.parent / "cut_eggplant" / "runs" / "latest" / "left-place_on_board.npz")
+    followed = place.extra["followed"]
+    assert followed and all(13.0 <= f["time"] <= 13.8 for f in followed)  # replanned while the board moved
+    placed = next(c for c in summary["outcome"]["checks"] if c["name"] == "placed on the board")
+    assert placed["figures"]["position"] < 0.015, placed
+    # the same bump without following: the eggplant lands where the board was
+    still = copy_shipped_task(tmp_path / "still")
+    still.write_text(still.read_text().replace("        follow: true", "        follow: false"))
+    done, summary = _run(still, "--nudge", "board=0.03,0@13")
+    placed = next(c for c in summary["outcome"]["checks"] if c["name"] == "placed on the board")
+    assert done.returncode == 1 and placed["figures"]["position"] > 0.025, placed
+    assert "followed" not in load(still.parent / "cut_eggplant" / "runs" / "latest" / "left-place_on_board.npz").extra
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not SHIPPED_RECORDINGS.is_dir(), reason="no shipped recordings")
+def test_a_grasp_that_follows_gets_a_bumped_eggplant(tmp_path) -> None:
+    task = copy_shipped_task(tmp_path)
+    text = task.read_text()
+    anchor = "        frame: eggplant       # wherever the eggplant lies"
+    assert text.count(anchor) == 1
+    line_end = text.index("\n", text.index(anchor)) + 1
+    task.write_text(text[:line_end] + "        follow: true\n" + text[line_end:])
+    done, summary = _run(task, "--nudge", "eggplant=0.03,0@5.5")
+    assert done.returncode == 0 and summary["succeeded"], done.stdout + done.stderr
+    assert summary["nudges"][0]["moved"]["x"] == pytest.approx(0.03, abs=0.005)
+    grasp = load(task.parent / "cut_eggplant" / "runs" / "latest" / "left-grasp_eggplant.npz")
+    assert any(5.5 <= f["time"] <= 6.3 for f in grasp.extra["followed"])
