@@ -296,15 +296,16 @@ def record(
         if server is not None:
             from dmpctl.task.remote_record import record_on_server
 
-            typer.echo(f"teaching {task_file.task.name} on {server} (the teacher at the robot, 1 kHz on the wall clock; "
-                       "each step learned here while the next is taught)")
+            def on_started() -> None:
+                typer.echo(f"teaching {task_file.task.name} on {server} (the teacher at the robot, 1 kHz on the wall clock; "
+                           "each step learned here while the next is taught)")
 
             def on_learned(item) -> None:
                 typer.echo(f"  learned {item.learned.arm}.{item.learned.step} -> {item.path} "
                            f"({item.learned_at - item.taught_at:.1f} s after its recording)")
 
             results, _ = record_on_server(task_file, server, chosen, seed=seed, force=force, secret_file=secret_file,
-                                          progress=on_step, learned=on_learned)
+                                          progress=on_step, learned=on_learned, started=on_started)
         else:
             results = record_steps(task_file, chosen, seed=seed, teacher=teacher.value, force=force, progress=on_step)
     if rrd is not None:
@@ -633,7 +634,9 @@ def serve(
     signal.signal(signal.SIGINT, lambda *_: server.stop())
     where = f"udp://{server.address[0]}:{server.address[1]}"
     typer.echo(f"serving the simulated Darias on {where} at 1 kHz"
-               + (" (authenticated)" if secret else "") + "; Ctrl-C stops it")  # on stdout: scripts read the port
+               + (" (authenticated)" if secret else "")
+               + (", the controller's dynamics from Pinocchio behind the robot interface" if dynamics is Dynamics.pinocchio else "")
+               + "; Ctrl-C stops it")  # on stdout: scripts read the port
     if not config.host.startswith("127.") and config.host != "localhost":
         typer.echo(f"warning: serving on {config.host}: anyone who knows the secret can move the robot", err=True)
     try:

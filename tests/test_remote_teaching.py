@@ -168,3 +168,34 @@ def test_the_scripted_teacher_at_the_robot_drags_records_and_lets_go() -> None:
     finally:
         server.stop()
         thread.join(timeout=10)
+
+
+def test_a_server_of_another_scene_under_the_same_names_is_refused(tmp_path) -> None:
+    """A box 2 cm larger under the same name: runs and demonstrations are judged in this process's
+    copy of the scene, so the server's fingerprint must match it (names alone do not)."""
+    from dmpctl.task.loading import load_task
+    from dmpctl.task.remote_record import record_on_server
+    from dmpctl.task.initial_state import load_simulation
+    from dmpctl.task.remote_run import check_served_scene
+    from dmpctl.task.teaching import teaching_order
+
+    root = tutorial_copy(tmp_path / "project")
+    task_path = root / "docs" / "tutorial" / "lift_box.yaml"
+    task_file = load_task(task_path)
+    other = tutorial_copy(tmp_path / "other")
+    scene = other / "docs" / "tutorial" / "scene.xml"
+    text = scene.read_text()
+    assert text.count('size="0.025 0.025 0.025"') == 1
+    scene.write_text(text.replace('size="0.025 0.025 0.025"', 'size="0.035 0.035 0.035"'))
+    serving = Serving(load_task(other / "docs" / "tutorial" / "lift_box.yaml"))
+    try:
+        with pytest.raises(DmpctlError, match=r"the server's scene differs from .*scene\.xml"):
+            record_on_server(task_file, serving.url, teaching_order(task_file.task))
+        status = Client(serving.url).status()
+        with pytest.raises(DmpctlError, match=r"the server's scene differs"):  # what run --server checks first
+            check_served_scene(task_file, status, load_simulation(task_file))
+        check_served_scene(load_task(other / "docs" / "tutorial" / "lift_box.yaml"), status,
+                           load_simulation(load_task(other / "docs" / "tutorial" / "lift_box.yaml")))  # its own scene: fine
+    finally:
+        serving.close()
+    assert not (task_path.parent / "lift_box" / "recordings").exists()

@@ -257,6 +257,12 @@ class Server:
         # clock starts, so it is not the loop's first overrun.
         sim.step()
         self.initial_state = None if simulation is None else simulation.get_state()
+        self._scene: dict[str, Any] | None = None
+        if simulation is not None:
+            from dmpctl.sim.simulation import model_digest
+
+            self._scene = {"digest": model_digest(simulation.model), "nq": int(simulation.model.nq),
+                           "nbody": int(simulation.model.nbody), "state_size": int(simulation.get_state().size)}
         self.socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         try:
@@ -580,6 +586,7 @@ class Server:
         latency = self.latency.percentiles() or (None, None)
         return {
             **self._snapshot,
+            "scene": self._scene,
             "last_error": self._last_error,
             "acknowledged": self._sessions.get(header.session, (None,))[0],
             "counters": {"packets": counters.packets, "messages": counters.messages, "refused": counters.refused,

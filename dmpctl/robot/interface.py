@@ -2,9 +2,21 @@
 
 This is the seam where a real Darias takes the simulator's place (the paper's SL talks to the
 LWRs through their fast research interface and to the hands through their own bus). One tick of
-the 1 kHz loop reads a :class:`JointState` and writes one :class:`JointCommand`; everything the
-controller needs beyond that (TCP poses, Jacobians, the mass matrix, gravity and Coriolis) it
-computes from a kinematic and dynamic model (Pinocchio: ``dmpctl.sim.plant.InterfacePlant``).
+the 1 kHz loop reads a :class:`JointState` (``read``) and writes the arm torques and finger
+targets (``write``); everything the controller needs beyond that (TCP poses, Jacobians, the mass
+matrix, gravity and Coriolis) it computes from a kinematic and dynamic model (Pinocchio:
+``dmpctl.sim.plant.InterfacePlant``). Serving such a robot::
+
+    robot = Robot(InterfacePlant(MyDarias(), compensated={}))   # dmpctl.sim.robot.Robot: holds where it is
+    server = Server(robot, ServerConfig(port=47707))             # dmpctl.remote.server
+    server.serve()                                               # server.address: where it listens
+
+Timing: the server paces ticks to its own monotonic clock (1 ms deadlines) and calls ``read``
+then ``write`` once a tick; a ``read`` that blocks until the robot's state arrives makes the
+robot's clock the pace (the server counts the ticks it is late). ``JointState.time`` is what
+recordings and safety events are stamped with. A ``read`` or ``write`` that raises stops the
+motion: the server logs it in ``last_error`` and commands a hold, which on hardware is only as good
+as the next successful ``write``; a driver that loses its robot should stop it itself.
 
 Conventions (``dmpctl.robot.contract``): arms in ``SIDES`` order (left, right); each arm's seven
 joints a1..a7; each hand's 15 actuated finger joints thumb..little, j0 j1 j2 (the distal joint
@@ -38,8 +50,10 @@ class JointState:
     arm_velocity: np.ndarray  # (2, 7) rad/s
     finger_position: np.ndarray  # (2, 15) rad
     finger_velocity: np.ndarray  # (2, 15) rad/s
-    #: (2, 7) N·m: the joints' estimate of the torque external forces exert (the LWR's τ_ext);
-    #: zero where the robot has no such estimate (the contact monitor then sees nothing).
+    #: (2, 7) N·m: the joints' estimate of the torque external forces exert on them (the LWR's
+    #: τ_ext, the sign of MuJoCo's ``qfrc_constraint``: positive along the joint axis); zero where
+    #: the robot has no such estimate (the contact monitor, ``SafetyLimits.max_contact_force`` at
+    #: the TCP, then sees nothing).
     external_torque: np.ndarray = field(default_factory=lambda: np.zeros((len(SIDES), N_ARM_JOINTS)))
 
     @classmethod

@@ -186,9 +186,11 @@ class InterfacePlant:
     Every tick: forward kinematics (TCP pose and twist), the bias torques (RNEA) and the weight
     the robot carries itself; every refresh (``refresh_kinematics``): J and the arm's block of
     M⁻¹ (CRBA, one solve). ``model``: the robot's Pinocchio model (default
-    ``build_pinocchio_model()``, the hand's coupling as mimic joints); ``compensated``: joint name →
-    fraction of its body's weight the robot carries (default: what the MJCF's ``gravcomp`` says,
-    for the simulated Darias; a real arm carries none).
+    ``build_pinocchio_model()``, the hand's coupling as mimic joints; its joints are found by the
+    Darias MJCF names, ``{side}_a1..a7`` and ``{side}_{finger}_j0..j2``, its TCP frames are
+    ``left_tcp`` and ``right_tcp``); ``compensated``: joint name → fraction of its body's weight
+    the robot carries itself (default: what the MJCF's ``gravcomp`` says, the simulated Darias'
+    hands; **a real Darias: pass** ``compensated={}``, it carries nothing itself).
     """
 
     def __init__(self, io: RobotIO, model: Any = None, compensated: dict[str, float] | None = None,
@@ -246,7 +248,10 @@ class InterfacePlant:
         for arm, frame in enumerate(self._tcp):
             placement = data.oMf[frame]
             x, y, z, w = pin.Quaternion(placement.rotation).coeffs()
-            rows[arm, ROW_QUAT:ROW_FINGERS] = np.copysign(1.0, w) * np.array([w, x, y, z])
+            quaternion = np.array([w, x, y, z])
+            previous = rows[arm, ROW_QUAT:ROW_FINGERS]
+            # the sign continuous from tick to tick (as MuJoCo's sensor is): recordings need no unflipping
+            rows[arm, ROW_QUAT:ROW_FINGERS] = -quaternion if quaternion @ previous < 0 else quaternion
             rows[arm, ROW_POSITION:ROW_VELOCITY] = placement.translation
             twist = pin.getFrameVelocity(model, data, frame, self._frame)
             rows[arm, ROW_VELOCITY:ROW_VELOCITY + 3] = twist.linear
@@ -316,7 +321,8 @@ class RigidBodyDarias:
     τ + τ_carried − b(q, q̇) − d q̇ with the MJCF's armature, joint damping and carried finger weight,
     the hands' servos τ = K (target − q) − D q̇ inside, semi-implicit Euler at 1 kHz, joints
     stopped at their limits. What a controller behind :class:`RobotIO` runs on where no simulator
-    does (tests, benches), standing in for hardware."""
+    does (tests, benches), standing in for hardware. ``q0``: the joint state it starts in
+    (default: the MJCF's ``home`` keyframe, at rest)."""
 
     def __init__(self, q0: JointState | None = None, model: Any = None) -> None:
         import pinocchio as pin
@@ -339,7 +345,10 @@ class RigidBodyDarias:
         self.damping = np.zeros(self.model.nv)
         self.damping[self.layout.arm_v] = darias.ARM_DAMPING
         self.damping[self.layout.finger_v] = darias.FINGER_DAMPING
-        self.q, self.v = pin.neutral(self.model), np.zeros(self.model.nv)
+        # the MJCF's home keyframe unless told otherwise (all-zero joints are the straight, singular arm)
+        self.q = np.array(self.model.referenceConfigurations["home"]) if "home" in self.model.referenceConfigurations \
+            else pin.neutral(self.model)
+        self.v = np.zeros(self.model.nv)
         self.time = 0.0
         self.finger_stiffness, self.finger_damping = darias.FINGER_STIFFNESS, darias.FINGER_SERVO_DAMPING
         if q0 is not None:

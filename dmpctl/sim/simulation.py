@@ -36,7 +36,7 @@ from dmpctl.sim.robot import Robot, minimum_jerk
 from dmpctl.sim.safety import SimulationDiverged
 from dmpctl.sim.tracking import MotionCapture, MotionCaptureSettings
 
-__all__ = ["SCENE_PATH", "Simulation", "free_bodies", "minimum_jerk"]
+__all__ = ["SCENE_PATH", "Simulation", "free_bodies", "minimum_jerk", "model_digest"]
 
 log = logging.getLogger("dmpctl.sim")
 
@@ -44,6 +44,25 @@ SCENE_PATH = DEFAULT_SCENE_XML
 #: Where the controller's kinematics and dynamics come from: MuJoCo's own forward pass, or
 #: Pinocchio from the joint state alone (the robot behind its interface, as a real Darias is).
 DYNAMICS = ("mujoco", "pinocchio")
+
+
+#: The arrays of a compiled model that make its physics (what two copies of a scene must agree on).
+_DIGESTED = ("body_parentid", "body_pos", "body_quat", "body_mass", "body_inertia", "body_ipos", "body_iquat",
+             "jnt_type", "jnt_bodyid", "jnt_range", "dof_damping", "dof_armature", "geom_type", "geom_bodyid", "geom_size",
+             "geom_pos", "geom_quat", "geom_friction", "eq_type", "eq_obj1id", "eq_obj2id", "key_qpos", "names")
+
+
+def model_digest(model: mujoco.MjModel) -> str:
+    """A short fingerprint of a compiled scene's physics: its bodies, their masses and inertias,
+    joints, geoms (shape, size, friction), equalities, keyframes, names and time step. A client
+    that judges a server's run in its own copy of the scene compares it with the server's, so a
+    box 2 cm larger under the same name is not judged as the other box."""
+    import hashlib
+
+    digest = hashlib.sha256(np.array([model.opt.timestep, *model.opt.gravity]).tobytes())
+    for name in _DIGESTED:
+        digest.update(np.ascontiguousarray(getattr(model, name)).tobytes())
+    return digest.hexdigest()[:16]
 
 
 def free_bodies(model: mujoco.MjModel) -> tuple[str, ...]:

@@ -36,6 +36,7 @@ from dmpctl.robot.contract import CONTROL_RATE_HZ, SIDES
 from dmpctl.task.learned import LearnedStep
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.recording import Recording, save
+from dmpctl.task.remote_run import check_served_scene
 from dmpctl.task.schema import TEACH_DURATION_RANGE
 from dmpctl.task.teaching import StepResult, _model_identity, resolve_waypoints, step_seed, teaching_order
 
@@ -71,16 +72,18 @@ def record_on_server(
     secret_file: str | Path | None = None,
     progress: Callable[[StepResult], None] | None = None,
     learned: Callable[[LearnedResult], None] | None = None,
+    started: Callable[[], None] | None = None,
 ) -> tuple[list[StepResult], list[LearnedResult]]:
     """Teach ``steps`` on the server in the teaching order, each learned while the next is taught.
 
-    Each recording is written as soon as it is fetched and each primitives file as soon as it is
+    ``started()`` is called once the server answered and serves this task's scene. Each recording
+    is written as soon as it is fetched and each primitives file as soon as it is
     learned, both atomically: Ctrl-C keeps every step finished so far. A step the learning thread
     refuses (a recording it cannot fit) is reported at the end; the recordings stay.
     """
     import mujoco
 
-    from dmpctl.remote.client import Client
+    from dmpctl.remote.client import Client, CommandRefused, ServerUnreachable
     from dmpctl.task.initial_state import load_simulation
     from dmpctl.task.learning import learn_step
     from dmpctl.task.outputs import check_replaceable_npz
@@ -109,12 +112,9 @@ def record_on_server(
     bodies = {name: obj.body for name, obj in task.scene.objects.items()}
     seed = task.teacher.seed if seed is None else seed
     client = Client(url, secret_file=secret_file, timeout=1.0)
-    served = client.status()["objects"]
-    absent = sorted(set(bodies.values()) - set(served))
-    if absent:
-        raise DmpctlError(f"the server's scene tracks no {', '.join(absent)}: serve this task's scene (dmpctl serve {task_file.path})")
-    if len(client.state()["state"]) != len(local.get_state()):
-        raise DmpctlError("the server's scene is not this task's (its state has another size): serve this task's scene")
+    check_served_scene(task_file, client.status(), local)
+    if started is not None:
+        started()
     client.reset()  # the task's initial state: the first step starts from its initial posture
     began = wallclock.perf_counter()
     results: list[StepResult] = []
@@ -143,7 +143,7 @@ def record_on_server(
         before: tuple[str, str] | None = None
         for side, name in steps:
             step = task.step(side, name)
-            started = wallclock.perf_counter()
+            step_began = wallclock.perf_counter()
             status = client.status()
             arm = status["arms"][side]
             poses = {n: (np.asarray(status["objects"][b][:3]), np.asarray(status["objects"][b][3:])) for n, b in bodies.items()}
@@ -153,15 +153,19 @@ def record_on_server(
                                       "duration": w.duration, "dwell": w.dwell} for w in waypoints],
                        "seed": this_seed, "timing_jitter": settings.timing_jitter, "drift": settings.drift,
                        "tremor": settings.tremor, "total_range": list(TEACH_DURATION_RANGE)}
-            reply = client.teach_start(side, teacher)
-            try:  # the demonstration runs on the server's wall clock: wait for it, then for the hold
-                wallclock.sleep(max(0.0, reply["samples"] / CONTROL_RATE_HZ - 0.2))
-                client.wait(side, command_id=reply["command_id"], timeout=30.0)
-            except KeyboardInterrupt:
-                client.stop(side)  # the teacher at the robot lets go; the arm holds where it is
-                raise
-            data = client.recording(reply["recording"])
-            final = client.status()
+            try:
+                reply = client.teach_start(side, teacher)
+                try:  # the demonstration runs on the server's wall clock: poll it (a server gone is seen in seconds)
+                    client.wait(side, command_id=reply["command_id"], timeout=reply["samples"] / CONTROL_RATE_HZ + 30.0, poll=0.5)
+                except KeyboardInterrupt:
+                    client.stop(side)  # the teacher at the robot lets go; the arm holds where it is
+                    raise
+                data = client.recording(reply["recording"])
+                final = client.status()
+            except (ServerUnreachable, CommandRefused) as error:
+                kept = ", ".join(f"{r.recording.arm}.{r.recording.step}" for r in results) or "none"
+                raise DmpctlError(f"{side}.{name}: {error}; the steps taught before it are saved (and learned): {kept}; "
+                                  "teach the sequence again with --all --force") from None
             names = list(data["object_names"])
             pick = [names.index(body) for body in bodies.values()]
             n = len(data["time"])
@@ -192,7 +196,7 @@ def record_on_server(
                 state_end=state_end, state_spec=int(mujoco.mjtState.mjSTATE_INTEGRATION), extra=extra)
             path = task_file.recording_path(side, name)
             save(recording, path)
-            result = StepResult(recording, path, info.get("lag") or {}, wallclock.perf_counter() - started)
+            result = StepResult(recording, path, info.get("lag") or {}, wallclock.perf_counter() - step_began)
             results.append(result)
             if progress is not None:
                 progress(result)

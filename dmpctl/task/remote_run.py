@@ -40,6 +40,25 @@ from dmpctl.task.runlog import ExecutionLog, RunStop
 from dmpctl.task.scheduler import StepScheduler, step_orders
 
 
+def check_served_scene(task_file: TaskFile, status: dict[str, Any], local: Any) -> None:
+    """Refuse a server whose scene is not this task's: its tracked objects, and the fingerprint of
+    its compiled physics against this process's copy (``local``, a Simulation of the task's
+    scene), since runs and demonstrations are judged here in that copy."""
+    from dmpctl.sim.simulation import model_digest
+
+    bodies = {obj.body for obj in task_file.task.scene.objects.values()}
+    missing = sorted(bodies - set(status["objects"]))
+    serve = f"serve this task's scene (dmpctl serve {task_file.path})"
+    if missing:
+        raise DmpctlError(f"the server's scene tracks no {', '.join(missing)}: {serve}")
+    scene = status.get("scene")
+    if scene is None:
+        raise DmpctlError(f"the server's robot is not simulated (it has no scene to judge the task in): {serve}")
+    if scene.get("digest") != model_digest(local.model):
+        raise DmpctlError(f"the server's scene differs from {task_file.scene_path()} (its bodies, masses, shapes or "
+                          f"joints: fingerprint {scene.get('digest')} here {model_digest(local.model)}): {serve}")
+
+
 @dataclasses.dataclass
 class _Remote:
     log: ExecutionLog
@@ -67,10 +86,8 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
     learned, _ = load_learned(task_file)
     client = Client(url, secret_file=secret_file, timeout=1.0)
     bodies = {name: obj.body for name, obj in task.scene.objects.items()}
-    served = client.status()["objects"]
-    missing = sorted(set(bodies.values()) - set(served))
-    if missing:
-        raise DmpctlError(f"the server's scene tracks no {', '.join(missing)}: serve this task's scene (dmpctl serve {task_file.path})")
+    local: list = [load_simulation(task_file, keyframe=None)]  # this process's copy of the task's scene
+    check_served_scene(task_file, client.status(), local[0])
     client.reset()  # the scene as the server started it: the task's initial state
     scheduler = StepScheduler(step_orders(task))
     running: dict[str, _Remote | None] = dict.fromkeys(SIDES)
@@ -81,13 +98,9 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
     status = client.status()
     start_time = status["time"]
 
-    local: list = []  # this process's copy of the scene, made on first use
-
     def server_state():
         """The server's whole state now, in this process's copy of the task's scene."""
         final = client.state()
-        if not local:
-            local.append(load_simulation(task_file, keyframe=None))
         sim = local[0]
         if len(final["state"]) != len(sim.get_state()):
             raise DmpctlError("the server's scene is not this task's (its state has another size): serve this task's scene")
