@@ -91,7 +91,10 @@ class MujocoPlant:
     the whole tree (so the hand's inertia counts), torques and finger targets into ``ctrl``."""
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, index: RobotIndex) -> None:
+        import mujoco
+
         self.model, self.data, self.index = model, data, index
+        self._step1, self._step2 = mujoco.mj_step1, mujoco.mj_step2  # bound once: called every tick
         self.sides = index.sides
         self.arm_range, self.arm_velocity_limit = index.arm_range, index.arm_velocity_limit
         self.finger_velocity_limit = index.finger_velocity_limit
@@ -142,14 +145,10 @@ class MujocoPlant:
         m.actuator_biasprm[actuators, 2] = -damping
 
     def begin_tick(self) -> None:
-        import mujoco
-
-        mujoco.mj_step1(self.model, self.data)
+        self._step1(self.model, self.data)
 
     def end_tick(self) -> None:
-        import mujoco
-
-        mujoco.mj_step2(self.model, self.data)
+        self._step2(self.model, self.data)
 
 
 def _joint_index(model: Any, names: list[str], attribute: str) -> np.ndarray:
