@@ -410,6 +410,8 @@ def run(
     seed: Annotated[int | None, typer.Option(help="with --randomize: the seed of the draw")] = None,
     nudge: Annotated[list[str] | None, typer.Option(help="bump an object while the task runs: OBJ=DX,DY[,YAWdeg]@T "
                                                     "(metres, degrees, simulated seconds), e.g. board=0.03,0@13")] = None,
+    shift_held: Annotated[list[str] | None, typer.Option(help="start with the held object elsewhere in the hand: SIDE=DX,DY,DZ[,ANGLEdeg] "
+                                                         "(metres in the hand's frame, degrees about its long axis), e.g. right=0.01,0,0,10deg")] = None,
     out: Annotated[Path | None, typer.Option(help="where the executed recordings go (default: the task's runs/latest)")] = None,
     rerun: RerunSpawn = False,
     rrd: RerunSave = None,
@@ -422,7 +424,7 @@ def run(
 ) -> None:
     """Execute the task on the simulated robot; print each step and the outcome (exit 1 when it failed)."""
     if server is not None:
-        given = [name for name, value in (("--place", place), ("--randomize", randomize), ("--nudge", nudge), ("--snapshots", snapshots), ("--video", video),
+        given = [name for name, value in (("--place", place), ("--randomize", randomize), ("--nudge", nudge), ("--shift-held", shift_held), ("--snapshots", snapshots), ("--video", video),
                                           ("--rrd", rrd), ("--rerun", rerun), ("--connect", connect)) if value]
         if given:
             raise DmpctlError(f"{', '.join(given)}: not with --server yet (log on the server: dmpctl serve TASK --rrd FILE; "
@@ -457,7 +459,7 @@ def run(
     with viz:
         result = run_task(task_file, speed=speed, place=place or [], randomize_seed=(seed or 0) if randomize else None,
                           out=out, progress=progress, notify=typer.echo, on_start=viz.on_start,
-                          on_tick=viz.on_tick_hook(), on_step_start=viz.on_step_start, nudge=nudge or [])
+                          on_tick=viz.on_tick_hook(), on_step_start=viz.on_step_start, nudge=nudge or [], shift_held=shift_held or [])
         written = viz.close(result)
     _echo_outcome(result)
     typer.echo(f"simulated {result.simulated_seconds:.1f} s in {result.wall_seconds:.1f} s of wall time "

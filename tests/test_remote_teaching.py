@@ -173,9 +173,9 @@ def test_the_scripted_teacher_at_the_robot_drags_records_and_lets_go() -> None:
 def test_a_server_of_another_scene_under_the_same_names_is_refused(tmp_path) -> None:
     """A box 2 cm larger under the same name: runs and demonstrations are judged in this process's
     copy of the scene, so the server's fingerprint must match it (names alone do not)."""
+    from dmpctl.task.initial_state import load_simulation
     from dmpctl.task.loading import load_task
     from dmpctl.task.remote_record import record_on_server
-    from dmpctl.task.initial_state import load_simulation
     from dmpctl.task.remote_run import check_served_scene
     from dmpctl.task.teaching import teaching_order
 

@@ -513,6 +513,26 @@ def execute(
 # The whole command
 
 
+def parse_shift_held(text: str) -> tuple[str, tuple[float, float, float, float]]:
+    """``SIDE=DX,DY,DZ[,ANGLEdeg]`` (metres in the hand's frame, degrees about the held object's
+    long axis) as ``(side, (dx, dy, dz, radians))``."""
+    shape = "--shift-held SIDE=DX,DY,DZ[,ANGLEdeg] (metres in the hand's frame, degrees), e.g. right=0.01,0,0,10deg"
+    side, _, rest = text.partition("=")
+    if side not in SIDES:
+        raise DmpctlError(f"--shift-held {text!r}: the side is left or right ({shape})")
+    parts = [part.strip() for part in rest.split(",")]
+    try:
+        if len(parts) not in (3, 4):
+            raise ValueError
+        dx, dy, dz = (float(v) for v in parts[:3])
+        angle = float(parts[3].removesuffix("deg")) if len(parts) == 4 else 0.0
+    except ValueError:
+        raise DmpctlError(f"--shift-held {text!r}: expected {shape}") from None
+    if not all(math.isfinite(v) for v in (dx, dy, dz, angle)) or math.sqrt(dx * dx + dy * dy + dz * dz) > 0.03 or abs(angle) > 30:
+        raise DmpctlError(f"--shift-held {text!r}: at most 3 cm and 30 degrees (further, the hand does not hold it)")
+    return side, (dx, dy, dz, math.radians(angle))
+
+
 def parse_nudge(text: str, task_file: TaskFile) -> Any:
     """``OBJ=DX,DY[,YAWdeg]@T`` (m, m, degrees, simulated s) as a :class:`dmpctl.sim.push.Push`."""
     from dmpctl.sim.push import Push
@@ -550,6 +570,7 @@ def run_task(
     on_tick: Callable[[Simulation], None] | None = None,
     on_step_start: Callable[[ExecutionLog, PlannedMotion, LearnedStep], None] | None = None,
     nudge: list[str] | tuple[str, ...] = (),
+    shift_held: list[str] | tuple[str, ...] = (),
 ) -> RunResult:
     """``dmpctl run``: learn what is stale, build the initial state, place the objects (refused
     before anything moves when unreachable or overlapping), execute, judge the outcome, and
@@ -557,6 +578,8 @@ def run_task(
 
     ``nudge``: ``OBJ=DX,DY[,YAWdeg]@T`` each, a person bumping the object by that much at
     simulated time T s (:class:`dmpctl.sim.push.Push`: a push through forces).
+    ``shift_held``: ``SIDE=DX,DY,DZ[,ANGLEdeg]`` each, the object that hand holds from the start
+    held that much elsewhere in it (metres in the hand's frame, degrees about the object's long axis).
 
     ``on_start(sim)`` is called once the objects are placed, just before the arms move, and
     ``on_tick(sim)`` after every tick, ``on_step_start`` as in :func:`execute` (hooks for
@@ -573,11 +596,15 @@ def run_task(
     target = check_run_output(task_file, run_directory(task_file, out))
     placements = placement.parse_placements(place, task_file.task)
     pushes = [parse_nudge(text, task_file) for text in nudge]
+    shifts = dict(parse_shift_held(text) for text in shift_held)
+    for side in shifts:
+        if getattr(task_file.task.initial_posture, side).holding is None:
+            raise DmpctlError(f"--shift-held {side}=...: the {side} hand holds nothing at the start of {task_file.task.name}")
     if learned is None:
         learned, reasons = load_learned(task_file)
         for reason in reasons:
             say(f"learned again: {reason}")
-    sim, _ = initial_simulation(task_file)
+    sim, _ = initial_simulation(task_file, shift_held=shifts)
     if randomize_seed is not None:
         placements = placement.random_placements(
             task_file.task, randomize_seed, fixed=placements,

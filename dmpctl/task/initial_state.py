@@ -40,10 +40,22 @@ def cutting_spec(task: Task) -> CuttingSpec | None:
     )
 
 
-def grips(task: Task) -> list[Grip]:
+def shifted(grip: Grip, shift: tuple[float, float, float, float]) -> Grip:
+    """The grip with its object moved in the hand by ``(dx, dy, dz, angle)``: metres in the TCP's
+    frame and radians about the object's own x axis (its long axis: a knife's blade, a handle)."""
+    from dmpctl.maths.rotations import quat_multiply
+
+    dx, dy, dz, angle = shift
+    half = 0.5 * angle
+    turn = np.array([np.cos(half), np.sin(half), 0.0, 0.0])  # about the object's x
+    return dataclasses.replace(grip, in_hand_position=tuple(np.asarray(grip.in_hand_position) + (dx, dy, dz)),
+                               in_hand_quaternion=tuple(quat_multiply(np.asarray(grip.in_hand_quaternion, float), turn)))
+
+
+def grips(task: Task, shift_held: dict[str, tuple[float, float, float, float]] | None = None) -> list[Grip]:
     """The grips of the objects held from the start (``initial_posture.SIDE.holding``), in the
     order of ``SIDES``; what a ``grip`` leaves out is the generic default grip's (mirrored for
-    the left hand)."""
+    the left hand). ``shift_held``: per side, the held object moved in the hand (:func:`shifted`)."""
     from dmpctl.sim.held_start import Grip
 
     out = []
@@ -66,6 +78,8 @@ def grips(task: Task) -> list[Grip]:
             if given.thumb_last is not None:
                 changes["thumb_last"] = given.thumb_last
             grip = dataclasses.replace(grip, **changes)
+        if shift_held and side in shift_held:
+            grip = shifted(grip, shift_held[side])
         out.append(grip)
     return out
 
@@ -82,7 +96,8 @@ def load_simulation(task_file: TaskFile, keyframe: str | None = "home", dynamics
                            cutting=cutting_spec(task), tracked=tracked, dynamics=dynamics)
 
 
-def initial_simulation(task_file: TaskFile, dynamics: str = "mujoco") -> tuple[Simulation, dict[str, np.ndarray]]:
+def initial_simulation(task_file: TaskFile, dynamics: str = "mujoco",
+                       shift_held: dict[str, tuple[float, float, float, float]] | None = None) -> tuple[Simulation, dict[str, np.ndarray]]:
     """The task's scene in its initial posture: the keyframe, with the objects a hand holds
     from the start already held through friction (section 5.2; :mod:`dmpctl.sim.held_start`);
     then the arm joint overrides and the hand shapes of the hands that hold nothing.
@@ -100,7 +115,10 @@ def initial_simulation(task_file: TaskFile, dynamics: str = "mujoco") -> tuple[S
     except KeyError:
         raise DmpctlError(f"{task_file.where(('initial_posture', 'keyframe'))}: the scene has no keyframe {posture.keyframe!r}") from None
     _check_tracked(task_file, sim)
-    held = grips(task)
+    held = grips(task, shift_held)
+    unheld = sorted(set(shift_held or {}) - {grip.side for grip in held})
+    if unheld:
+        raise DmpctlError(f"--shift-held {unheld[0]}=...: the {unheld[0]} hand holds nothing at the start of {task.name}")
     for grip in held:
         try:
             free_joint(sim.model, grip.body)
