@@ -85,6 +85,23 @@ def mjcf_gravity_compensation(robot_xml: str | Path) -> dict[str, float]:
     return fractions
 
 
+def weight_share_model(model: pin.Model, fractions: Mapping[str, float]) -> pin.Model:
+    """A copy of ``model`` whose bodies keep only ``fractions`` (joint name -> share) of their mass
+    and inertia (the others none): its generalized gravity is the weight the robot carries itself
+    (MuJoCo's ``qfrc_gravcomp`` of bodies with ``gravcomp``)."""
+    share = pin.Model(model)
+    scale = np.zeros(model.njoints)
+    for name, fraction in fractions.items():
+        joint = model.getJointId(name)
+        if joint >= model.njoints:
+            raise ValueError(f"the robot model has no joint {name!r} (a compensated body)")
+        scale[joint] = fraction
+    for joint in range(model.njoints):
+        inertia = model.inertias[joint]
+        share.inertias[joint] = pin.Inertia(scale[joint] * inertia.mass, inertia.lever, scale[joint] * inertia.inertia)
+    return share
+
+
 @dataclass(frozen=True)
 class ArmQuantities:
     """One arm's inputs to the control law at one joint state (copies, owned by the caller)."""
@@ -134,17 +151,7 @@ class ArmDynamics:
         self._arm_block = np.ix_(self.arm_v, self.arm_v)
         self._unit_columns = np.eye(self.model.nv)[:, self.arm_v]  # M⁻¹'s arm columns: M X = E
         # The compensated share of the bodies' weight: gravity of a model holding only that share.
-        self._compensated_model = pin.Model(self.model)
-        fractions = np.zeros(self.model.njoints)
-        for name, fraction in (compensated or {}).items():
-            joint = self.model.getJointId(name)
-            if joint >= self.model.njoints:
-                raise ValueError(f"the robot model has no joint {name!r} (a compensated body)")
-            fractions[joint] = fraction
-        for joint in range(self.model.njoints):
-            inertia = self.model.inertias[joint]
-            self._compensated_model.inertias[joint] = pin.Inertia(
-                fractions[joint] * inertia.mass, inertia.lever, fractions[joint] * inertia.inertia)
+        self._compensated_model = weight_share_model(self.model, compensated or {})
         self._compensated_data = self._compensated_model.createData()
 
     def compute(self, q: np.ndarray, v: np.ndarray) -> ArmQuantities:

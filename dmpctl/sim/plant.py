@@ -196,7 +196,7 @@ class InterfacePlant:
                  sides: tuple[str, ...] = SIDES) -> None:
         import pinocchio as pin
 
-        from dmpctl.robot.dynamics import WORLD_ALIGNED, mjcf_gravity_compensation
+        from dmpctl.robot.dynamics import WORLD_ALIGNED, mjcf_gravity_compensation, weight_share_model
         from dmpctl.robot.pinocchio_model import DEFAULT_ROBOT_XML, build_pinocchio_model
 
         self._pin, self._frame = pin, WORLD_ALIGNED
@@ -214,13 +214,7 @@ class InterfacePlant:
         if any(frame >= self.model.nframes for frame in self._tcp):
             raise ValueError("the robot model has no frames left_tcp and right_tcp")
         fractions = mjcf_gravity_compensation(DEFAULT_ROBOT_XML) if compensated is None else compensated
-        self._compensated = pin.Model(self.model)  # gravity of a model holding only the compensated share
-        share = np.zeros(self.model.njoints)
-        for name, fraction in fractions.items():
-            share[self.model.getJointId(name)] = fraction
-        for j in range(self.model.njoints):
-            inertia = self.model.inertias[j]
-            self._compensated.inertias[j] = pin.Inertia(share[j] * inertia.mass, inertia.lever, share[j] * inertia.inertia)
+        self._compensated = weight_share_model(self.model, fractions)  # its gravity: the weight the robot carries
         self._compensated_data = self._compensated.createData()
         self.q, self.v = pin.neutral(self.model), np.zeros(self.model.nv)
         self.measured_rows = np.zeros((n, ROW_END))
@@ -326,20 +320,14 @@ class RigidBodyDarias:
     def __init__(self, q0: JointState | None = None, model: Any = None) -> None:
         import pinocchio as pin
 
-        from dmpctl.robot.dynamics import mjcf_gravity_compensation
+        from dmpctl.robot.dynamics import mjcf_gravity_compensation, weight_share_model
         from dmpctl.robot.pinocchio_model import DEFAULT_ROBOT_XML, build_pinocchio_model
 
         self._pin = pin
         self.model = build_pinocchio_model() if model is None else pin.Model(model)
         self.data = self.model.createData()
         self.layout = RobotLayout(self.model)
-        self._carried = pin.Model(self.model)
-        share = np.zeros(self.model.njoints)
-        for name, fraction in mjcf_gravity_compensation(DEFAULT_ROBOT_XML).items():
-            share[self.model.getJointId(name)] = fraction
-        for j in range(self.model.njoints):
-            inertia = self.model.inertias[j]
-            self._carried.inertias[j] = pin.Inertia(share[j] * inertia.mass, inertia.lever, share[j] * inertia.inertia)
+        self._carried = weight_share_model(self.model, mjcf_gravity_compensation(DEFAULT_ROBOT_XML))
         self._carried_data = self._carried.createData()
         self.damping = np.zeros(self.model.nv)
         self.damping[self.layout.arm_v] = darias.ARM_DAMPING
