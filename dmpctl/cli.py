@@ -284,9 +284,6 @@ def record(
         from dmpctl.task.remote_record import check_sequence
 
         parse_url(server)  # before anything is printed
-        if teacher is not TeacherKind.scripted:
-            raise DmpctlError("--teacher viewer with --server: not supported yet (the scripted teacher stands at the served "
-                              "robot; to teach by hand, record in the viewer here)")
         check_sequence(task_file, chosen)
     with RecordVisualizer(task_file, len(chosen), spawn=rerun, rrd=rrd, connect=connect) as viz:
         def on_step(result) -> None:
@@ -304,8 +301,16 @@ def record(
                 typer.echo(f"  learned {item.learned.arm}.{item.learned.step} -> {item.path} "
                            f"({item.learned_at - item.taught_at:.1f} s after its recording)")
 
+            def person(prompt: str) -> str:
+                try:
+                    return input(prompt + " ")
+                except EOFError:  # no person at this terminal
+                    raise DmpctlError("--teacher viewer with --server: a person answers here, at the terminal, "
+                                      "but the standard input closed") from None
+
             results, _ = record_on_server(task_file, server, chosen, seed=seed, force=force, secret_file=secret_file,
-                                          progress=on_step, learned=on_learned, started=on_started)
+                                          progress=on_step, learned=on_learned, started=on_started,
+                                          person=person if teacher is TeacherKind.viewer else None)
         else:
             results = record_steps(task_file, chosen, seed=seed, teacher=teacher.value, force=force, progress=on_step)
     if rrd is not None:

@@ -104,7 +104,6 @@ def test_only_a_sequence_from_the_first_step_is_taught_through_a_server(tmp_path
 def test_record_with_a_server_refuses_what_it_cannot_do_in_one_line(tmp_path) -> None:
     task = tutorial_copy(tmp_path) / "docs" / "tutorial" / "lift_box.yaml"
     cases = [(["--arm", "left", "--step", "place", "--server", "udp://127.0.0.1:9"], "cannot be put back"),
-             (["--all", "--teacher", "viewer", "--server", "udp://127.0.0.1:9"], "not supported yet"),
              (["--all", "--server", "http://x"], "udp://"),
              (["--all", "--secret-file", str(task)], "--secret-file goes with --server")]
     for args, message in cases:
@@ -142,8 +141,8 @@ def test_the_scripted_teacher_at_the_robot_drags_records_and_lets_go() -> None:
             # A stop while the teacher drags: it lets go at once, the arm holds.
             reply = robot.teach_start("left", {"waypoints": [_waypoint(start, 3.0)]})
             time.sleep(0.3)
-            robot.stop("left")
-            time.sleep(0.1)
+            stop = robot.stop("left")
+            robot.wait("left", stop["command_id"], timeout=10)  # applied (on a loaded machine, not within a fixed 0.1 s)
             assert not np.any(sim.data.qfrc_applied) and robot.status()["arms"]["left"]["command"] == "idle"
             held = np.asarray(robot.status()["arms"]["left"]["tcp_position"])
             time.sleep(0.3)
@@ -199,3 +198,42 @@ def test_a_server_of_another_scene_under_the_same_names_is_refused(tmp_path) -> 
     finally:
         serving.close()
     assert not (task_path.parent / "lift_box" / "recordings").exists()
+
+
+@pytest.mark.slow
+def test_a_person_teaches_through_the_server_at_the_terminal(tmp_path) -> None:
+    """``record --all --server --teacher viewer``: a person at the robot moves the arm (in the
+    server's viewer) and answers at this terminal: Enter starts a step, a hand shape's name sets
+    the hand, Enter ends it. Here the person only sets the hand (no drag), so each recording is
+    the arm held in gravity compensation while the fingers close to the named shape."""
+    from dmpctl.task.loading import load_task
+    from dmpctl.task.recording import load
+
+    task = tutorial_copy(tmp_path / "project") / "docs" / "tutorial" / "lift_box.yaml"
+    task_file = load_task(task)
+    serving = Serving(task_file)
+    try:
+        process = subprocess.Popen([sys.executable, "-m", "dmpctl.cli", "record", str(task), "--all", "--server", serving.url,
+                                    "--teacher", "viewer"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, text=True)
+        assert process.stdin is not None
+        try:
+            for _ in range(3):  # start, close the hand to 'pinch', end: each step about 1.4 s long
+                for line, pause in (("", 1.5), ("pinch", 0.7), ("", 0.7)):
+                    time.sleep(pause)
+                    process.stdin.write(line + "\n")
+                    process.stdin.flush()
+        except BrokenPipeError:
+            pass  # it ended early: its output says why
+        out, err = process.communicate(timeout=60)
+    finally:
+        serving.close()
+    assert process.returncode == 0 and "Traceback" not in err, out + err
+    pinch = task_file.task.hand_shape("pinch")
+    for step in ("grasp", "place", "release"):
+        recording = load(task.parent / "lift_box" / "recordings" / f"left-{step}.npz")
+        assert recording.extra["teacher"] == {"kind": "person", "where": "server", "server": serving.url}
+        assert 0.8 < recording.duration < 3.0, (step, recording.duration, out)
+        assert np.abs(recording.hand_target[-1] - pinch).max() < 1e-6  # the hand closed as told
+        assert np.abs(recording.tcp_pos - recording.tcp_pos[0]).max() < 0.01  # nobody dragged: it stayed
+    assert out.count("move the left arm in the server's viewer") == 3

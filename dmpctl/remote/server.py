@@ -243,6 +243,7 @@ class Server:
         self._sampling: dict[int, _ServedRecording] = {}  # recordings running (loop thread only)
         self._pending_recordings: dict[int, tuple[str, Future]] = {}
         self._teaching: dict[str, _Teaching] = {}  # loop thread only
+        self._teaching_ended: list[str] = []  # arms whose scripted teacher ended at the last tick
         self._simulated = self.simulation is not None
         simulation = self.simulation
         self._bodies = np.array([] if simulation is None else [simulation.model.body(b).id for b in simulation.mocap.bodies], dtype=np.int64)
@@ -353,11 +354,15 @@ class Server:
             self._events_seen = len(sim.events)
         if self.on_tick is not None:
             self.on_tick(sim)
+        for side in self._teaching_ended:  # their hold took effect in this tick: now they are idle
+            if self._activity[side].command == "teach":
+                self._activity[side].command = "idle"
+        self._teaching_ended.clear()
         for side, teaching in list(self._teaching.items()):
             if teaching.ticks >= len(teaching.teacher.plan) or sim.mode(side) is not ArmMode.GRAVITY_COMPENSATION:
                 self._end_teaching(side)  # the demonstration is over (or a safety stop ended it): hold
-                sim.submit(Stop(side))
-                self._activity[side].command = "idle"
+                sim.submit(Stop(side))  # applied by the next tick, which then reports the arm idle
+                self._teaching_ended.append(side)
         if self._sampling:
             self._sample()
         for side, activity in self._activity.items():
@@ -375,7 +380,7 @@ class Server:
             handover.result = handover.query()
             return
         for side in (SIDES if handover.side is None else (handover.side,)):
-            if side in self._teaching and handover.name not in ("status", "state"):
+            if side in self._teaching and handover.name not in ("status", "state", "hand"):
                 self._end_teaching(side)  # a new command for a taught arm: the teacher lets go
         if handover.recording_id is not None:
             with self._lock:
@@ -390,6 +395,8 @@ class Server:
         sides = SIDES if handover.side is None else (handover.side,)
         for side in sides:
             activity = self._activity[side]
+            if handover.name == "hand" and activity.command == "teach":
+                continue  # the hand set while the arm is taught: the demonstration goes on (it records the hand too)
             activity.command = "idle" if handover.name in ("stop", "reset", "teach_stop") else (
                 "teach" if handover.name == "teach_start" else handover.name)
             activity.command_id = handover.sequence

@@ -73,8 +73,14 @@ def record_on_server(
     progress: Callable[[StepResult], None] | None = None,
     learned: Callable[[LearnedResult], None] | None = None,
     started: Callable[[], None] | None = None,
+    person: Callable[[str], str] | None = None,
 ) -> tuple[list[StepResult], list[LearnedResult]]:
     """Teach ``steps`` on the server in the teaching order, each learned while the next is taught.
+
+    ``person``: a person teaches at the robot instead of the scripted teacher (they move the arm
+    in the server's viewer, ``dmpctl serve --viewer``): ``person(prompt)`` returns their answer
+    (``input``): Enter starts a step's demonstration, a hand shape's name (or ``open``) sets the
+    hand, Enter alone ends it.
 
     ``started()`` is called once the server answered and serves this task's scene. Each recording
     is written as soon as it is fetched and each primitives file as soon as it is
@@ -96,7 +102,7 @@ def record_on_server(
     task = task_file.task
     steps = check_sequence(task_file, steps)
     missing = [f"{s}.{n}" for s, n in steps if task.step(s, n).teach is None]
-    if missing:
+    if missing and person is None:
         raise DmpctlError(f"{', '.join(missing)}: no teach.waypoints for the scripted teacher at the robot "
                           "(a person teaching through the server is not supported yet: record those in the viewer)")
     if not force:
@@ -147,19 +153,22 @@ def record_on_server(
             status = client.status()
             arm = status["arms"][side]
             poses = {n: (np.asarray(status["objects"][b][:3]), np.asarray(status["objects"][b][3:])) for n, b in bodies.items()}
-            waypoints = resolve_waypoints(task, side, step, poses, np.asarray(arm["tcp_quaternion"]))
             this_seed = step_seed(seed, side, name, task)
-            teacher = {"waypoints": [{"position": w.position, "quaternion": w.quaternion, "fingers": w.fingers,
-                                      "duration": w.duration, "dwell": w.dwell} for w in waypoints],
-                       "seed": this_seed, "timing_jitter": settings.timing_jitter, "drift": settings.drift,
-                       "tremor": settings.tremor, "total_range": list(TEACH_DURATION_RANGE)}
             try:
-                reply = client.teach_start(side, teacher)
-                try:  # the demonstration runs on the server's wall clock: poll it (a server gone is seen in seconds)
-                    client.wait(side, command_id=reply["command_id"], timeout=reply["samples"] / CONTROL_RATE_HZ + 30.0, poll=0.5)
-                except KeyboardInterrupt:
-                    client.stop(side)  # the teacher at the robot lets go; the arm holds where it is
-                    raise
+                if person is None:
+                    waypoints = resolve_waypoints(task, side, step, poses, np.asarray(arm["tcp_quaternion"]))
+                    teacher = {"waypoints": [{"position": w.position, "quaternion": w.quaternion, "fingers": w.fingers,
+                                              "duration": w.duration, "dwell": w.dwell} for w in waypoints],
+                               "seed": this_seed, "timing_jitter": settings.timing_jitter, "drift": settings.drift,
+                               "tremor": settings.tremor, "total_range": list(TEACH_DURATION_RANGE)}
+                    reply = client.teach_start(side, teacher)
+                    try:  # the demonstration runs on the server's wall clock: poll it (a server gone is seen in seconds)
+                        client.wait(side, command_id=reply["command_id"], timeout=reply["samples"] / CONTROL_RATE_HZ + 30.0, poll=0.5)
+                    except KeyboardInterrupt:
+                        client.stop(side)  # the teacher at the robot lets go; the arm holds where it is
+                        raise
+                else:
+                    reply = _person_teaches(client, task, side, name, person)
                 data = client.recording(reply["recording"])
                 final = client.status()
             except (ServerUnreachable, CommandRefused) as error:
@@ -175,10 +184,12 @@ def record_on_server(
             for part in applied_force_slices(local.model):
                 state_end[part] = 0.0  # the teacher has let go: no force left over for the next step
             info: dict[str, Any] = data.get("teacher") or {}
+            teacher_info: dict[str, Any] = {"kind": "person", "where": "server", "server": url} if person is not None else {
+                "kind": "scripted", "where": "server", "server": url, "seed": this_seed,
+                "variability": {"timing_jitter": settings.timing_jitter, "drift": settings.drift, "tremor": settings.tremor},
+                **{k: v for k, v in info.items() if k != "lag"}}
             extra: dict[str, Any] = {
-                "teacher": {"kind": "scripted", "where": "server", "server": url, "seed": this_seed,
-                            "variability": {"timing_jitter": settings.timing_jitter, "drift": settings.drift, "tremor": settings.tremor},
-                            **{k: v for k, v in info.items() if k != "lag"}},
+                "teacher": teacher_info,
                 "started_from": "the initial posture" if before is None else f"{before[0]}.{before[1]}",
                 "finger_targets_end": {s: [float(v) for v in final["arms"][s]["finger_targets"]] for s in SIDES},
                 "sim_time_start": float(data["time"][0]),
@@ -210,3 +221,27 @@ def record_on_server(
     if problems:
         raise DmpctlError("\n".join(problems))
     return results, learned_results
+
+
+def _person_teaches(client: Any, task: Any, side: str, name: str, ask: Callable[[str], str]) -> dict[str, Any]:
+    """One demonstration by a person at the robot: Enter starts gravity compensation and the
+    recording, a hand shape's name sets the hand (half a second), Enter alone ends it."""
+    shapes = {"open": task.hand_shape("open"), **{shape: task.hand_shape(shape) for shape in task.hand_shapes}}
+    ask(f"{side}.{name}: move the {side} arm in the server's viewer (double-click the hand, Ctrl + right-drag); "
+        "press Enter to start")
+    reply = client.teach_start(side)
+    try:
+        while True:
+            answer = ask(f"teaching {side}.{name}: a hand shape ({', '.join(shapes)}) sets the hand; Enter ends it").strip()
+            if not answer:
+                break
+            if answer in shapes:
+                client.hand(side, shapes[answer], 0.5)
+            else:
+                ask(f"no hand shape {answer!r} (the task's: {', '.join(shapes)}); press Enter")
+    except BaseException:  # Ctrl-C, or no person any more: the arm holds, nothing is saved
+        client.stop(side)
+        raise
+    client.teach_stop(side)
+    return reply
+
