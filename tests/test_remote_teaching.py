@@ -137,13 +137,13 @@ def test_the_scripted_teacher_at_the_robot_drags_records_and_lets_go() -> None:
             assert np.linalg.norm(data["tcp_position"][-1] - goal) < 0.01  # dragged there by force
             assert data["teacher"]["lag"]["mean_mm"] > 0 and len(data["teacher"]["segments"]) == 1
             assert status["arms"]["left"]["mode"] == "cartesian"  # holds when the teacher is done
-            assert not np.any(sim.data.qfrc_applied)  # and has let go
+            assert np.abs(sim.data.qfrc_applied).max() < 1e-9  # and has let go (to rounding)
             # A stop while the teacher drags: it lets go at once, the arm holds.
             reply = robot.teach_start("left", {"waypoints": [_waypoint(start, 3.0)]})
             time.sleep(0.3)
             stop = robot.stop("left")
             robot.wait("left", stop["command_id"], timeout=10)  # applied (on a loaded machine, not within a fixed 0.1 s)
-            assert not np.any(sim.data.qfrc_applied) and robot.status()["arms"]["left"]["command"] == "idle"
+            assert np.abs(sim.data.qfrc_applied).max() < 1e-9 and robot.status()["arms"]["left"]["command"] == "idle"
             held = np.asarray(robot.status()["arms"]["left"]["tcp_position"])
             time.sleep(0.3)
             assert np.linalg.norm(np.asarray(robot.status()["arms"]["left"]["tcp_position"]) - held) < 2e-3
@@ -152,7 +152,7 @@ def test_the_scripted_teacher_at_the_robot_drags_records_and_lets_go() -> None:
             time.sleep(0.5)
             reply = robot.teach_start("left", {"waypoints": [_waypoint(start, 0.5)]})
             robot.wait("left", reply["command_id"], timeout=10)
-            assert not np.any(sim.data.qfrc_applied)
+            assert np.abs(sim.data.qfrc_applied).max() < 1e-9
             refusals = [({"waypoints": []}, "1 to 64 waypoints"),
                         ({"waypoints": [_waypoint(goal)], "hand": 1}, "unknown teacher key 'hand'"),
                         ({"waypoints": [_waypoint(goal, 61.0)]}, "waypoints[0].duration must be a number from"),
@@ -216,16 +216,30 @@ def test_a_person_teaches_through_the_server_at_the_terminal(tmp_path) -> None:
         process = subprocess.Popen([sys.executable, "-m", "dmpctl.cli", "record", str(task), "--all", "--server", serving.url,
                                     "--teacher", "viewer"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                    stderr=subprocess.PIPE, text=True)
-        assert process.stdin is not None
-        try:
-            for _ in range(3):  # start, close the hand to 'pinch', end: each step about 1.4 s long
-                for line, pause in (("", 1.5), ("pinch", 0.7), ("", 0.7)):
-                    time.sleep(pause)
-                    process.stdin.write(line + "\n")
-                    process.stdin.flush()
-        except BrokenPipeError:
-            pass  # it ended early: its output says why
-        out, err = process.communicate(timeout=60)
+        assert process.stdin is not None and process.stdout is not None
+        printed: list[str] = []
+        reader = threading.Thread(target=lambda: printed.extend(iter(lambda: process.stdout.read(1), "")), daemon=True)
+        reader.start()
+
+        def answer(prompt: str, times: int, line: str) -> None:
+            """Once the prompt is printed for the ``times``-th time, type ``line`` and Enter."""
+            deadline = time.monotonic() + 60
+            while "".join(printed).count(prompt) < times:
+                assert time.monotonic() < deadline and process.poll() is None, "".join(printed)
+                time.sleep(0.05)
+            process.stdin.write(line + "\n")
+            process.stdin.flush()
+
+        for k in range(1, 4):  # start, close the hand to 'pinch', end: each step about 1.4 s long
+            answer("press Enter to start", k, "")
+            time.sleep(0.4)
+            answer("Enter ends it", 2 * k - 1, "pinch")
+            time.sleep(0.7)
+            answer("Enter ends it", 2 * k, "")
+            time.sleep(0.3)
+        process.wait(timeout=60)
+        reader.join(timeout=10)
+        out, err = "".join(printed), process.stderr.read()
     finally:
         serving.close()
     assert process.returncode == 0 and "Traceback" not in err, out + err
@@ -233,7 +247,7 @@ def test_a_person_teaches_through_the_server_at_the_terminal(tmp_path) -> None:
     for step in ("grasp", "place", "release"):
         recording = load(task.parent / "lift_box" / "recordings" / f"left-{step}.npz")
         assert recording.extra["teacher"] == {"kind": "person", "where": "server", "server": serving.url}
-        assert 0.8 < recording.duration < 3.0, (step, recording.duration, out)
+        assert 0.9 < recording.duration < 4.0, (step, recording.duration, out)  # 1.1 s of answers, and the round trips
         assert np.abs(recording.hand_target[-1] - pinch).max() < 1e-6  # the hand closed as told
         assert np.abs(recording.tcp_pos - recording.tcp_pos[0]).max() < 0.01  # nobody dragged: it stayed
     assert out.count("move the left arm in the server's viewer") == 3
