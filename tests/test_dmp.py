@@ -298,3 +298,29 @@ def test_scaled_forcing_learns_demos_of_different_amplitude() -> None:
     for Y in (Y1, Y2):
         traj = dmp.rollout(dt=t[1], start=Y[0], goal=Y[-1], start_velocity=np.zeros(3))
         assert rmse(traj.y, Y) < 1e-4
+
+
+@pytest.mark.parametrize("scaled", [False, True])
+def test_a_rollout_continued_from_its_own_state_is_the_rollout(scaled: bool) -> None:
+    """``rollout(start_time=t_k, start=y_k, start_velocity=yd_k, scale_start=y_0)``: the motion
+    from sample k on, to rounding, with the forcing scaled from the motion's own start (scaled
+    from y_k instead, a goal-distance DMP would shrink its forcing as it nears the goal)."""
+    from dmpctl.dmp import PoseDMP
+
+    t = np.linspace(0.0, 2.0, 2001)
+    Y = np.zeros((len(t), 9))
+    Y[:, 0], Y[:, 1], Y[:, 2] = np.sin(t), 0.1 * t**2, 0.3 * t
+    Y[:, 3], Y[:, 6] = np.cos(0.25 * t), np.sin(0.25 * t)
+    Y[:, 7], Y[:, 8] = 0.2 * t, -0.1 * t
+    dmp = PoseDMP.fit(t, Y, n_basis=30, scale_forcing=scaled)
+    goal = dmp.goal + np.r_[0.05, -0.03, 0.02, 0, 0, 0, 0, 0.1, 0.0]
+    goal[3:7] /= np.linalg.norm(goal[3:7])
+    full = dmp.rollout(dt=0.001, duration=3.0, goal=goal)
+    for k in (1, 1234, len(full.t) - 2):
+        rest = dmp.rollout(dt=0.001, duration=3.0, start=full.y[k], start_velocity=full.yd[k], goal=goal,
+                           start_time=full.t[k], scale_start=full.y[0])
+        assert len(rest.t) == len(full.t) - k
+        np.testing.assert_allclose(rest.y, full.y[k:], atol=1e-10)
+        np.testing.assert_allclose(rest.yd, full.yd[k:], atol=1e-8)
+    with pytest.raises(ValueError, match="start_time"):
+        dmp.rollout(dt=0.001, duration=3.0, start_time=3.5)
