@@ -244,7 +244,6 @@ class Server:
         self._pending_recordings: dict[int, tuple[str, Future]] = {}
         self._teaching: dict[str, _Teaching] = {}  # loop thread only
         self._teaching_ended: list[str] = []  # arms whose scripted teacher ended at the last tick
-        self._simulated = self.simulation is not None
         simulation = self.simulation
         self._bodies = np.array([] if simulation is None else [simulation.model.body(b).id for b in simulation.mocap.bodies], dtype=np.int64)
         self._next_recording = 1

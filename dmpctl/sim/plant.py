@@ -254,7 +254,7 @@ class InterfacePlant:
         rows[:, ROW_QD:ROW_MOTOR_SPEED] = state.arm_velocity
         rows[:, ROW_MOTOR_SPEED:ROW_SERVO_SPEED] = state.arm_velocity  # direct drives: motor speed = joint speed
         rows[:, ROW_SERVO_SPEED:ROW_END] = state.finger_velocity
-        self.bias[:] = pin.rnea(model, data, self.q, self.v, np.zeros(model.nv))[self.layout.arm_v]
+        self.bias[:] = pin.nonLinearEffects(model, data, self.q, self.v)[self.layout.arm_v]
         self.gravcomp[:] = pin.computeGeneralizedGravity(self._compensated, self._compensated_data, self.q)[self.layout.arm_v]
         self.constraint[:] = state.external_torque
 

@@ -424,7 +424,8 @@ def execute(
         if current is None or current.frame is None:
             return
         step_spec = task.step(side, current.planned.step)
-        now = frame_pose(step_spec.goal.frame, tracked_poses(task, sim))
+        poses = tracked_poses(task, sim)
+        now = frame_pose(step_spec.goal.frame, poses)
         moved = float(np.linalg.norm(now.position - current.frame.position))
         turned = float(quat_angle(now.quaternion, current.frame.quaternion))
         k = sim.tick - current.recorder.tick_start
@@ -432,7 +433,7 @@ def execute(
             return
         t0 = wallclock.perf_counter()
         settings = ExecutionSettings.of_step(task, side, current.planned.step, speed=speed)
-        motion = continue_step(learned[(side, current.planned.step)], current.motion, k, tracked_poses(task, sim), settings)
+        motion = continue_step(learned[(side, current.planned.step)], current.motion, k, poses, settings)
         sim.submit(ExecuteReference(side, motion.reference(k)))
         timing["planning"] += wallclock.perf_counter() - t0
         current.followed.append({"time": sim.time, "moved": moved, "turned_deg": math.degrees(turned)})

@@ -86,8 +86,8 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
     learned, _ = load_learned(task_file)
     client = Client(url, secret_file=secret_file, timeout=1.0)
     bodies = {name: obj.body for name, obj in task.scene.objects.items()}
-    local: list = [load_simulation(task_file, keyframe=None)]  # this process's copy of the task's scene
-    check_served_scene(task_file, client.status(), local[0])
+    local = load_simulation(task_file, keyframe=None)  # this process's copy of the task's scene
+    check_served_scene(task_file, client.status(), local)
     client.reset()  # the scene as the server started it: the task's initial state
     scheduler = StepScheduler(step_orders(task))
     running: dict[str, _Remote | None] = dict.fromkeys(SIDES)
@@ -101,7 +101,7 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
     def server_state():
         """The server's whole state now, in this process's copy of the task's scene."""
         final = client.state()
-        sim = local[0]
+        sim = local
         if len(final["state"]) != len(sim.get_state()):
             raise DmpctlError("the server's scene is not this task's (its state has another size): serve this task's scene")
         sim.set_state(final["state"], finger_targets=np.asarray(final["finger_targets"]))
