@@ -34,6 +34,7 @@ def _run(task: Path, *args: str) -> tuple[subprocess.CompletedProcess, dict]:
     ("board=0.03,0", "expected --nudge OBJ=DX,DY[,YAWdeg]@T"),
     ("board=0.5,0@13", "at most 20 cm and 90 degrees"),
     ("board=0.03,0,x@13", "expected --nudge"),
+    ("board0.03,0@13", "expected --nudge OBJ=DX,DY[,YAWdeg]@T"),
 ])
 def test_a_wrong_nudge_is_one_line(tmp_path, nudge, message) -> None:
     task = copy_shipped_task(tmp_path, recordings=False, primitives=False)

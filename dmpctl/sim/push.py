@@ -31,8 +31,9 @@ class Push:
     duration: float = 0.4
     hold: float = 0.3
     stiffness: float = 4000.0  # N/m of the person's hand on the body
-    rotational_stiffness: float = 60.0  # N·m/rad
+    rotational_stiffness: float = 10.0  # N·m/rad
     max_force: float = 150.0  # N
+    max_torque: float = 5.0  # N·m
     _from: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
     began: float | None = None  # simulated s it began (``start``, or the first tick after it)
     _applied: np.ndarray | None = field(default=None, repr=False)
@@ -71,7 +72,9 @@ class Push:
         force[2] = 0.0  # a push along the table: its weight and the table do the rest
         force *= min(1.0, self.max_force / max(float(np.linalg.norm(force)), 1e-12))
         error = quat_log(canonical(quat_multiply(q_target, quat_conjugate(d.xquat[b]))))
-        torque = np.array([0.0, 0.0, self.rotational_stiffness * error[2] - 2.0 * math.sqrt(self.rotational_stiffness * 0.05) * velocity[2]])
+        inertia_z = float(m.body_inertia[b].max()) + mass * float(np.sum((d.xipos[b, :2] - d.xpos[b, :2]) ** 2))
+        torque_z = self.rotational_stiffness * error[2] - 2.0 * math.sqrt(self.rotational_stiffness * inertia_z) * velocity[2]
+        torque = np.array([0.0, 0.0, float(np.clip(torque_z, -self.max_torque, self.max_torque))])
         mujoco.mj_applyFT(m, d, force, torque, d.xipos[b].copy(), b, self._applied)
         d.qfrc_applied += self._applied
 

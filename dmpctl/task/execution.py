@@ -540,8 +540,10 @@ def parse_nudge(text: str, task_file: TaskFile) -> Any:
 
     objects = task_file.task.scene.objects
     shape = "--nudge OBJ=DX,DY[,YAWdeg]@T (metres, degrees, simulated seconds), e.g. board=0.03,0@14"
-    name, _, rest = text.partition("=")
+    name, equals, rest = text.partition("=")
     move, _, when = rest.partition("@")
+    if not equals:
+        raise DmpctlError(f"--nudge {text!r}: expected {shape}")
     if name not in objects:
         raise DmpctlError(f"--nudge {text!r}: no object {name!r} (known: {', '.join(objects)})")
     parts = [part.strip() for part in move.split(",")]
@@ -628,6 +630,9 @@ def run_task(
         result = execute(task_file, learned, sim, speed=speed, directory=staging, progress=progress, on_tick=on_tick,
                          on_step_start=on_step_start)
         result.placements = {name: p.to_json() for name, p in placements.items()}
+        for push in pushes:
+            if push.began is None:
+                say(f"note: the nudge of {push.body} at {push.start:g} s did not happen: the run ended at {sim.time:.1f} s")
         result.nudges = [{"body": push.body, "shift": [float(v) for v in push.shift], "yaw_deg": math.degrees(push.yaw),
                           "time": push.start, "began": push.began, "moved": None if push.moved is None else
                           {"x": push.moved[0], "y": push.moved[1], "yaw_deg": math.degrees(push.moved[2])}} for push in pushes]
