@@ -12,7 +12,7 @@ import pytest
 
 from dmpctl.errors import DmpctlError
 from dmpctl.task import recording as recording_module
-from dmpctl.task.recording import FORMAT, STORED_DTYPE, VERSION, Recording, check_continuity, load, save, stored
+from dmpctl.task.recording import FORMAT, OPTIONAL_UNITS, STORED_DTYPE, VERSION, Recording, check_continuity, load, save, stored
 
 OBJECTS = ("eggplant", "board")
 
@@ -83,9 +83,9 @@ def test_readable_with_numpy_alone(tmp_path: Path) -> None:
     assert header["arrays"]["arm_q"]["unit"] == "rad" and header["arrays"]["tcp_quat"]["columns"] == ["w", "x", "y", "z"]
     assert header["rate_hz"] == 1000.0 and header["n_samples"] == 2000
     with np.load(path, allow_pickle=False) as archive:
-        assert "hand_target" not in archive.files  # optional: written only when recorded
+        assert not set(OPTIONAL_UNITS) & set(archive.files)  # optional: written only when recorded
         for name, dtype in STORED_DTYPE.items():
-            if name == "hand_target":
+            if name in OPTIONAL_UNITS:
                 continue
             assert archive[name].dtype == np.dtype(dtype), name
             if name in header["arrays"]:

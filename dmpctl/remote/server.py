@@ -177,6 +177,8 @@ class _ServedRecording:
     state_start: np.ndarray
     objects: list[np.ndarray] = field(default_factory=list)
     finger_targets: list[np.ndarray] = field(default_factory=list)
+    hand_wrench: list[np.ndarray] = field(default_factory=list)  # simulated only: the hand's contact wrench
+    finger_force: list[np.ndarray] = field(default_factory=list)
     state_end: np.ndarray | None = None
     arm: ArmRecording | None = None
     teacher: VirtualTeacher | None = None  # who taught it, when a scripted teacher did
@@ -246,6 +248,11 @@ class Server:
         self._teaching_ended: list[str] = []  # arms whose scripted teacher ended at the last tick
         simulation = self.simulation
         self._bodies = np.array([] if simulation is None else [simulation.model.body(b).id for b in simulation.mocap.bodies], dtype=np.int64)
+        self._contacts = None  # what each hand presses with, sampled into recordings (the simulator's contacts)
+        if simulation is not None:
+            from dmpctl.sim.contact_wrench import HandContactSensor
+
+            self._contacts = HandContactSensor(simulation.model, simulation.index)
         self._next_recording = 1
         self._lock = threading.Lock()
         self._snapshot: dict[str, Any] = {}
@@ -410,6 +417,8 @@ class Server:
         """One row of each running recording, as the arm's recorder took it this tick (a
         recording that ended this tick took no row of it)."""
         targets = self.sim.controller.finger_target
+        if self._contacts is not None and self._sampling and self.simulation is not None:
+            self._contacts.measure(self.simulation.data)
         for number, record in list(self._sampling.items()):
             if record.future.done():
                 record.arm = record.future.result()
@@ -423,6 +432,10 @@ class Server:
             if self.simulation is not None:
                 d = self.simulation.data
                 record.objects.append(np.concatenate([d.xpos[record.bodies], d.xquat[record.bodies]], axis=1))
+                if self._contacts is not None:
+                    arm = self.sim.side_index(record.side)
+                    record.hand_wrench.append(self._contacts.wrench[arm].copy())
+                    record.finger_force.append(self._contacts.finger_force[arm].copy())
             else:
                 record.objects.append(np.zeros((0, 7)))
             record.finger_targets.append(targets[self.sim.side_index(record.side)].copy())
@@ -477,6 +490,8 @@ class Server:
                 "tcp_velocity": ctrl.tcp_velocity[arm].copy(), "joints": ctrl.q[arm].copy(),
                 "fingers": ctrl.fingers[arm].copy(), "finger_targets": ctrl.finger_target[arm].copy(),
             }
+            aim = sim.aimed_motion(side)  # where a new reference starts (the press carried over)
+            arms[side].update(aim_position=aim[0], aim_quaternion=aim[1], aim_velocity=aim[2])
         simulation = self.simulation
         objects = {} if simulation is None else {
             body: np.concatenate([pose.position, pose.quaternion]) for body, pose in simulation.mocap.poses().items()}
@@ -754,6 +769,9 @@ class Server:
         part = {name: getattr(recording, name)[start:min(start + count, n)] for name in _RECORDING_FIELDS}
         part["objects"] = np.array(record.objects[start:min(start + count, n)]).reshape(-1, len(record.bodies), 7)
         part["finger_targets"] = np.array(record.finger_targets[start:min(start + count, n)]).reshape(-1, 15)
+        if record.hand_wrench:  # a simulated robot's
+            part["hand_wrench"] = np.array(record.hand_wrench[start:min(start + count, n)]).reshape(-1, 6)
+            part["finger_force"] = np.array(record.finger_force[start:min(start + count, n)]).reshape(-1, 5)
         reply = {"side": recording.side, "samples": n, "start": start, "arrays": part}
         if start == 0:
             assert record.state_end is not None  # set when the recording ended
@@ -811,8 +829,8 @@ class Server:
         if frame is not None and abs(np.linalg.norm(frame[3:]) - 1) > 1e-6:
             raise Refused("frame must be a rigid transform [x, y, z, qw, qx, qy, qz] with a unit quaternion")
         state = self._arm_state(side)
-        start = np.concatenate([state["tcp_position"], state["tcp_quaternion"], state["finger_targets"]])
-        start_velocity = self._vector(args, "start_velocity", 6, state["tcp_velocity"])
+        start = np.concatenate([state["aim_position"], state["aim_quaternion"], state["finger_targets"]])
+        start_velocity = self._vector(args, "start_velocity", 6, state["aim_velocity"])
         target = goal.copy()
         target[:3] += offset
         target[7:] += finger_offset

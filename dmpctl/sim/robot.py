@@ -355,6 +355,22 @@ class Robot:
         arm = self.side_index(side)
         return self.controller.tcp_position[arm].copy(), self.controller.tcp_quaternion[arm].copy()
 
+    def aimed_motion(self, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Where the next reference of an arm starts: the pose (3,), (4,) and velocity (6,) the
+        controller is aiming the TCP at under Cartesian impedance (the last reference's end),
+        else, in any other mode or after a safety stop, the measured ones.
+
+        Why the aim and not the measured pose: under impedance the difference between the two is
+        what the arm presses with (a palm held short of its target by the eggplant). A reference
+        started at the measured pose would drop that press at its first tick; started at the aim,
+        the press carries over, as the demonstrations' equilibrium paths do
+        (:mod:`dmpctl.task.taught_forces`). A free arm's aim and pose agree to its tracking error.
+        """
+        ctrl, arm = self.controller, self.side_index(side)
+        if ctrl.modes[arm] is ArmMode.CARTESIAN and not ctrl.stopped[arm]:
+            return ctrl.position_target[arm].copy(), ctrl.quaternion_target[arm].copy(), ctrl.velocity_target[arm].copy()
+        return ctrl.tcp_position[arm].copy(), ctrl.tcp_quaternion[arm].copy(), ctrl.tcp_velocity[arm].copy()
+
     def external_wrench(self, side: str) -> np.ndarray:
         """Contact wrench (6,) on the arm and hand at the TCP, world-aligned, from the constraint
         forces of the last step (what a wrist force/torque estimate would read)."""

@@ -124,6 +124,8 @@ class RunSamples:
     # The sample buffers, (capacity, *row shape) each; _allocate sets (and grows) them.
     measured: np.ndarray
     targets: np.ndarray
+    wrench: np.ndarray  # (capacity, arms, 6) the contact wrench each hand applied
+    finger_force: np.ndarray  # (capacity, arms, 5)
     body_position: np.ndarray
     body_quaternion: np.ndarray
 
@@ -144,11 +146,16 @@ class RunSamples:
         # Only the measured columns up to the last one kept (the speeds after it are not recorded).
         width = max(c.stop for c in self.columns.values())
         self._measured, self._targets = ctrl.measured_rows[:, :width], ctrl.finger_target
+        from dmpctl.sim.contact_wrench import HandContactSensor
+
+        self._contacts = HandContactSensor(sim.model, sim.index)  # what each hand presses with
+        self._wrench, self._finger_force = self._contacts.wrench, self._contacts.finger_force
         self.n = 0
         self._allocate(capacity)
 
     def _allocate(self, capacity: int) -> None:
         shapes = {"measured": self._measured.shape, "targets": self._targets.shape,
+                  "wrench": self._wrench.shape, "finger_force": self._finger_force.shape,
                   "body_position": self._xpos.shape, "body_quaternion": self._xquat.shape}
         old = getattr(self, "measured", None)
         for name, shape in shapes.items():
@@ -165,6 +172,9 @@ class RunSamples:
             self._allocate(2 * self.capacity)
         self.measured[n] = self._measured
         self.targets[n] = self._targets
+        self._contacts.measure(self.sim.data)
+        self.wrench[n] = self._wrench
+        self.finger_force[n] = self._finger_force
         self.body_position[n] = self._xpos
         self.body_quaternion[n] = self._xquat
         self.n = n + 1
@@ -217,6 +227,7 @@ class ExecutionRecorder:
             task=task, step=step, arm=self.side,
             t=np.arange(n) / CONTROL_RATE_HZ,
             arm_q=s.arm("q", rows, arm), hand_q=s.arm("fingers", rows, arm), hand_target=s.targets[rows, arm].copy(),
+            hand_wrench=s.wrench[rows, arm].copy(), finger_force=s.finger_force[rows, arm].copy(),
             tcp_pos=s.arm("tcp_position", rows, arm), tcp_quat=s.arm("tcp_quaternion", rows, arm),
             objects=objects, object_names=s.object_names,
             rate_hz=CONTROL_RATE_HZ, source="executed", created_by=f"dmpctl {__version__} run",
@@ -242,21 +253,23 @@ class _Execution:
 
 
 def arm_state(sim: Simulation, side: str) -> ArmState:
-    """Where a step starts: the arm's measured TCP pose and velocity (the last tick's), and the
-    hand's current finger *targets* at rest.
+    """Where a step starts: where the controller aims the arm (:meth:`Robot.aimed_motion`: the
+    last reference's end, the measured pose when there is none) and the hand's current finger
+    *targets*, at rest.
 
-    Why the finger targets and not the measured finger joints: a finger blocked by a grasped
-    object stays short of its target, and that difference is the squeeze (the goal offsets of
-    section 5.4). Starting the next step's finger primitive at the measured joints would drop
-    the squeeze to zero at the step's start and let the object slip; starting at the targets
-    carries the grip over from one step to the next. An open hand's targets and joints agree.
+    Why the targets and not the measured pose and joints: under impedance, what the arm presses
+    with is the difference between the two. A palm pressing on the eggplant stays short of its
+    target, a finger blocked by a grasped object short of its own, and that difference is the
+    press and the squeeze (taught forces, :mod:`dmpctl.task.taught_forces`, or the goal offsets
+    of section 5.4). Starting the next step at the measured pose and joints would drop both to
+    zero at the step's start and let the object slip; starting at the targets carries the press
+    and the grip over from one step to the next.
     """
     ctrl = sim.controller
-    arm = sim.index.side_index(side)
+    position, quaternion, velocity = sim.aimed_motion(side)
     return ArmState(
-        position=ctrl.tcp_position[arm].copy(), quaternion=ctrl.tcp_quaternion[arm].copy(),
-        fingers=ctrl.finger_target[arm].copy(), velocity=ctrl.tcp_velocity[arm].copy(),
-        finger_velocity=np.zeros(ctrl.finger_target.shape[1]),
+        position=position, quaternion=quaternion, fingers=ctrl.finger_target[sim.index.side_index(side)].copy(),
+        velocity=velocity, finger_velocity=np.zeros(ctrl.finger_target.shape[1]),
     )
 
 

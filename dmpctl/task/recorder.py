@@ -49,6 +49,11 @@ class StepRecorder:
         self._bodies = np.array([sim.model.body(b).id for b in object_bodies.values()], dtype=int)
         self._rows = np.empty((capacity, 7 + 15 + 3 + 4 + 7 * len(self._bodies)))
         self._targets = np.empty((capacity, 15))  # the fingers' commanded joints (hand_target)
+        self._wrench = np.empty((capacity, 6))  # what the hand pressed with (hand_wrench)
+        self._finger_force = np.empty((capacity, 5))  # each finger's contact force (finger_force)
+        from dmpctl.sim.contact_wrench import HandContactSensor
+
+        self._contacts = HandContactSensor(sim.model, sim.index)
         self._state = np.empty(0)
         self.state_start: np.ndarray | None = None
         self.n = 0
@@ -62,11 +67,16 @@ class StepRecorder:
         if self.n == len(self._rows):
             self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
             self._targets = np.concatenate([self._targets, np.empty_like(self._targets)])
+            self._wrench = np.concatenate([self._wrench, np.empty_like(self._wrench)])
+            self._finger_force = np.concatenate([self._finger_force, np.empty_like(self._finger_force)])
         ctrl, d, arm = self.sim.controller, self.sim.data, self.arm
         row = self._rows[self.n]
         row[0:7] = ctrl.q[arm]
         row[7:22] = ctrl.fingers[arm]
         self._targets[self.n] = ctrl.finger_target[arm]
+        self._contacts.measure(d)
+        self._wrench[self.n] = self._contacts.wrench[arm]
+        self._finger_force[self.n] = self._contacts.finger_force[arm]
         row[22:25] = ctrl.tcp_position[arm]
         row[25:29] = ctrl.tcp_quaternion[arm]
         poses = row[29:].reshape(-1, 7)
@@ -86,7 +96,8 @@ class StepRecorder:
         return Recording(
             task=task, step=step, arm=self.side,
             t=np.arange(self.n) / CONTROL_RATE_HZ,
-            arm_q=rows[:, 0:7], hand_q=rows[:, 7:22], hand_target=self._targets[: self.n], tcp_pos=rows[:, 22:25], tcp_quat=rows[:, 25:29],
+            arm_q=rows[:, 0:7], hand_q=rows[:, 7:22], hand_target=self._targets[: self.n],
+            hand_wrench=self._wrench[: self.n], finger_force=self._finger_force[: self.n], tcp_pos=rows[:, 22:25], tcp_quat=rows[:, 25:29],
             objects=rows[:, 29:].reshape(self.n, -1, 7), object_names=self.object_names,
             rate_hz=CONTROL_RATE_HZ, source="simulated", created_by=created_by,
             state_start=self.state_start, state_end=state_end, state_spec=int(mujoco.mjtState.mjSTATE_INTEGRATION),

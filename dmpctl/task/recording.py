@@ -35,7 +35,7 @@ from dmpctl import __version__
 from dmpctl.dmp.io import NPZ_ERRORS, NpzReader
 from dmpctl.errors import DataFileError, DmpctlError
 from dmpctl.fileio import MAX_RECORDING_BYTES, atomic_open, regular_file
-from dmpctl.robot.contract import ARM_JOINTS, FINGER_JOINT_RANGE, HAND_JOINTS, SIDES
+from dmpctl.robot.contract import ARM_JOINTS, FINGER_JOINT_RANGE, FINGERS, HAND_JOINTS, SIDES
 from dmpctl.task.schema import MAX_FINGER_OFFSET
 
 FORMAT = "dmpctl-recording"
@@ -45,6 +45,7 @@ READABLE_VERSIONS = (1, 2)
 #: stored everything as float64; imported recordings still do: ``stored_dtypes``).
 STORED_DTYPE = {"t": "float64", "arm_q": "float32", "hand_q": "float32", "tcp_pos": "float32",
                 "tcp_quat": "float32", "objects": "float32", "hand_target": "float32",
+                "hand_wrench": "float32", "finger_force": "float32",
                 "state_start": "float64", "state_end": "float64"}
 
 
@@ -63,7 +64,9 @@ UNITS = {
 }
 ARRAYS = tuple(UNITS)
 #: Optional sample arrays (absent in files that did not record them; older files never do).
-OPTIONAL_UNITS = {"hand_target": "rad"}
+OPTIONAL_UNITS = {"hand_target": "rad",
+                  "hand_wrench": "N (fx, fy, fz) and N·m (tx, ty, tz): what the hand applies to what it touches, about the TCP, world-aligned",
+                  "finger_force": "N: each finger's contact normal force"}
 QUAT_TOLERANCE = 1e-3
 #: Where a finger joint may be commanded to, rad, per column of ``hand_q``: the DLR-HIT II
 #: range widened by the largest goal offset a task may add (a closed hand is commanded beyond
@@ -115,6 +118,8 @@ class Recording:
     state_end: np.ndarray | None = None
     state_spec: int | None = None
     hand_target: np.ndarray | None = None  # (n, 15) commanded finger joints, rad (optional)
+    hand_wrench: np.ndarray | None = None  # (n, 6) the contact wrench the hand applied, N and N·m (optional)
+    finger_force: np.ndarray | None = None  # (n, 5) each finger's contact force, N (optional)
     filled: dict[str, str] = field(default_factory=dict)
     unknown: tuple[str, ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
@@ -155,6 +160,8 @@ class Recording:
             "tcp_quat": ["w", "x", "y", "z"],
             "objects": list(POSE_COLUMNS),
             "hand_target": [f"{self.arm}_{joint}" for joint in HAND_JOINTS],
+            "hand_wrench": ["fx", "fy", "fz", "tx", "ty", "tz"],
+            "finger_force": list(FINGERS),
         }
 
     def object_pose(self, name: str) -> np.ndarray:
@@ -184,7 +191,7 @@ class Recording:
         if len(set(self.object_names)) != n_obj:
             fail(f"object names repeat: {', '.join(self.object_names)}")
         expected = {"arm_q": (n, 7), "hand_q": (n, 15), "tcp_pos": (n, 3), "tcp_quat": (n, 4), "objects": (n, n_obj, 7),
-                    "hand_target": (n, 15)}
+                    "hand_target": (n, 15), "hand_wrench": (n, 6), "finger_force": (n, 5)}
         for name, shape in expected.items():
             if getattr(self, name) is None:
                 continue
@@ -507,7 +514,7 @@ def _member_shapes(path: Path, header: dict[str, Any]) -> dict[str, tuple[int, .
     if not isinstance(arrays, dict) or not all(isinstance(entry, dict) for entry in arrays.values()):
         raise DmpctlError(f"{path}: the header's arrays {_brief(arrays)} does not describe the arrays: the file is corrupt")
     return {"t": (n,), "arm_q": (n, 7), "hand_q": (n, 15), "tcp_pos": (n, 3), "tcp_quat": (n, 4),
-            "objects": (n, len(names), 7), "hand_target": (n, 15), "object_names": (len(names),),
+            "objects": (n, len(names), 7), "hand_target": (n, 15), "hand_wrench": (n, 6), "finger_force": (n, 5), "object_names": (len(names),),
             "state_start": None, "state_end": None}
 
 

@@ -126,7 +126,7 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
             duration = execution_duration(step, settings)
             reply = client.execute(side, step.primitive, np.concatenate([plain.position, plain.quaternion, plain_fingers]),
                                    duration, offset=goal.position - plain.position, finger_offset=goal_fingers - plain_fingers,
-                                   start_velocity=np.asarray(arm["tcp_velocity"]), frame=frame)
+                                   start_velocity=np.asarray(arm["aim_velocity"]), frame=frame)
             log = ExecutionLog(arm=side, step=planned.step, repeat=planned.repeat, repeats=planned.repeats,
                                start=float(status["time"]), end=float("nan"), waited_from=planned.waited_from,
                                goal_position=[float(v) for v in goal.position], goal_quaternion=[float(v) for v in goal.quaternion])
@@ -147,6 +147,8 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
             recording = Recording(
                 task=task.name, step=log.step, arm=side, t=np.arange(n) / CONTROL_RATE_HZ,
                 arm_q=data["joint_position"][:n], hand_q=data["fingers"][:n], hand_target=data["finger_targets"][:n],
+                hand_wrench=data["hand_wrench"][:n] if "hand_wrench" in data else None,
+                finger_force=data["finger_force"][:n] if "finger_force" in data else None,
                 tcp_pos=data["tcp_position"][:n], tcp_quat=data["tcp_quaternion"][:n],
                 objects=data["objects"][:n, pick], object_names=tuple(bodies), rate_hz=CONTROL_RATE_HZ, source="executed",
                 created_by=f"dmpctl {__version__} run --server", state_start=np.asarray(data["state_start"]),
