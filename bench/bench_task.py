@@ -66,6 +66,7 @@ def one_run(task: Path, label: str, speed: float | None, place: tuple[str, ...] 
         "detail": ", ".join(failed) or "-", "placements": result.placements,
         "simulated": result.simulated_seconds, "wall": result.wall_seconds, "cpu": cpu, "profile": result.profile,
         "checks": {c.name: c.detail for c in result.outcome.checks},
+        "strokes": sum(e.step == "cut" for e in result.executions),  # executions of the cut (repeat until)
     }
 
 

@@ -62,6 +62,7 @@ defaults:
     n_basis: 30       # kernels per DMP
     orientation: so3  # 'components': the paper's 4 quaternion DMPs, renormalized
     forcing_scaling: none   # the paper's forcing term (eq. 2): the demonstrated shape kept in metres
+    forces: path      # what the teacher pressed with is learned: no goal offsets (docs/taught_forces.md)
 
 # The scripted teacher (dmpctl record): jitter in timing, tremor and drift in metres.
 teacher: {seed: 7, timing_jitter: 0.12, tremor: 0.0005, drift: 0.003}
@@ -72,28 +73,22 @@ arms:
     - name: grasp_eggplant
       goal:
         frame: eggplant       # wherever the eggplant lies (and however it is turned), grasp it there
-        offset:
-          position: [0.0, 0.0, -0.01]   # aim 1 cm lower than taught: the palm presses on the eggplant
-          fingers: {thumb: 0.0, index: 0.0, middle: 0.0, ring: 0.0, little: 0.0}   # 'wrap' already squeezes
       teach:                  # the waypoints' frame is the goal frame unless a waypoint says otherwise
         waypoints:
           - {position: [-0.06, 0.0, 0.08], rpy_deg: [0, 115, 0], hand: preshape, duration: 5.0, dwell: 1.0}    # above the grasp
-          - {position: [-0.06, 0.0, -0.032], duration: 3.5, dwell: 0.5}                                        # palm on its back
-          - {position: [-0.06, 0.0, -0.032], hand: wrap, duration: 2.0, dwell: 1.0}                            # close the hand
+          - {position: [-0.06, 0.0, 0.0], duration: 3.5, dwell: 0.5}                                           # palm on its back, pressing (about 15 N)
+          - {position: [-0.06, 0.0, 0.0], hand: wrap, duration: 2.0, dwell: 1.0}                               # close the hand, still pressing
 
     # (b) lift it, carry it over the board, set it down across the board; then hold it there
     - name: place_on_board
       goal:
         frame: board
         follow: true            # a board bumped while the eggplant is carried over: the goal moves with it
-        offset:
-          position: [0.0, 0.0, -0.01]   # aim 1 cm into the board: the hand presses the eggplant down
-          fingers: {thumb: 0.0, index: 0.0, middle: 0.0, ring: 0.0, little: 0.0}   # keep the grasp's squeeze
       teach:
         waypoints:
           - {frame: eggplant, position: [-0.06, 0.0, 0.09], duration: 3.5, dwell: 0.5}     # lift straight up
           - {position: [0.0, 0.08, 0.13], rpy_deg: [0, 115, -90], duration: 4.5, dwell: 0.5}  # over the board
-          - {position: [0.0, 0.08, 0.005], duration: 3.5, dwell: 1.0}                        # eggplant on the board
+          - {position: [0.0, 0.08, 0.04], duration: 3.5, dwell: 1.0}                         # eggplant on the board, pressed down (about 17 N)
 
     # (e) after the cut, open the hand and move it up and away from the knife.
     - name: release
@@ -131,16 +126,15 @@ arms:
       goal:
         frame: eggplant
         path: frame           # the stroke turns with the eggplant (along the blade, across the eggplant)
-        offset: {position: [0.0, 0.0, -0.03]}   # the blade aims 3 cm lower than taught: it presses
       dmp:
         forcing_scaling: none   # each repeat starts near the goal: keep the stroke's shape
       teach:
         waypoints:
           - {frame: eggplant, position: [0.046, -0.217, 0.081], quat: [0.1662, 0.7215, 0.1142, -0.6624], duration: 2.5, dwell: 0.5}  # edge 2 cm above it
-          - {frame: eggplant, position: [0.046, -0.097, 0.041], duration: 2.0}     # push, pressing down
-          - {frame: eggplant, position: [0.046, -0.217, 0.028], duration: 2.5}     # pull
-          - {frame: eggplant, position: [0.046, -0.097, 0.016], duration: 2.5}     # push
-          - {frame: eggplant, position: [0.046, -0.157, 0.008], duration: 2.0, dwell: 1.0}  # pull, the edge pressing on the board
+          - {frame: eggplant, position: [0.046, -0.097, 0.021], duration: 2.0}     # push, pressing down (up to 28 N)
+          - {frame: eggplant, position: [0.046, -0.217, 0.008], duration: 2.5}     # pull, pressing
+          - {frame: eggplant, position: [0.046, -0.097, -0.004], duration: 2.5}    # push, pressing
+          - {frame: eggplant, position: [0.046, -0.157, -0.004], duration: 2.0, dwell: 1.0}  # pull, the edge on the board
 
     # (f) lift the knife out of the cut and go to the final posture.
     - name: final

@@ -62,7 +62,7 @@ def test_schema_validates_the_example_and_catches_a_typo() -> None:
     data = yaml.safe_load(EXAMPLE.read_text())
     assert list(validator.iter_errors(data)) == []
     data["arms"]["right"][1]["rpeat"] = 3
-    data["arms"]["left"][0]["goal"]["offset"]["fingers"]["index"] = [0.1, 0.2]
+    data["arms"]["left"][0]["goal"]["offset"] = {"fingers": {"index": [0.1, 0.2]}}
     assert len(list(validator.iter_errors(data))) == 2
 
 

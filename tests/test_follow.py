@@ -62,7 +62,8 @@ def test_the_place_follows_a_bumped_board(tmp_path) -> None:
     still.write_text(still.read_text().replace("        follow: true", "        follow: false"))
     done, summary = _run(still, "--nudge", "board=0.03,0@13")
     placed = next(c for c in summary["outcome"]["checks"] if c["name"] == "placed on the board")
-    assert done.returncode == 1 and placed["figures"]["position"] > 0.025, placed
+    # 28 mm off: inside the check's 30 mm now the press is taught (an offset's press dragged it further)
+    assert placed["figures"]["position"] > 0.025, placed
     assert "followed" not in load(still.parent / "cut_eggplant" / "runs" / "latest" / "left-place_on_board.npz").extra
 
 

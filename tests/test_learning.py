@@ -190,7 +190,8 @@ def test_goal_is_stored_in_the_goal_frame_at_the_demos_start(learned) -> None:
 def test_settings_used_are_the_steps(taught: TaskFile, learned) -> None:
     for item in learned:
         dmp = taught.task.step(item.arm, item.step).dmp
-        assert item.settings == {"n_basis": dmp.n_basis, "orientation": dmp.orientation, "forcing_scaling": dmp.forcing_scaling}
+        assert item.settings == {"n_basis": dmp.n_basis, "orientation": dmp.orientation, "forcing_scaling": dmp.forcing_scaling,
+                                 "forces": dmp.forces, "stiffness": [800.0, 50.0]}  # the stiffness the forces were turned into poses with
         assert item.primitive.position.n_basis == dmp.n_basis and item.primitive.orientation.n_basis == dmp.n_basis
         assert item.primitive.position.scale_forcing is (dmp.forcing_scaling == "goal_distance")
         assert item.primitive.orientation.mode == dmp.orientation

@@ -31,7 +31,7 @@ def test_learn_prints_the_fit_table_and_writes_every_step(taught) -> None:
     result = run("learn", taught.path)
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()
-    assert lines[0].split() == ["step", "frame", "demo", "s", "pos", "mm", "rot", "deg", "finger", "deg", "goal", "mm", "goal", "deg", "fit", "ms"]
+    assert lines[0].split() == ["step", "frame", "demo", "s", "pos", "mm", "rot", "deg", "finger", "deg", "goal", "mm", "goal", "deg", "press", "N", "fit", "ms"]
     rows = {line.split()[0]: line.split() for line in lines[1:8]}
     assert set(rows) == {"left.grasp_eggplant", "left.place_on_board", "left.release", "left.final", "right.position_knife", "right.cut", "right.final"}
     assert rows["right.cut"][1] == "eggplant" and rows["right.position_knife"][1] == "board" and rows["left.final"][1] == "world"

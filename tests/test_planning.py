@@ -33,9 +33,18 @@ def teach(task_file: TaskFile, steps=STEPS, duration: float = 10.0) -> dict[str,
     return {item.name: item for arm, step in steps for item in learn(task_file, arm=arm, step=step)}
 
 
+#: A user's corrections on top of what was learned (the shipped task has none: its presses are taught).
+USER_OFFSETS = {("left", "place_on_board"): [0.0, 0.0, -0.01], ("right", "cut"): [0.0, 0.0, -0.03]}
+
+
+def _with_user_offsets(data: dict) -> None:
+    for (arm, name), offset in USER_OFFSETS.items():
+        step_entry(data, arm, name)["goal"]["offset"] = {"position": offset}
+
+
 @pytest.fixture(scope="module")
 def taught(tmp_path_factory: pytest.TempPathFactory) -> tuple[TaskFile, dict[str, LearnedStep]]:
-    task_file = copy_task(tmp_path_factory.mktemp("planning"))
+    task_file = copy_task(tmp_path_factory.mktemp("planning"), _with_user_offsets)
     return task_file, teach(task_file)
 
 
@@ -97,7 +106,7 @@ def test_offsets_are_those_of_the_task_file(taught) -> None:
         settings = ExecutionSettings.of_step(task_file.task, arm, step)
         np.testing.assert_array_equal(settings.position_offset, spec.goal.offset.position)
         np.testing.assert_array_equal(settings.finger_offset, task_file.task.finger_offset(arm, step))
-        assert np.any(settings.position_offset != 0.0), "the example presses on the board here"
+        assert np.any(settings.position_offset != 0.0), "the user's correction presses on the board here"
         objects = dict(MOVED, board=board)
         pressed, pressed_fingers = step_goal(learned[name], objects, settings)
         plain, plain_fingers = step_goal(learned[name], objects, no_offset)

@@ -2,8 +2,8 @@
 
 The scheduler drops a step's remaining repeats once its check holds (and the other arm's waits
 for it are released); the task file names the check (a wrong name is refused at its line); the
-shipped cut with the blade aiming only 1 cm low (instead of the shipped 3 cm) needs 7 strokes to
-cut through, which ``max: 8`` allows and ``max: 3`` does not (the run then fails by its check)."""
+shipped cut without its taught press (the blade aiming where it went) needs 3 strokes to cut
+through, which ``max: 8`` allows and ``max: 2`` does not (the run then fails by its check)."""
 
 from __future__ import annotations
 
@@ -56,9 +56,18 @@ def test_until_names_one_of_the_tasks_checks(tmp_path) -> None:
 
 
 def _run_with(root: Path, offset: float, repeat: str) -> tuple[subprocess.CompletedProcess, dict]:
+    """The shipped task without its taught forces (``forces: none``: the blade aims where it went)
+    but with the hand-tuned presses of before (grasp and place 1 cm down, a user's correction),
+    the blade aiming ``offset`` lower, the cut repeated as ``repeat`` says."""
     task = copy_shipped_task(root)
     text = task.read_text()
-    text = text.replace("offset: {position: [0.0, 0.0, -0.03]}", f"offset: {{position: [0.0, 0.0, {offset}]}}")
+    assert "\n    forces: path" in text and text.count("      goal:\n") >= 3
+    text = text.replace("\n    forces: path", "\n    forces: none")
+    for step, z in (("grasp_eggplant", -0.01), ("place_on_board", -0.01), ("cut", offset)):
+        head = f"    - name: {step}\n"
+        start = text.index(head)
+        goal = text.index("      goal:\n", start) + len("      goal:\n")
+        text = text[:goal] + f"        offset: {{position: [0.0, 0.0, {z}]}}\n" + text[goal:]
     task.write_text(text.replace("repeat: {until: cut through, max: 8}", f"repeat: {repeat}"))
     done = subprocess.run([sys.executable, "-m", "dmpctl.cli", "run", str(task), "--speed", "2"],
                           capture_output=True, text=True, timeout=600)
@@ -69,7 +78,7 @@ def _run_with(root: Path, offset: float, repeat: str) -> tuple[subprocess.Comple
 @pytest.mark.slow
 @pytest.mark.skipif(not SHIPPED_RECORDINGS.is_dir(), reason="no shipped recordings")
 def test_the_cut_is_repeated_until_it_is_through(tmp_path) -> None:
-    done, summary = _run_with(tmp_path / "until", -0.01, "{until: cut through, max: 8}")
+    done, summary = _run_with(tmp_path / "until", 0.0, "{until: cut through, max: 8}")
     assert done.returncode == 0, done.stdout + done.stderr
     cuts = [e for e in summary["executions"] if e["step"] == "cut"]
     assert 2 <= len(cuts) <= 8 and [e["repeat"] for e in cuts] == list(range(1, len(cuts) + 1))
@@ -79,9 +88,9 @@ def test_the_cut_is_repeated_until_it_is_through(tmp_path) -> None:
     assert summary["repeated_until"] == {"right.cut": f"{len(cuts)} execution(s) until 'cut through' held"}
     assert f"right.cut: {len(cuts)} execution(s) until 'cut through' held" in done.stdout
     assert summary["succeeded"]
-    # the same cut with at most 3 strokes does not get through: the run fails by its check
-    few, few_summary = _run_with(tmp_path / "three", -0.01, "{until: cut through, max: 3}")
+    # the same cut with at most 2 strokes does not get through (measured: it takes 3): the run fails by its check
+    few, few_summary = _run_with(tmp_path / "two", 0.0, "{until: cut through, max: 2}")
     assert few.returncode != 0 and not few_summary["succeeded"]
-    assert len([e for e in few_summary["executions"] if e["step"] == "cut"]) == 3
-    assert few_summary["repeated_until"] == {"right.cut": "'cut through' did not hold after 3 execution(s) (at most 3)"}
+    assert len([e for e in few_summary["executions"] if e["step"] == "cut"]) == 2
+    assert few_summary["repeated_until"] == {"right.cut": "'cut through' did not hold after 2 execution(s) (at most 2)"}
     assert "Traceback" not in few.stderr

@@ -16,7 +16,8 @@ from typing import Literal
 from dmpctl.task.learned import LearnedStep
 
 #: position, orientation and finger RMSE; goal errors at the end; the fit's time (without loading).
-TABLE_COLUMNS = ("step", "frame", "demo s", "pos mm", "rot deg", "finger deg", "goal mm", "goal deg", "fit ms")
+#: ``press N``: the force the demonstration held at its end, learned (``dmp.forces``; "-": none).
+TABLE_COLUMNS = ("step", "frame", "demo s", "pos mm", "rot deg", "finger deg", "goal mm", "goal deg", "press N", "fit ms")
 #: What marks a value measured on filled (not measured) data, and the footnote that says so.
 FILLED_MARK = "*"
 FILLED_NOTE = f"{FILLED_MARK} measured on values the recording filled in (not measured), e.g. a constant orientation"
@@ -54,6 +55,7 @@ def fit_table(learned: Iterable[LearnedStep], task: str) -> FitTable:
                 f"{e.finger_rmse_deg:.3f}{finger_mark}",
                 f"{e.goal_position_mm:.3f}",
                 f"{e.goal_orientation_deg:.3f}{orientation_mark}",
+                "-" if math.isnan(item.taught_press) else f"{item.taught_press:.1f}",
                 "-" if math.isnan(item.fit_seconds) else f"{item.fit_seconds * 1e3:.0f}",
             )
         )

@@ -114,6 +114,7 @@ class LearnedStep:
     demo_fingers: str = "hand_q"  # the recording's array the fingers were learned from (finger_source)
     created_by: str = f"dmpctl {__version__} learn"
     fit_seconds: float = float("nan")  # not stored: measured when fitted
+    taught_press: float = float("nan")  # N, not stored: the force the demonstration held at its end, when learned
 
     @property
     def name(self) -> str:

@@ -36,6 +36,7 @@ from dmpctl.task.primitives_file import primitives_path, save
 from dmpctl.task.recording import Recording, check_continuity
 from dmpctl.task.recording import load as load_recording
 from dmpctl.task.schema import Step
+from dmpctl.task.taught_forces import Compliance, equilibrium_path, held_wrench, smoothed_wrench
 
 #: m/s: a recording whose TCP moves faster between two samples has lost samples (a jump).
 MAX_TCP_SPEED = 2.0
@@ -47,7 +48,18 @@ def dmp_settings(step: Step) -> dict[str, Any]:
     settings: dict[str, Any] = {"n_basis": step.dmp.n_basis, "orientation": step.dmp.orientation, "forcing_scaling": step.dmp.forcing_scaling}
     if step.dmp.kernel_width != 1.0:  # only when set: primitives learned before the key existed stay current
         settings["kernel_width"] = step.dmp.kernel_width
+    settings["forces"] = step.dmp.forces
+    if step.dmp.forces != "none":  # the stiffness the force was converted with: another one, another primitive
+        settings["stiffness"] = Compliance.of_controller().as_list()
     return settings
+
+
+def taught_wrench(recording: Recording) -> np.ndarray | None:
+    """The demonstration's contact wrench, smoothed (:mod:`dmpctl.task.taught_forces`), or None
+    when the recording has none (imported, or older than ``hand_wrench``)."""
+    if recording.hand_wrench is None:
+        return None
+    return smoothed_wrench(recording.hand_wrench, recording.rate_hz)
 
 
 def finger_source(recording: Recording) -> str:
@@ -64,11 +76,21 @@ def finger_source(recording: Recording) -> str:
     return "hand_target" if recording.hand_target is not None else "hand_q"
 
 
-def demo_samples(recording: Recording) -> np.ndarray:
+def demo_samples(recording: Recording, settings: dict[str, Any] | None = None) -> np.ndarray:
     """The demonstration in the primitive's layout (n, 22): x, y, z, qw, qx, qy, qz, 15 fingers
-    (the fingers of :func:`finger_source`)."""
+    (the fingers of :func:`finger_source`). With ``forces: path`` in ``settings`` and a recorded
+    wrench, the pose is the equilibrium path (:func:`dmpctl.task.taught_forces.equilibrium_path`)."""
     fingers = getattr(recording, finger_source(recording))
-    return np.concatenate((recording.tcp_pos, recording.tcp_quat, fingers), axis=1)
+    position, quaternion = recording.tcp_pos, recording.tcp_quat
+    wrench = taught_wrench(recording) if settings is not None and settings.get("forces") == "path" else None
+    if wrench is not None:
+        position, quaternion = equilibrium_path(position, quaternion, wrench, _compliance(settings))
+    return np.concatenate((position, quaternion, fingers), axis=1)
+
+
+def _compliance(settings: dict[str, Any] | None) -> Compliance:
+    assert settings is not None and "stiffness" in settings  # dmp_settings: every force mode names its stiffness
+    return Compliance(*settings["stiffness"])
 
 
 #: Per part of a recording, the change of velocity within one sample (m/s or rad/s) above which
@@ -112,7 +134,7 @@ def fit_recording(recording: Recording, settings: dict[str, Any], where: str) ->
     try:
         return PoseDMP.fit(
             recording.t,
-            demo_samples(recording),
+            demo_samples(recording, settings),
             n_basis=settings["n_basis"],
             orientation_mode=settings["orientation"],
             scale_forcing=settings["forcing_scaling"] == "goal_distance",
@@ -170,10 +192,15 @@ def learn_step(task_file: TaskFile, arm: str, step_name: str) -> LearnedStep:
     started = time.perf_counter()
     primitive = fit_recording(recording, settings, where)
     fit_seconds = time.perf_counter() - started
-    errors = reproduction_errors(primitive, recording.t, demo_samples(recording))
+    errors = reproduction_errors(primitive, recording.t, demo_samples(recording, settings))
     at_start = {name: recording.objects[0, k] for k, name in enumerate(recording.object_names)}
     frame_at_demo = frame_pose(frame, at_start)
-    goal = primitive.goal
+    goal = primitive.goal.copy()
+    wrench = taught_wrench(recording) if settings["forces"] != "none" else None
+    held = None if wrench is None else held_wrench(wrench, recording.rate_hz)
+    if held is not None and settings["forces"] == "goal":  # the goal alone moves to where the held force puts it
+        position, quaternion = equilibrium_path(goal[None, :3], goal[None, 3:7], held[None], _compliance(settings))
+        goal[:3], goal[3:7] = position[0], quaternion[0]
     problem = fingers_outside(goal[7:], "the learned finger goal")
     if problem:
         raise DmpctlError(f"{where}: {problem}: the recording's fingers are outside the hand's range")
@@ -198,6 +225,7 @@ def learn_step(task_file: TaskFile, arm: str, step_name: str) -> LearnedStep:
         filled=dict(recording.filled),
         demo_fingers=finger_source(recording),
         fit_seconds=fit_seconds,
+        taught_press=float("nan") if held is None else float(np.linalg.norm(held[:3])),
     )
 
 

@@ -347,6 +347,12 @@ class DmpSettings(StrictModel):
         "demonstrated shape is kept whatever the start and goal (needed for repeated strokes, "
         "whose start is close to their goal)",
     )
+    forces: Literal["path", "goal", "none"] = Field(
+        "path",
+        description="what the teacher pressed with (the recording's hand_wrench) becomes the pose the impedance "
+        "controller aims at, x + F/K: path: along the whole demonstration (the force profile); goal: only at its end "
+        "(a learned goal offset); none: the recorded path alone (a press then needs a goal offset)",
+    )
 
 
 class GoalOffset(StrictModel):

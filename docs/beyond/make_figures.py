@@ -1,9 +1,13 @@
-"""The README's figures of two behaviours beyond the paper, made from real runs of the shipped task.
+"""The README's figures of the behaviours beyond the paper, made from real runs of the shipped task.
 
-    python docs/beyond/make_figures.py        # about a minute: three runs in a scratch copy
+    python docs/beyond/make_figures.py        # about two minutes: seven runs in a scratch copy
 
-- ``cut_strokes.png``: the cut repeated until it is through (``repeat: {until: cut through}``),
-  its blade aiming 1 cm low instead of the shipped 3 cm: the cut's depth after each stroke.
+- ``taught_forces.png``: what the hand pressed with at the end of the grasp, the place and during
+  the cut, as taught (the demonstration's ``hand_wrench``) and as executed with the forces
+  learned (``dmp.forces: path``, the shipped task) and without them (``forces: none``).
+- ``cut_strokes.png``: the cut repeated until it is through (``repeat: {until: cut through}``):
+  the cut's depth after each stroke with the taught press, without it (the grasp and the place
+  pressing by the hand-tuned offsets of before) and without it aiming 4 mm higher.
 - ``follow_nudge.png``: the board bumped by 3 cm at 13 s while the left hand carries the eggplant
   over it (``run --nudge board=0.03,0@13``): the hand's path with the place step's goal following
   the board (``goal.follow``) and without, the board where it was and where it went.
@@ -43,23 +47,67 @@ def run(task: Path, name: str, nudge: tuple[str, ...] = ()) -> Path:
     return out
 
 
+def without_forces(cut_offset: float = 0.0):
+    """An edit of the task file: ``forces: none``, the grasp and the place pressing by the 1 cm
+    offsets the task had before forces were learned, the blade aiming ``cut_offset`` lower."""
+
+    def edit(text: str) -> str:
+        text = text.replace("\n    forces: path", "\n    forces: none")
+        for step, z in (("grasp_eggplant", -0.01), ("place_on_board", -0.01), ("cut", cut_offset)):
+            start = text.index(f"    - name: {step}\n")
+            goal = text.index("      goal:\n", start) + len("      goal:\n")
+            text = text[:goal] + f"        offset: {{position: [0.0, 0.0, {z}]}}\n" + text[goal:]
+        return text
+
+    return edit
+
+
 def cut_strokes(scratch: Path) -> None:
     import matplotlib.pyplot as plt
 
-    task = scratch_task(scratch / "strokes", lambda t: t.replace("offset: {position: [0.0, 0.0, -0.03]}",
-                                                                 "offset: {position: [0.0, 0.0, -0.01]}"))
-    summary = json.loads((run(task, "strokes") / "run.json").read_text())
-    cuts = [e for e in summary["executions"] if e["step"] == "cut"]
-    depth = [1e3 * e["until"]["figures"]["depth"] for e in cuts]
-    fig, ax = plt.subplots(figsize=(6.0, 3.6), layout="constrained")
-    ax.plot(range(1, len(depth) + 1), depth, "o-", color="tab:blue")
+    variants = {"taught press (forces learned)": (scratch_task(scratch / "taught"), "tab:blue"),
+                "no taught press": (scratch_task(scratch / "none", without_forces()), "tab:orange"),
+                "no taught press, blade 4 mm higher": (scratch_task(scratch / "higher", without_forces(0.004)), "tab:red")}
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), layout="constrained")
+    for label, (task, colour) in variants.items():
+        summary = json.loads((run(task, "strokes") / "run.json").read_text())
+        cuts = [e for e in summary["executions"] if e["step"] == "cut"]
+        depth = [1e3 * e["until"]["figures"]["depth"] for e in cuts]
+        through = cuts[-1]["until"]["held"]
+        ax.plot(range(1, len(depth) + 1), depth, "o-", color=colour,
+                label=f"{label}: {len(cuts)} stroke(s), {'through' if through else 'not through'}")
     ax.axhline(40.0, color="0.5", linestyle="--", linewidth=1)
     ax.annotate("through (40 mm)", (1, 40.0), xytext=(0, 4), textcoords="offset points", color="0.4", fontsize=9)
-    for k, (d, e) in enumerate(zip(depth, cuts), start=1):
-        ax.annotate("holds" if e["until"]["held"] else "", (k, d), xytext=(4, -12), textcoords="offset points", fontsize=9)
-    ax.set(xlabel="stroke", ylabel="cut depth after it (mm)", ylim=(0, 45),
-           title=f"repeat until 'cut through': {len(cuts)} strokes (blade aimed 1 cm low)")
+    ax.set(xlabel="stroke", ylabel="cut depth after it (mm)", ylim=(20, 45), xticks=range(1, 9),
+           title="repeat until 'cut through' (at most 8 strokes)")
+    ax.legend(fontsize=8, loc="lower right")
     fig.savefig(HERE / "cut_strokes.png", dpi=120)
+
+
+def taught_forces(scratch: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    from dmpctl.task.recording import load
+    from dmpctl.task.taught_forces import smoothed_wrench
+
+    runs = {"executed, forces learned": (run(scratch_task(scratch / "forces"), "forces"), "tab:blue"),
+            "executed, forces not learned (no offsets)": (run(scratch_task(scratch / "no_forces", lambda t: t.replace(
+                "\n    forces: path", "\n    forces: none")), "no_forces"), "tab:red")}
+    steps = (("left-grasp_eggplant", "left: grasp"), ("left-place_on_board", "left: place"), ("right-cut", "right: cut stroke"))
+    fig, axes = plt.subplots(1, 3, figsize=(11.0, 3.4), layout="constrained", sharey=True)
+    for ax, (step, title) in zip(axes, steps):
+        taught = load(ROOT / "recordings" / "cut_eggplant" / f"{step}.npz")
+        s = taught.t / taught.t[-1]
+        ax.plot(s, taught.hand_wrench[:, 2], color="0.8", linewidth=0.6, label="taught (raw contact force)")
+        ax.plot(s, smoothed_wrench(taught.hand_wrench, taught.rate_hz)[:, 2], color="k", linewidth=1.6, label="taught (learned, 1 Hz)")
+        for label, (directory, colour) in runs.items():
+            executed = load(sorted(directory.glob(f"{step}*.npz"))[0])
+            ax.plot(executed.t / executed.t[-1], smoothed_wrench(executed.hand_wrench, executed.rate_hz)[:, 2], color=colour, label=label)
+        ax.axhline(0.0, color="0.5", linewidth=0.6)
+        ax.set(title=title, xlabel="fraction of the step")
+    axes[0].set_ylabel("vertical force the hand applies (N)\n(< 0: presses down)")
+    axes[0].legend(fontsize=7, loc="lower left")
+    fig.savefig(HERE / "taught_forces.png", dpi=120)
 
 
 def follow_nudge(scratch: Path) -> None:
@@ -101,9 +149,10 @@ def main() -> None:
 
     matplotlib.use("Agg")
     with tempfile.TemporaryDirectory(prefix="dmpctl-figures-") as scratch:
-        cut_strokes(Path(scratch))
-        follow_nudge(Path(scratch))
-    print(f"wrote {HERE / 'cut_strokes.png'} and {HERE / 'follow_nudge.png'}")
+        taught_forces(Path(scratch) / "forces")
+        cut_strokes(Path(scratch) / "strokes")
+        follow_nudge(Path(scratch) / "follow")
+    print(f"wrote {', '.join(str(HERE / name) for name in ('taught_forces.png', 'cut_strokes.png', 'follow_nudge.png'))}")
 
 
 if __name__ == "__main__":
