@@ -267,6 +267,11 @@ def record(
     def progress(result) -> None:
         rec, lag = result.recording, result.lag
         lag_text = f", TCP {lag['mean_mm']:.1f} mm behind the teacher on average" if lag else ""
+        if rec.hand_wrench is not None:  # what the demonstration ends pressing with (learn turns it into the aim)
+            from dmpctl.task.taught_forces import held_press
+
+            press = held_press(rec.hand_wrench, rec.rate_hz)
+            lag_text += f", ends pressing with {press:.1f} N" if press >= 1.0 else ""
         events = rec.extra.get("safety_events") or []
         typer.echo(
             f"{rec.arm}.{rec.step}: {rec.duration:.2f} s, {rec.n_samples} samples{lag_text} -> {result.path} "

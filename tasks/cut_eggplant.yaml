@@ -123,6 +123,7 @@ arms:
     - name: cut
       wait_for: [place_on_board]      # the eggplant must lie on the board first
       repeat: {until: cut through, max: 8}   # stroke after stroke until the halves part
+      tool: knife                     # the blade follows the taught stroke, wherever the knife sits in the hand
       goal:
         frame: eggplant
         path: frame           # the stroke turns with the eggplant (along the blade, across the eggplant)

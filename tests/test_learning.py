@@ -99,8 +99,11 @@ def synthetic_recording(
 
 def copy_task(directory: Path, edit: Callable[[dict], None] | None = None) -> TaskFile:
     """The example task in ``directory`` (so its recordings and primitives go there), optionally
-    changed by ``edit`` on its parsed YAML (structurally: the tests follow the shipped file)."""
+    changed by ``edit`` on its parsed YAML (structurally: the tests follow the shipped file).
+    Its cut does not follow the knife (``tool``): the synthetic demonstrations here move the TCP,
+    not the objects (tests/test_tool_frame.py tests the tool with the shipped recordings)."""
     path = shipped_task_here(directory)
+    path.write_text("".join(line for line in path.read_text().splitlines(keepends=True) if not line.startswith("      tool: ")))
     if edit is not None:
         data = yaml.safe_load(path.read_text())
         edit(data)

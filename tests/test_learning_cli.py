@@ -45,11 +45,13 @@ def test_learn_prints_the_fit_table_and_writes_every_step(taught) -> None:
 def test_learn_selects_an_arm_and_a_step(taught) -> None:
     result = run("learn", taught.path, "--arm", "right", "--step", "final")
     assert result.exit_code == 0, result.output
-    assert [line.split()[0] for line in result.stdout.splitlines()[1:-1]] == ["right.final"]
+    rows = lambda out: [line.split()[0] for line in out.splitlines()[1:-1] if not line.startswith("? ")]  # noqa: E731  # not the footnote
+    assert "? the recording holds no hand_wrench" in result.stdout  # the synthetic demonstrations: no forces to learn
+    assert rows(result.stdout) == ["right.final"]
     assert primitives_path(taught, "right", "final").exists()
     assert not primitives_path(taught, "left", "final").exists()
     both = run("learn", taught.path, "--step", "final")
-    assert [line.split()[0] for line in both.stdout.splitlines()[1:-1]] == ["left.final", "right.final"]
+    assert rows(both.stdout) == ["left.final", "right.final"]
 
 
 @pytest.mark.parametrize(

@@ -454,7 +454,7 @@ def test_dmpctl_serve_logs_to_rerun_what_the_arms_did(tmp_path) -> None:
 
 def test_the_servers_rollout_is_the_planners(tmp_path) -> None:
     """The server rolls a primitive out with the formulas of dmpctl.task.planning.plan_step (a
-    world-relative step and a ``path: frame`` one, the cut)."""
+    world-relative step and a ``path: frame`` one, the cut, which follows the knife held in the hand)."""
     from dmpctl.remote.server import rollout_reference
     from dmpctl.task.frames import WORLD, compose, frame_pose, inverse
     from dmpctl.task.loading import load_task
@@ -472,7 +472,9 @@ def test_the_servers_rollout_is_the_planners(tmp_path) -> None:
         state = ArmState(position=np.array([0.5, 0.1, 1.0]), quaternion=quaternion / np.linalg.norm(quaternion),
                          fingers=rng.uniform(0, 0.3, 15), velocity=rng.normal(scale=0.05, size=6))
         settings = ExecutionSettings.of_step(task_file.task, side, name, speed=2.0)
-        motion = plan_step(step, state, objects, settings)
+        held = None if step.tool is None else (np.array([0.02, -0.01, 0.1]), np.array([0.99, 0.1, 0.0, 0.05]) / np.linalg.norm([0.99, 0.1, 0.0, 0.05]))
+        assert (held is not None) == (name == "cut")
+        motion = plan_step(step, state, objects, settings, held=held)
         goal, fingers = step_goal(step, objects, settings)
         frame = None
         if settings.path == "frame" and step.goal_frame != WORLD:
@@ -480,7 +482,8 @@ def test_the_servers_rollout_is_the_planners(tmp_path) -> None:
             frame = np.concatenate([to_demo.position, to_demo.quaternion])
         assert (frame is not None) == (name == "cut")
         reference = rollout_reference(step.primitive, np.concatenate([state.position, state.quaternion, state.fingers]),
-                                      state.velocity, np.concatenate([goal.position, goal.quaternion, fingers]), motion.duration, frame)
+                                      state.velocity, np.concatenate([goal.position, goal.quaternion, fingers]), motion.duration, frame,
+                                      None if held is None else np.concatenate(held))
         assert len(reference) == len(motion)
         np.testing.assert_allclose(reference.position, motion.position, atol=1e-12)
         np.testing.assert_allclose(reference.quaternion, motion.quaternion, atol=1e-12)

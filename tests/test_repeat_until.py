@@ -2,7 +2,7 @@
 
 The scheduler drops a step's remaining repeats once its check holds (and the other arm's waits
 for it are released); the task file names the check (a wrong name is refused at its line); the
-shipped cut without its taught press (the blade aiming where it went) needs 3 strokes to cut
+shipped cut without its taught press (the blade aiming where it went) needs 4 strokes to cut
 through, which ``max: 8`` allows and ``max: 2`` does not (the run then fails by its check)."""
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ def test_the_cut_is_repeated_until_it_is_through(tmp_path) -> None:
     assert summary["repeated_until"] == {"right.cut": f"{len(cuts)} execution(s) until 'cut through' held"}
     assert f"right.cut: {len(cuts)} execution(s) until 'cut through' held" in done.stdout
     assert summary["succeeded"]
-    # the same cut with at most 2 strokes does not get through (measured: it takes 3): the run fails by its check
+    # the same cut with at most 2 strokes does not get through (measured: it takes 4): the run fails by its check
     few, few_summary = _run_with(tmp_path / "two", 0.0, "{until: cut through, max: 2}")
     assert few.returncode != 0 and not few_summary["succeeded"]
     assert len([e for e in few_summary["executions"] if e["step"] == "cut"]) == 2

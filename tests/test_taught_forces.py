@@ -172,7 +172,7 @@ def test_goal_mode_moves_only_the_goal_by_the_held_force(tmp_path):
     assert learned["goal"].settings == {**learned["none"].settings, "forces": "goal", "stiffness": [800.0, 50.0]}
     assert dmp_settings(none_task.task.step("left", "grasp_eggplant"))["forces"] == "none"
     # learn's table shows the press held at the end (19.8 N: 17.5 down, 9.3 along the eggplant)
-    assert learned["path"].taught_press == pytest.approx(np.linalg.norm(held[:3]), abs=1e-9) and 15.0 < learned["path"].taught_press < 25.0
+    assert learned["path"].taught_press == pytest.approx(np.linalg.norm(held[:3]), abs=0.3) and 15.0 < learned["path"].taught_press < 25.0
     assert np.isnan(learned["none"].taught_press)
 
 

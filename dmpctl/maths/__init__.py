@@ -3,6 +3,7 @@
 from dmpctl.maths.rotations import (
     angular_velocity_from_quats,
     canonical,
+    carry_motion,
     left_jacobian,
     left_jacobian_inverse,
     make_sign_continuous,
@@ -21,6 +22,7 @@ from dmpctl.maths.rotations import (
 __all__ = [
     "angular_velocity_from_quats",
     "canonical",
+    "carry_motion",
     "left_jacobian",
     "left_jacobian_inverse",
     "make_sign_continuous",

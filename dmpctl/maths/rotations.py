@@ -209,3 +209,17 @@ def angular_velocity_from_quats(t: ArrayLike, quats: ArrayLike) -> NDArray[np.fl
     omega[-1] = rates[-1]
     omega[1:-1] = 0.5 * (rates[1:] + rates[:-1])
     return omega
+
+
+def carry_motion(position: ArrayLike, quaternion: ArrayLike, velocity: ArrayLike, offset_position: ArrayLike,
+                 offset_quaternion: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The motion of a frame rigidly attached to a moving one (a knife in a hand): the attached
+    frame sits at ``offset`` in the moving frame, so p' = p + R(q) o_p, q' = q ⊗ o_q, and it turns
+    with the same angular velocity, v' = v + ω × (p' − p), ω' = ω. ``velocity`` (..., 6) is linear
+    then angular, world-aligned; any leading shape (a single pose or a path)."""
+    position = np.asarray(position, dtype=float)
+    velocity = np.array(velocity, dtype=float, copy=True)
+    moved = position + np.einsum("...ij,j->...i", matrix_from_quat(quaternion), np.asarray(offset_position, dtype=float))
+    turned = quat_normalize(quat_multiply(quaternion, offset_quaternion))
+    velocity[..., :3] += np.cross(velocity[..., 3:], moved - position)
+    return moved, turned, velocity

@@ -190,15 +190,18 @@ class Client:
         return arrays
 
     def execute(self, side: str, primitive: Any, goal: Any, duration: float, offset: Any = None,
-                finger_offset: Any = None, start_velocity: Any = None, record: bool = True, frame: Any = None) -> dict[str, Any]:
+                finger_offset: Any = None, start_velocity: Any = None, record: bool = True, frame: Any = None,
+                held: Any = None) -> dict[str, Any]:
         """Run a learned primitive (a PoseDMP with the 15 fingers) from where the arm is to
         ``goal`` (position 3, quaternion 4 wxyz, fingers 15) plus the offsets, in ``duration``;
         ``frame`` (7): the rigid motion that carries the scene to where the step was taught
-        (``path: frame``)."""
+        (``path: frame``); ``held`` (7): a held tool's pose in the TCP's frame, when the primitive
+        and the goal are that tool's (``tool:``)."""
         kind, parameters, arrays = to_parts(primitive)
         args: dict[str, Any] = {"side": side, "primitive": {"kind": kind, "parameters": parameters, "arrays": arrays},
                                 "goal": np.asarray(goal, float), "duration": duration, "record": record}
-        for name, value in (("offset", offset), ("finger_offset", finger_offset), ("start_velocity", start_velocity), ("frame", frame)):
+        for name, value in (("offset", offset), ("finger_offset", finger_offset), ("start_velocity", start_velocity), ("frame", frame),
+                            ("held", held)):
             if value is not None:
                 args[name] = np.asarray(value, float)
         return self.call("execute", **args)

@@ -38,7 +38,7 @@ import numpy as np
 
 from dmpctl.dmp.io import from_parts
 from dmpctl.errors import OutputError, UsageError
-from dmpctl.maths.rotations import canonical, matrix_from_quat, quat_conjugate, quat_log, quat_multiply, quat_normalize, quat_slerp
+from dmpctl.maths.rotations import canonical, carry_motion, matrix_from_quat, quat_conjugate, quat_log, quat_multiply, quat_normalize, quat_slerp
 from dmpctl.remote import protocol
 from dmpctl.remote.protocol import COMMAND_NAMES, ProtocolError
 from dmpctl.robot.contract import CONTROL_PERIOD, SIDES
@@ -70,7 +70,7 @@ ARGUMENTS: dict[str, set[str]] = {
     "status": set(), "joint_posture": {"side", "joints", "fingers", "duration"},
     "cartesian_posture": {"side", "position", "quaternion", "duration"}, "hand": {"side", "fingers", "duration"},
     "teach_start": {"side", "teacher"}, "teach_stop": {"side"}, "recording": {"id", "start", "count"},
-    "execute": {"side", "primitive", "goal", "offset", "finger_offset", "duration", "start_velocity", "record", "frame"},
+    "execute": {"side", "primitive", "goal", "offset", "finger_offset", "duration", "start_velocity", "record", "frame", "held"},
     "stop": {"side"}, "reset": {"placements"}, "stream": {"side", "position", "quaternion"}, "state": set(),
 }
 
@@ -828,6 +828,9 @@ class Server:
         frame = None if args.get("frame") is None else self._vector(args, "frame", 7)
         if frame is not None and abs(np.linalg.norm(frame[3:]) - 1) > 1e-6:
             raise Refused("frame must be a rigid transform [x, y, z, qw, qx, qy, qz] with a unit quaternion")
+        held = None if args.get("held") is None else self._vector(args, "held", 7)
+        if held is not None and (abs(np.linalg.norm(held[3:]) - 1) > 1e-6 or np.linalg.norm(held[:3]) > 0.5):
+            raise Refused("held must be a held tool's pose in the TCP's frame [x, y, z, qw, qx, qy, qz]: a unit quaternion, within 0.5 m")
         state = self._arm_state(side)
         start = np.concatenate([state["aim_position"], state["aim_quaternion"], state["finger_targets"]])
         start_velocity = self._vector(args, "start_velocity", 6, state["aim_velocity"])
@@ -835,7 +838,7 @@ class Server:
         target[:3] += offset
         target[7:] += finger_offset
         try:
-            reference = rollout_reference(primitive, start, start_velocity, target, duration, frame)
+            reference = rollout_reference(primitive, start, start_velocity, target, duration, frame, held)
         except (ValueError, FloatingPointError) as error:
             raise Refused(f"the primitive cannot be rolled out: {error}") from None
         if not (np.all(np.isfinite(reference.position)) and np.all(np.isfinite(np.asarray(reference.velocity)))):
@@ -893,13 +896,23 @@ def _number(args: dict[str, Any], name: str, default: float, low: float, high: f
 
 
 def rollout_reference(primitive: Any, start: np.ndarray, start_velocity: np.ndarray, goal: np.ndarray, duration: float,
-                      frame: np.ndarray | None = None) -> Reference:
+                      frame: np.ndarray | None = None, held: np.ndarray | None = None) -> Reference:
     """A pose primitive's 1 kHz reference from ``start`` (TCP position, quaternion, 15 finger
     targets) at ``start_velocity`` (6, world) to ``goal`` (the same layout) in ``duration``
     (whole periods). With ``frame`` (a rigid motion T, [x, y, z, qw, qx, qy, qz]) the primitive
     runs where it was taught: start and goal are carried by T, the rollout carried back by T⁻¹,
     so the taught path turns with the goal's frame (``path: frame``; the same formulas as
-    :func:`dmpctl.task.planning.plan_step`, which a test checks this against)."""
+    :func:`dmpctl.task.planning.plan_step`, which a test checks this against). With ``held`` (a
+    held tool's pose in the TCP's frame, 7) the primitive and ``goal`` are the tool's: the TCP's
+    start is carried to the tool, the tool's rollout back to the TCP that carries it."""
+    if held is not None:
+        offset_position, offset_quaternion = held[:3], quat_normalize(held[3:])
+        position, quaternion, velocity = carry_motion(start[:3], start[3:7], start_velocity, offset_position, offset_quaternion)
+        tool = rollout_reference(primitive, np.concatenate([position, quaternion, start[7:]]), velocity, goal, duration, frame)
+        back_quaternion = quat_conjugate(offset_quaternion)
+        back_position = -matrix_from_quat(back_quaternion) @ offset_position
+        position, quaternion, velocity = carry_motion(tool.position, tool.quaternion, tool.velocity, back_position, back_quaternion)
+        return Reference(position=position, quaternion=quaternion, velocity=velocity, fingers=tool.fingers)
     n_periods = max(1, round(duration / CONTROL_PERIOD))
     if frame is None:
         t_pos, t_quat = np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])

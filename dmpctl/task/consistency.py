@@ -208,6 +208,8 @@ class _Rules:
                 problems.append((loc + ("name",), f"duplicate step name {step.name!r} (also arms.{side}[{seen[step.name]}])"))
             seen.setdefault(step.name, index)
             self._check_frame(step.goal.frame, loc + ("goal", "frame"), problems)
+            if step.tool is not None and step.tool not in self.task.scene.objects:
+                problems.append((loc + ("tool",), f"unknown object {step.tool!r} (known: {', '.join(self.task.scene.objects)})"))
             if step.speed is not None and step.duration is not None:
                 problems.append((loc + ("duration",), "give either speed or duration, not both"))
             for axis, value in zip("xyz", step.goal.offset.position):

@@ -43,7 +43,7 @@ from dmpctl.robot.contract import CONTROL_RATE_HZ, SIDES
 from dmpctl.task.frames import WORLD, Pose, frame_pose
 from dmpctl.task.learned import LearnedStep
 from dmpctl.task.loading import TaskFile
-from dmpctl.task.objects import simulated_poses, tracked_poses
+from dmpctl.task.objects import simulated_poses, tool_in_hand, tracked_poses
 from dmpctl.task.outcome import Outcome, check_now, evaluate_run
 from dmpctl.task.paths import execution_file
 from dmpctl.task.planning import ArmState, ExecutionSettings, PlannedMotion, continue_step, execution_duration, plan_step
@@ -371,7 +371,10 @@ def execute(
             return
         t0 = wallclock.perf_counter()
         settings = ExecutionSettings.of_step(task, side, planned.step, speed=speed)
-        motion = plan_step(learned[(side, planned.step)], arm_state(sim, side), tracked_poses(task, sim), settings)
+        step = learned[(side, planned.step)]
+        poses = tracked_poses(task, sim)
+        held = None if step.tool is None else tool_in_hand(sim, side, poses[step.tool])
+        motion = plan_step(step, arm_state(sim, side), poses, settings, held=held)
         sim.submit(ExecuteReference(side, motion.reference()))
         timing["planning"] += wallclock.perf_counter() - t0
         recorder = ExecutionRecorder(samples, side, len(motion))
@@ -431,25 +434,37 @@ def execute(
             progress(log)
 
     def follow(side: str) -> None:
-        """Replan the rest of a running execution whose goal follows an object that has moved
-        (:func:`dmpctl.task.planning.continue_step`): from the sample the next tick plays."""
+        """Replan the rest of a running execution whose goal follows an object that has moved, or
+        whose tool has moved in the hand (:func:`dmpctl.task.planning.continue_step`): from the
+        sample the next tick plays."""
         current = running[side]
-        if current is None or current.frame is None:
+        if current is None or (current.frame is None and current.motion.held is None):
             return
         step_spec = task.step(side, current.planned.step)
         poses = tracked_poses(task, sim)
-        now = frame_pose(step_spec.goal.frame, poses)
-        moved = float(np.linalg.norm(now.position - current.frame.position))
-        turned = float(quat_angle(now.quaternion, current.frame.quaternion))
+        moved = turned = slipped = twisted = 0.0
+        now, held = current.frame, None
+        if current.frame is not None:
+            now = frame_pose(step_spec.goal.frame, poses)
+            moved = float(np.linalg.norm(now.position - current.frame.position))
+            turned = float(quat_angle(now.quaternion, current.frame.quaternion))
+        if current.motion.held is not None:
+            assert step_spec.tool is not None  # a motion holds a tool's pose for a tool step only
+            held = tool_in_hand(sim, side, poses[step_spec.tool])
+            slipped = float(np.linalg.norm(held.position - current.motion.held.position))
+            twisted = float(quat_angle(held.quaternion, current.motion.held.quaternion))
         k = sim.tick - current.recorder.tick_start
-        if (moved < FOLLOW_POSITION and turned < FOLLOW_ANGLE) or not 0 < k < len(current.motion) - 1:
+        if max(moved, slipped) < FOLLOW_POSITION and max(turned, twisted) < FOLLOW_ANGLE or not 0 < k < len(current.motion) - 1:
             return
         t0 = wallclock.perf_counter()
         settings = ExecutionSettings.of_step(task, side, current.planned.step, speed=speed)
-        motion = continue_step(learned[(side, current.planned.step)], current.motion, k, poses, settings)
+        motion = continue_step(learned[(side, current.planned.step)], current.motion, k, poses, settings, held=held)
         sim.submit(ExecuteReference(side, motion.reference(k)))
         timing["planning"] += wallclock.perf_counter() - t0
-        current.followed.append({"time": sim.time, "moved": moved, "turned_deg": math.degrees(turned)})
+        entry = {"time": sim.time, "moved": moved, "turned_deg": math.degrees(turned)}
+        if held is not None:
+            entry.update(tool_slipped=slipped, tool_turned_deg=math.degrees(twisted))
+        current.followed.append(entry)
         current.motion, current.frame = motion, now
         current.log.goal_position = [float(v) for v in motion.goal.position]
         current.log.goal_quaternion = [float(v) for v in motion.goal.quaternion]
@@ -480,7 +495,7 @@ def execute(
             interrupt(sim.get_state())
             break
         currents = [c for c in running.values() if c is not None]
-        following = any(c.frame is not None for c in currents)
+        following = any(c.frame is not None or c.motion.held is not None for c in currents)
         boundary = min([c.recorder.last_tick for c in currents] + [deadline if settle_end is None else settle_end]
                        + ([sim.tick + FOLLOW_EVERY] if following else []))
         try:
@@ -512,7 +527,7 @@ def execute(
             execution = running[side]
             if execution is not None and execution.recorder.complete:
                 finish(side, complete=True)
-            elif execution is not None and execution.frame is not None:
+            elif execution is not None and (execution.frame is not None or execution.motion.held is not None):
                 follow(side)
     wall = wallclock.perf_counter() - begun
     timing["stepping"] = wallclock.perf_counter() - t_loop - timing["saving"] - timing["planning"]

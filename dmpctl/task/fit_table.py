@@ -16,11 +16,15 @@ from typing import Literal
 from dmpctl.task.learned import LearnedStep
 
 #: position, orientation and finger RMSE; goal errors at the end; the fit's time (without loading).
-#: ``press N``: the force the demonstration held at its end, learned (``dmp.forces``; "-": none).
+#: ``press N``: the length of the force the demonstration held over its last 0.3 s, learned
+#: (``dmp.forces``); "-": ``forces: none``; ``NO_WRENCH_MARK``: the recording has no wrench.
 TABLE_COLUMNS = ("step", "frame", "demo s", "pos mm", "rot deg", "finger deg", "goal mm", "goal deg", "press N", "fit ms")
 #: What marks a value measured on filled (not measured) data, and the footnote that says so.
 FILLED_MARK = "*"
 FILLED_NOTE = f"{FILLED_MARK} measured on values the recording filled in (not measured), e.g. a constant orientation"
+NO_WRENCH_MARK = "?"
+NO_WRENCH_NOTE = (f"{NO_WRENCH_MARK} the recording holds no hand_wrench (imported, or recorded before dmpctl recorded "
+                  "forces): learned without a press; record it again to learn one")
 
 
 @dataclass(frozen=True)
@@ -55,7 +59,7 @@ def fit_table(learned: Iterable[LearnedStep], task: str) -> FitTable:
                 f"{e.finger_rmse_deg:.3f}{finger_mark}",
                 f"{e.goal_position_mm:.3f}",
                 f"{e.goal_orientation_deg:.3f}{orientation_mark}",
-                "-" if math.isnan(item.taught_press) else f"{item.taught_press:.1f}",
+                _press(item),
                 "-" if math.isnan(item.fit_seconds) else f"{item.fit_seconds * 1e3:.0f}",
             )
         )
@@ -64,8 +68,17 @@ def fit_table(learned: Iterable[LearnedStep], task: str) -> FitTable:
         columns=TABLE_COLUMNS,
         justify=tuple("left" if k < 2 else "right" for k in range(len(TABLE_COLUMNS))),
         rows=rows,
-        footnote=FILLED_NOTE if any(item.filled for item in learned) else None,
+        footnote="\n".join(note for note, used in ((FILLED_NOTE, any(item.filled for item in learned)),
+                                                    (NO_WRENCH_NOTE, any(_press(item) == NO_WRENCH_MARK for item in learned))) if used) or None,
     )
+
+
+def _press(item: LearnedStep) -> str:
+    """The press cell: the learned force (N), "-" when forces are not learned, the mark when they
+    would be but the recording has none."""
+    if not math.isnan(item.taught_press):
+        return f"{item.taught_press:.1f}"
+    return NO_WRENCH_MARK if item.settings.get("forces", "none") != "none" else "-"
 
 
 def format_fit_table(table: FitTable) -> str:

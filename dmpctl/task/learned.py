@@ -120,6 +120,11 @@ class LearnedStep:
     def name(self) -> str:
         return f"{self.arm}.{self.step}"
 
+    @property
+    def tool(self) -> str | None:
+        """The held object whose pose the primitive is of (the step's ``tool``), or None: the TCP's."""
+        return self.settings.get("tool")
+
 
 def file_sha256(path: Path, what: str = "recording", max_bytes: int = MAX_RECORDING_BYTES) -> str:
     """SHA-256 of a regular file of at most ``max_bytes`` (a FIFO or a device is refused, by name,

@@ -29,14 +29,14 @@ from dmpctl.errors import DmpctlError
 from dmpctl.fileio import MAX_RECORDING_BYTES, regular_file
 from dmpctl.maths import make_sign_continuous, quat_conjugate, quat_log, quat_multiply, quat_normalize
 from dmpctl.robot.contract import SIDES
-from dmpctl.task.frames import WORLD, Pose, express_goal, frame_pose
+from dmpctl.task.frames import WORLD, Pose, as_pose, compose, express_goal, frame_pose, inverse
 from dmpctl.task.learned import MAX_DURATION, FitErrors, LearnedStep, RecordingStamp, fingers_outside
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.primitives_file import primitives_path, save
 from dmpctl.task.recording import Recording, check_continuity
 from dmpctl.task.recording import load as load_recording
 from dmpctl.task.schema import Step
-from dmpctl.task.taught_forces import Compliance, equilibrium_path, held_wrench, smoothed_wrench
+from dmpctl.task.taught_forces import Compliance, equilibrium_path, held_press, held_wrench, smoothed_wrench
 
 #: m/s: a recording whose TCP moves faster between two samples has lost samples (a jump).
 MAX_TCP_SPEED = 2.0
@@ -51,6 +51,8 @@ def dmp_settings(step: Step) -> dict[str, Any]:
     settings["forces"] = step.dmp.forces
     if step.dmp.forces != "none":  # the stiffness the force was converted with: another one, another primitive
         settings["stiffness"] = Compliance.of_controller().as_list()
+    if step.tool is not None:  # the held object's pose is learned, not the TCP's
+        settings["tool"] = step.tool
     return settings
 
 
@@ -79,12 +81,18 @@ def finger_source(recording: Recording) -> str:
 def demo_samples(recording: Recording, settings: dict[str, Any] | None = None) -> np.ndarray:
     """The demonstration in the primitive's layout (n, 22): x, y, z, qw, qx, qy, qz, 15 fingers
     (the fingers of :func:`finger_source`). With ``forces: path`` in ``settings`` and a recorded
-    wrench, the pose is the equilibrium path (:func:`dmpctl.task.taught_forces.equilibrium_path`)."""
+    wrench, the pose is the equilibrium path (:func:`dmpctl.task.taught_forces.equilibrium_path`).
+    With a ``tool`` in ``settings``, it is that held object's pose carried by the TCP's (sample by
+    sample, as it sat in the hand then): the tool's path, pressing as the TCP's does."""
     fingers = getattr(recording, finger_source(recording))
     position, quaternion = recording.tcp_pos, recording.tcp_quat
     wrench = taught_wrench(recording) if settings is not None and settings.get("forces") == "path" else None
     if wrench is not None:
         position, quaternion = equilibrium_path(position, quaternion, wrench, _compliance(settings))
+    tool = None if settings is None else settings.get("tool")
+    if tool is not None:
+        in_hand = compose(inverse(Pose(recording.tcp_pos, recording.tcp_quat)), as_pose(recording.object_pose(tool)))
+        position, quaternion = compose(Pose(position, quaternion), in_hand)
     return np.concatenate((position, quaternion, fingers), axis=1)
 
 
@@ -183,6 +191,9 @@ def learn_step(task_file: TaskFile, arm: str, step_name: str) -> LearnedStep:
             f"({MAX_DURATION:g} s): import or record a shorter stretch"
         )
     frame = step.goal.frame
+    if step.tool is not None and step.tool not in recording.object_names:
+        raise DmpctlError(f"{where}: the step's tool {step.tool!r} was not tracked in this recording "
+                          f"(it has: {', '.join(recording.object_names) or 'no objects'})")
     if frame != WORLD and frame not in recording.object_names:
         raise DmpctlError(
             f"{where}: the step's goal frame {frame!r} was not tracked in this recording "
@@ -225,7 +236,7 @@ def learn_step(task_file: TaskFile, arm: str, step_name: str) -> LearnedStep:
         filled=dict(recording.filled),
         demo_fingers=finger_source(recording),
         fit_seconds=fit_seconds,
-        taught_press=float("nan") if held is None else float(np.linalg.norm(held[:3])),
+        taught_press=float("nan") if held is None else held_press(recording.hand_wrench, recording.rate_hz),
     )
 
 

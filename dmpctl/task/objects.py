@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from dmpctl.task.frames import Pose
+from dmpctl.task.frames import Pose, compose, inverse
 from dmpctl.task.schema import Task
 
 if TYPE_CHECKING:
@@ -40,3 +40,9 @@ def tracked_poses(task: Task, sim: Simulation, capture: bool = False) -> dict[st
         else:
             poses[name] = simulated_pose(sim, obj.body)
     return poses
+
+
+def tool_in_hand(sim: Simulation, side: str, tool: Pose) -> Pose:
+    """Where a held tool sits in the hand now: its tracked pose ``tool`` in the measured TCP's frame."""
+    position, quaternion = sim.tcp_pose(side)
+    return compose(inverse(Pose(position, quaternion)), tool)

@@ -28,6 +28,7 @@ reachability can be checked before anything moves.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -37,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dmpctl.errors import DmpctlError
-from dmpctl.maths import matrix_from_quat
+from dmpctl.maths import carry_motion, matrix_from_quat
 from dmpctl.robot.contract import CONTROL_PERIOD
 from dmpctl.task.frames import IDENTITY, WORLD, Pose, as_pose, compose, frame_pose, inverse, offset_fingers, place_goal
 from dmpctl.task.learned import N_FINGERS, LearnedStep
@@ -128,6 +129,7 @@ class PlannedMotion:
     finger_velocity: NDArray[np.float64]
     goal: Pose
     goal_fingers: NDArray[np.float64]
+    held: Pose | None = None  # a tool step's: the tool's pose in the TCP's frame the motion was planned with
 
     @property
     def duration(self) -> float:
@@ -166,28 +168,33 @@ def step_goal(learned: LearnedStep, objects: Mapping[str, Any], settings: Execut
     return goal, offset_fingers(learned.goal_fingers, settings.finger_offset)
 
 
-def plan_step(learned: LearnedStep, state: ArmState, objects: Mapping[str, Any], settings: ExecutionSettings) -> PlannedMotion:
+def plan_step(learned: LearnedStep, state: ArmState, objects: Mapping[str, Any], settings: ExecutionSettings,
+              held: Any = None) -> PlannedMotion:
     """The reference of one execution of ``learned`` from ``state`` (see the module docstring).
 
     ``objects`` maps object names to their current tracked poses (a ``(position, quaternion)``
     pair, a 7-vector or anything with ``.position`` and ``.quaternion``); only the goal frame's
-    is used. Deterministic: same inputs, same reference.
+    is used. A step of a ``tool`` needs ``held``: where that tool sits in the hand now (its pose
+    in the TCP's frame, tracked); the primitive's path is the tool's, and the reference the TCP's
+    that carries the tool along it. Deterministic: same inputs, same reference.
     """
-    return _roll(learned, state, objects, settings)
+    return _roll(learned, state, objects, settings, held=held)
 
 
 def continue_step(learned: LearnedStep, motion: PlannedMotion, k: int, objects: Mapping[str, Any],
-                  settings: ExecutionSettings) -> PlannedMotion:
+                  settings: ExecutionSettings, held: Any = None) -> PlannedMotion:
     """``motion`` from its sample ``k`` on, its goal replanned at the objects' poses now: the DMP's
     goal changed while it runs (paper's eq. 1 with a new g), from its own state at ``k`` (the
     commanded pose, velocity and fingers there) at its phase there, the forcing still scaled from
     the motion's start. Samples ``0 .. k`` are kept, so the result is as long as ``motion`` and
-    continuous at ``k``; with ``path: frame`` the rest of the path turns with the frame's new pose."""
+    continuous at ``k``; with ``path: frame`` the rest of the path turns with the frame's new pose.
+    A tool step continues with the tool where it sits in the hand now (``held``; None: as planned)."""
     if not 0 <= k < len(motion):
         raise ValueError(f"sample {k} is outside the motion's {len(motion)} samples")
     state = ArmState(motion.position[k], motion.quaternion[k], motion.fingers[k], motion.velocity[k], motion.finger_velocity[k])
     origin = ArmState(motion.position[0], motion.quaternion[0], motion.fingers[0])
-    rest = _roll(learned, state, objects, settings, start_time=float(motion.t[k]), scale_from=origin)
+    held = motion.held if held is None else as_pose(held)
+    rest = _roll(learned, state, objects, settings, start_time=float(motion.t[k]), scale_from=origin, held=held)
     keep = slice(0, k)
     return PlannedMotion(
         step=motion.step, t=motion.t,
@@ -196,13 +203,48 @@ def continue_step(learned: LearnedStep, motion: PlannedMotion, k: int, objects: 
         velocity=np.concatenate((motion.velocity[keep], rest.velocity)),
         fingers=np.concatenate((motion.fingers[keep], rest.fingers)),
         finger_velocity=np.concatenate((motion.finger_velocity[keep], rest.finger_velocity)),
-        goal=rest.goal, goal_fingers=rest.goal_fingers)
+        goal=rest.goal, goal_fingers=rest.goal_fingers, held=held)
+
+
+def _as_tcp_step(learned: LearnedStep) -> LearnedStep:
+    """The same learned step without its tool (its poses are then rolled out as they are)."""
+    return dataclasses.replace(learned, settings={k: v for k, v in learned.settings.items() if k != "tool"})
+
+
+def _carry(motion: Any, offset: Pose) -> Any:
+    """A rigidly attached frame's motion (:func:`dmpctl.maths.carry_motion`): ``motion`` (an
+    :class:`ArmState` or the pose arrays of a :class:`PlannedMotion`) composed with ``offset``."""
+    position, quaternion, velocity = carry_motion(motion.position, motion.quaternion, motion.velocity, offset.position, offset.quaternion)
+    if isinstance(motion, ArmState):
+        return ArmState(position, quaternion, motion.fingers, velocity, motion.finger_velocity)
+    return _Carried(np.ascontiguousarray(position), np.ascontiguousarray(quaternion), np.ascontiguousarray(velocity))
+
+
+@dataclass(frozen=True)
+class _Carried:
+    position: NDArray[np.float64]
+    quaternion: NDArray[np.float64]
+    velocity: NDArray[np.float64]
 
 
 def _roll(learned: LearnedStep, state: ArmState, objects: Mapping[str, Any], settings: ExecutionSettings,
-          start_time: float = 0.0, scale_from: ArmState | None = None) -> PlannedMotion:
+          start_time: float = 0.0, scale_from: ArmState | None = None, held: Any = None) -> PlannedMotion:
     """The rollout of ``learned`` from ``state`` at ``start_time`` s into the execution (0: its
-    start) to the goal at ``objects``' poses; samples from ``start_time`` to the end."""
+    start) to the goal at ``objects``' poses; samples from ``start_time`` to the end. With a
+    tool (``held``: its pose in the TCP's frame), the TCP states are carried to the tool first and
+    the tool's rollout back to the TCP (:func:`_carry`)."""
+    if learned.tool is not None:
+        if held is None:
+            raise DmpctlError(f"step {learned.name} follows its tool {learned.tool!r}: plan it with where the tool sits in the hand")
+        held = as_pose(held)
+        state = _carry(state, held)
+        if scale_from is not None:
+            scale_from = _carry(scale_from, held)
+        motion = _roll(_as_tcp_step(learned), state, objects, settings, start_time, scale_from)
+        tcp = _carry(motion, inverse(held))
+        return PlannedMotion(step=motion.step, t=motion.t, position=tcp.position, quaternion=tcp.quaternion, velocity=tcp.velocity,
+                             fingers=motion.fingers, finger_velocity=motion.finger_velocity,
+                             goal=compose(motion.goal, inverse(held)), goal_fingers=motion.goal_fingers, held=held)
     goal, goal_fingers = step_goal(learned, objects, settings)
     duration = execution_duration(learned, settings)
     # With ``path: frame`` the primitive runs where it was taught: start and goal are carried by

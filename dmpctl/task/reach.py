@@ -17,7 +17,7 @@ import numpy as np
 from dmpctl.errors import PlacementRefused
 from dmpctl.maths import quat_multiply
 from dmpctl.robot.contract import SIDES
-from dmpctl.task.frames import Pose, as_pose
+from dmpctl.task.frames import Pose, as_pose, compose, inverse
 
 if TYPE_CHECKING:
     from dmpctl.sim import Simulation
@@ -148,6 +148,7 @@ def check_reach(task_file: TaskFile, learned: Mapping[tuple[str, str], LearnedSt
     out of its arm's reach. Each arm's steps are solved in order, each seeded from the previous
     solution and from home. ``placements``: the objects placed, by name (a refusal names the
     goal frame's placement by its text, :class:`~dmpctl.task.placement.ObjectPlacement`)."""
+    from dmpctl.task.objects import tool_in_hand, tracked_poses
     from dmpctl.task.planning import ExecutionSettings, step_goal
 
     task = task_file.task
@@ -160,6 +161,8 @@ def check_reach(task_file: TaskFile, learned: Mapping[tuple[str, str], LearnedSt
         for step in task.steps(side):
             learned_step = learned[(side, step.name)]
             goal, _ = step_goal(learned_step, expected[(side, step.name)], ExecutionSettings.of_step(task, side, step.name, speed))
+            if learned_step.tool is not None:  # the tool's goal: the TCP's is where the hand carries it there, as it sits now
+                goal = compose(goal, inverse(tool_in_hand(sim, side, tracked_poses(task, sim)[learned_step.tool])))
             result = reach.solve(goal, [previous, home, *reach.random_seeds(RANDOM_SEEDS)])
             if not result.reachable:
                 frame = learned_step.goal_frame

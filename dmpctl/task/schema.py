@@ -453,6 +453,9 @@ class Step(StrictModel):
         default_factory=list, description="steps of the other arm that must have finished before this step starts"
     )
     teach: TeachingScript | None = Field(None, description="waypoints for the scripted teacher; absent: teach it in the viewer")
+    tool: Name | None = Field(
+        None, description="a tracked object the arm holds (the knife): the step learns and follows its pose, not the TCP's, so "
+        "the tool follows the demonstrated path wherever it sits in the hand; absent: the TCP's")
 
     @property
     def repeats(self) -> int:

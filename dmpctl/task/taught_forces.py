@@ -85,3 +85,9 @@ def held_wrench(wrench: np.ndarray, rate_hz: float) -> np.ndarray:
     """The wrench held over the demonstration's last :data:`HOLD_WINDOW` seconds (mean)."""
     n = max(1, int(round(HOLD_WINDOW * rate_hz)))
     return np.asarray(wrench, float)[-n:].mean(axis=0)
+
+
+def held_press(wrench: np.ndarray, rate_hz: float) -> float:
+    """How hard a recording ends pressing: the length of its force held at the end, N (the
+    recorded force's mean: cheap, no filter, as ``dmpctl record`` prints it after each step)."""
+    return float(np.linalg.norm(held_wrench(wrench, rate_hz)[:3]))

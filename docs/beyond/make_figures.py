@@ -8,6 +8,9 @@
 - ``cut_strokes.png``: the cut repeated until it is through (``repeat: {until: cut through}``):
   the cut's depth after each stroke with the taught press, without it (the grasp and the place
   pressing by the hand-tuned offsets of before) and without it aiming 4 mm higher.
+- ``knife_frame.png``: the knife started 1 cm lower in the hand (``--shift-held right=0,0,-0.01``):
+  the cut's depth per stroke and the knife's path in the eggplant's frame, with the stroke relative
+  to the knife (``tool: knife``) and relative to the palm.
 - ``follow_nudge.png``: the board bumped by 3 cm at 13 s while the left hand carries the eggplant
   over it (``run --nudge board=0.03,0@13``): the hand's path with the place step's goal following
   the board (``goal.follow``) and without, the board where it was and where it went.
@@ -37,12 +40,12 @@ def scratch_task(root: Path, edit=lambda text: text) -> Path:
     return task
 
 
-def run(task: Path, name: str, nudge: tuple[str, ...] = ()) -> Path:
+def run(task: Path, name: str, nudge: tuple[str, ...] = (), shift_held: tuple[str, ...] = ()) -> Path:
     from dmpctl.task.execution import run_task
     from dmpctl.task.loading import load_task
 
     out = task.parent / "cut_eggplant" / "runs" / name
-    result = run_task(load_task(task), out=out, nudge=nudge)
+    result = run_task(load_task(task), out=out, nudge=nudge, shift_held=shift_held)
     print(f"{name}: {'succeeded' if result.succeeded else 'FAILED'} ({result.simulated_seconds:.1f} s)")
     return out
 
@@ -110,6 +113,57 @@ def taught_forces(scratch: Path) -> None:
     fig.savefig(HERE / "taught_forces.png", dpi=120)
 
 
+TOOL_LINE = "      tool: knife"
+
+
+def knife_frame(scratch: Path) -> None:
+    """The knife started 1 cm lower in the hand (``--shift-held right=0,0,-0.01``): the cut with
+    the stroke relative to the knife (``tool: knife``, shipped) and relative to the palm."""
+    import matplotlib.pyplot as plt
+
+    from dmpctl.task.frames import as_pose, to_frame
+    from dmpctl.task.recording import load
+
+    lower = ("right=0,0,-0.01",)
+    palm_only = lambda text: "\n".join(line for line in text.split("\n") if not line.startswith(TOOL_LINE))  # noqa: E731
+    runs = {"knife as taught, stroke relative to the knife": (run(scratch_task(scratch / "taught"), "taught"), "k"),
+            "knife 1 cm lower, stroke relative to the knife": (run(scratch_task(scratch / "knife"), "lower", shift_held=lower), "tab:blue"),
+            "knife 1 cm lower, stroke relative to the palm": (run(scratch_task(scratch / "palm", palm_only), "lower", shift_held=lower), "tab:red")}
+    import mujoco
+
+    from dmpctl.sim import SCENE_PATH
+    from dmpctl.task.frames import Pose, compose, gravity_aligned
+
+    model = mujoco.MjModel.from_xml_path(str(SCENE_PATH))
+    on_edge = Pose(model.site("knife_edge").pos.copy(), np.array([1.0, 0.0, 0.0, 0.0]))  # the edge's middle, in the knife's frame
+
+    def edge_path(recording) -> np.ndarray:
+        """The edge's path in the eggplant's gravity-aligned frame at the stroke's start (mm)."""
+        edge = compose(as_pose(recording.object_pose("knife")), on_edge)
+        return 1e3 * to_frame(edge, gravity_aligned(as_pose(recording.object_pose("eggplant")[0]))).position
+
+    taught = load(ROOT / "recordings" / "cut_eggplant" / "right-cut.npz")
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11.0, 3.8), layout="constrained")
+    path = edge_path(taught)
+    right.plot(path[:, 1], path[:, 2], color="0.6", linewidth=3, label="taught")
+    for label, (directory, colour) in runs.items():
+        summary = json.loads((directory / "run.json").read_text())
+        cuts = [e for e in summary["executions"] if e["step"] == "cut"]
+        depth = [1e3 * e["until"]["figures"]["depth"] for e in cuts]
+        through = cuts[-1]["until"]["held"]
+        left.plot(range(1, len(depth) + 1), depth, "o-", color=colour, label=f"{label}: {'through' if through else 'not through'}")
+        edge = edge_path(load(directory / "right-cut.npz"))
+        right.plot(edge[:, 1], edge[:, 2], color=colour, linewidth=1.2, label=label)
+    left.axhline(40.0, color="0.5", linestyle="--", linewidth=1)
+    left.set(xlabel="stroke", ylabel="cut depth after it (mm)", ylim=(-2, 45), xticks=range(1, 9),
+             title="cut depth per stroke (at most 8)")
+    left.legend(fontsize=7, loc="center right")
+    right.set(xlabel="along the blade: y in the eggplant frame (mm)", ylabel="height: z in the eggplant frame (mm)",
+              title="the blade edge's path in the first stroke")
+    right.legend(fontsize=7, loc="upper right")
+    fig.savefig(HERE / "knife_frame.png", dpi=120)
+
+
 def follow_nudge(scratch: Path) -> None:
     import matplotlib.pyplot as plt
 
@@ -151,8 +205,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="dmpctl-figures-") as scratch:
         taught_forces(Path(scratch) / "forces")
         cut_strokes(Path(scratch) / "strokes")
+        knife_frame(Path(scratch) / "knife")
         follow_nudge(Path(scratch) / "follow")
-    print(f"wrote {', '.join(str(HERE / name) for name in ('taught_forces.png', 'cut_strokes.png', 'follow_nudge.png'))}")
+    print(f"wrote {', '.join(str(HERE / name) for name in ('taught_forces.png', 'cut_strokes.png', 'knife_frame.png', 'follow_nudge.png'))}")
 
 
 if __name__ == "__main__":
