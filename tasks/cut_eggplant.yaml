@@ -73,6 +73,7 @@ arms:
     - name: grasp_eggplant
       goal:
         frame: eggplant       # wherever the eggplant lies (and however it is turned), grasp it there
+        follow: true          # an eggplant bumped on the way: the hand goes where it is now (until the hand touches it)
       teach:                  # the waypoints' frame is the goal frame unless a waypoint says otherwise
         waypoints:
           - {position: [-0.06, 0.0, 0.08], rpy_deg: [0, 115, 0], hand: preshape, duration: 5.0, dwell: 1.0}    # above the grasp

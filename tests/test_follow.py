@@ -3,9 +3,9 @@ person bumping an object at a simulated time, through forces (``dmpctl.sim.push.
 
 The shipped place step follows the board: bumped by 3 cm while the eggplant is carried over it,
 the eggplant still ends where it was demonstrated on the board, where the same run without
-following ends 30 mm off and fails its check. An eggplant bumped while the hand approaches it is
-grasped when the grasp follows it too (the shipped grasp does not: following the eggplant also
-follows the hand's own push while the fingers close, 17 replannings in an undisturbed run)."""
+following ends 28 mm off. The shipped grasp follows the eggplant until the hand touches it (after
+that the hand's own push moves it): bumped by 3 cm while the hand approaches, it is still grasped;
+without following, the hand closes beside it."""
 
 from __future__ import annotations
 
@@ -70,14 +70,29 @@ def test_the_place_follows_a_bumped_board(tmp_path) -> None:
 @pytest.mark.slow
 @pytest.mark.skipif(not SHIPPED_RECORDINGS.is_dir(), reason="no shipped recordings")
 def test_a_grasp_that_follows_gets_a_bumped_eggplant(tmp_path) -> None:
-    task = copy_shipped_task(tmp_path)
-    text = task.read_text()
-    anchor = "        frame: eggplant       # wherever the eggplant lies"
-    assert text.count(anchor) == 1
-    line_end = text.index("\n", text.index(anchor)) + 1
-    task.write_text(text[:line_end] + "        follow: true\n" + text[line_end:])
-    done, summary = _run(task, "--nudge", "eggplant=0.03,0@5.5")
+    task = copy_shipped_task(tmp_path / "follow")
+    done, summary = _run(task, "--nudge", "eggplant=0.03,0@6")
     assert done.returncode == 0 and summary["succeeded"], done.stdout + done.stderr
     assert summary["nudges"][0]["moved"]["x"] == pytest.approx(0.03, abs=0.005)
     grasp = load(task.parent / "cut_eggplant" / "runs" / "latest" / "left-grasp_eggplant.npz")
-    assert any(5.5 <= f["time"] <= 6.3 for f in grasp.extra["followed"])
+    times = [f["time"] for f in grasp.extra["followed"]]
+    assert times and all(6.0 <= t <= 7.0 for t in times), times  # while the eggplant moved, not after
+    ended = grasp.extra["follow_ended"]["time"]
+    assert max(times) < ended < 11.0  # the hand touched it: no following of its own push
+    # the same bump with the grasp planned once: the hand closes where the eggplant was
+    still = copy_shipped_task(tmp_path / "still")
+    text = still.read_text()
+    anchor = "        follow: true          # an eggplant bumped on the way"
+    assert text.count(anchor) == 1
+    still.write_text(text.replace(anchor, "        follow: false         # an eggplant bumped on the way"))
+    done, summary = _run(still, "--nudge", "eggplant=0.03,0@6")
+    lifted = next(c for c in summary["outcome"]["checks"] if c["name"] == "grasped and lifted")
+    assert done.returncode == 1 and not lifted["passed"], lifted
+
+
+def test_a_nudge_before_the_run_starts_is_refused(tmp_path) -> None:
+    """The run starts at 5 s of simulated time (the right hand takes hold of the knife first)."""
+    task = copy_shipped_task(tmp_path)
+    done = subprocess.run([*DMPCTL, "run", str(task), "--nudge", "eggplant=0.03,0@3"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert "--nudge 'eggplant=0.03,0@3': the run starts at 5.0 s of simulated time" in done.stderr and "--place" in done.stderr

@@ -59,6 +59,10 @@ SETTLE_AFTER = 0.2
 #: A step whose goal follows its object (``goal.follow``) checks the object every this many ticks
 #: and is replanned when it moved by more than these (motion capture's noise stays below them).
 FOLLOW_EVERY, FOLLOW_POSITION, FOLLOW_ANGLE = 10, 0.002, math.radians(1.0)
+#: N: once the hand touches the followed object with more than this, its goal follows no more
+#: (a grasp pushes the eggplant as the fingers close: following that push chased the hand's own
+#: motion, 17 replannings in a grasp); a place step's hand touches what it carries, not the board.
+FOLLOW_CONTACT = 1.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -250,6 +254,7 @@ class _Execution:
     log: ExecutionLog
     frame: Pose | None = None  # the goal frame's pose the motion is planned for (when its goal follows it)
     followed: list[dict[str, float]] = field(default_factory=list)  # each replanning: when, how far the frame had moved
+    touched: float | None = None  # when the hand touched the followed object (its goal follows no more)
 
 
 def arm_state(sim: Simulation, side: str) -> ArmState:
@@ -411,6 +416,7 @@ def execute(
             "reference": {"duration": current.motion.duration, "n_samples": len(current.motion)},
             **({} if sim.cutting is None else {"cut_depth": float(sim.cutting.depth)}),  # after this execution
             **({"followed": current.followed} if current.followed else {}),
+            **({"follow_ended": {"time": current.touched, "why": "the hand touches the goal's object"}} if current.touched is not None else {}),
         })
         log.end = current.recorder.time_start + (recording.n_samples - 1) / CONTROL_RATE_HZ
         log.goal_error_mm = float(np.linalg.norm(recording.tcp_pos[-1] - current.motion.goal.position) * 1e3)
@@ -433,6 +439,10 @@ def execute(
         if progress is not None:
             progress(log)
 
+    def _touches(side: str, body: str) -> bool:
+        """Whether the arm's hand touches ``body`` (a grasp's goal must not follow the hand's own push)."""
+        return float(np.linalg.norm(sim.contact_force([f"{side}_hand"], [body]))) > FOLLOW_CONTACT
+
     def follow(side: str) -> None:
         """Replan the rest of a running execution whose goal follows an object that has moved, or
         whose tool has moved in the hand (:func:`dmpctl.task.planning.continue_step`): from the
@@ -444,6 +454,8 @@ def execute(
         poses = tracked_poses(task, sim)
         moved = turned = slipped = twisted = 0.0
         now, held = current.frame, None
+        if current.frame is not None and _touches(side, task.scene.objects[step_spec.goal.frame].body):
+            current.frame, now, current.touched = None, None, sim.time  # from here on the hand moves the object itself
         if current.frame is not None:
             now = frame_pose(step_spec.goal.frame, poses)
             moved = float(np.linalg.norm(now.position - current.frame.position))
@@ -643,6 +655,10 @@ def run_task(
     for p in placements.values():
         say(f"placing {p}")
     placement.prepare(task_file, learned, sim, placements, speed)
+    for push, text in zip(pushes, nudge):
+        if push.start < sim.time:
+            raise DmpctlError(f"--nudge {text!r}: the run starts at {sim.time:.1f} s of simulated time (the hands take hold of what "
+                              f"they hold first): bump at T >= {sim.time:.1f}, or put the object elsewhere with --place")
     if on_start is not None:
         on_start(sim)
     if pushes:
