@@ -32,7 +32,14 @@ from dmpctl.robot.index import RobotIndex
 WRENCH_COLUMNS = ("fx", "fy", "fz", "tx", "ty", "tz")
 
 
-@numba.njit(cache=True, nogil=True)
+#: The kernel's one signature, any layout ('A'): MuJoCo's contact fields are strided views into its
+#: contact structs, contiguous only when there are none, and a second compilation for those would
+#: stall the 1 kHz loop of ``dmpctl serve`` at its first recorded tick (half a second, measured).
+_SIGNATURE = ("void(int64, int32[:, :], int32[:], int32[:], float64[:, :], float64[:, :], float64[:], int32[:], int64[:], "
+              "int64[:], boolean[:], float64[:, :], float64[:, :], float64[:, :])")
+
+
+@numba.njit(_SIGNATURE, cache=True, nogil=True)
 def _accumulate(n_contacts: int, geom: np.ndarray, efc_address: np.ndarray, dim: np.ndarray, frame: np.ndarray,
                 pos: np.ndarray, efc_force: np.ndarray, geom_body: np.ndarray, hand_of: np.ndarray, finger_of: np.ndarray,
                 robot: np.ndarray, tcp: np.ndarray, wrench: np.ndarray, finger_force: np.ndarray) -> None:
