@@ -235,3 +235,17 @@ def test_without_the_taught_forces_the_grasp_does_not_hold(tmp_path):
                                cwd=REPO_ROOT, timeout=600)
     assert completed.returncode == 1, completed.stdout + completed.stderr
     assert re.search(r"grasped and lifted\s+FAILED\s+rose 0 mm", completed.stdout), completed.stdout
+
+
+def test_forces_at_the_wrong_level_says_where_it_goes(tmp_path):
+    """A step's ``forces:`` belongs under its ``dmp:``: the error names the file, line and key, and where it goes."""
+    from dmpctl.errors import TaskFileError
+
+    text = SHIPPED_TASK.read_text()
+    anchor = "      tool: knife "
+    line = text[:text.index(anchor)].count("\n") + 1
+    path = tmp_path / "task.yaml"
+    path.write_text(text.replace(anchor, "      forces: path\n" + anchor, 1))
+    with pytest.raises(TaskFileError, match=rf"{re.escape(str(path))}:{line}: arms\.right\[1\]\.forces: unknown key 'forces' "
+                                           r"\(expected: .*\); it goes under 'dmp' \(dmp\.forces\)"):
+        load_task(path)

@@ -680,6 +680,9 @@ def _describe(error: Mapping[str, Any]) -> str:
         expected = _fields_at(loc[:-1])
         close = difflib.get_close_matches(str(loc[-1]), expected, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
+        if not close:
+            homes = [name for name in expected if str(loc[-1]) in _fields_at((*loc[:-1], name))]
+            hint = f"; it goes under {homes[0]!r} ({homes[0]}.{loc[-1]})" if homes else ""
         listing = f" (expected: {', '.join(expected)})" if expected else ""
         return f"unknown key {_short(loc[-1])}{listing}{hint}"
     if kind == "literal_error":
