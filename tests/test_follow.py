@@ -91,8 +91,14 @@ def test_a_grasp_that_follows_gets_a_bumped_eggplant(tmp_path) -> None:
 
 
 def test_a_nudge_before_the_run_starts_is_refused(tmp_path) -> None:
-    """The run starts at 5 s of simulated time (the right hand takes hold of the knife first)."""
+    """The run starts at 5 s of simulated time (the right hand takes hold of the knife first);
+    a bump at 4.99 s is refused, one at 5 s (the start, to rounding) is not."""
     task = copy_shipped_task(tmp_path)
-    done = subprocess.run([*DMPCTL, "run", str(task), "--nudge", "eggplant=0.03,0@3"], capture_output=True, text=True, timeout=300)
+    done = subprocess.run([*DMPCTL, "run", str(task), "--nudge", "eggplant=0.03,0@4.99"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
-    assert "--nudge 'eggplant=0.03,0@3': the run starts at 5.0 s of simulated time" in done.stderr and "--place" in done.stderr
+    assert "--nudge 'eggplant=0.03,0@4.99': the run starts at 5.0 s of simulated time" in done.stderr and "--place" in done.stderr
+    from dmpctl.task.execution import run_task
+    from dmpctl.task.loading import load_task
+
+    result = run_task(load_task(task), nudge=["board=0.01,0@5"], out=tmp_path / "out")
+    assert result.nudges[0]["began"] is not None and result.nudges[0]["began"] == pytest.approx(5.0, abs=2e-3)

@@ -128,3 +128,18 @@ def test_a_knife_lower_in_the_hand_still_meets_the_cut_in_the_knife_frame(tmp_pa
     runs = tmp_path / "knife" / "tasks" / "cut_eggplant" / "runs" / "latest"
     followed = [f for name in ("right-cut.npz", "right-cut-2.npz") for f in load_recording(runs / name).extra.get("followed", [])]
     assert any(f["tool_slipped"] >= 0.002 or f["tool_turned_deg"] >= 1.0 for f in followed), followed
+
+
+@pytest.mark.parametrize(("side", "index", "tool"), [("right", 1, "eggplant"), ("left", 0, "knife")])
+def test_a_tool_must_be_what_the_arm_holds(tmp_path, side, index, tool):
+    """The right arm never takes the eggplant; the left hand holds no knife before its grasp."""
+    task = copy_shipped_task(tmp_path, recordings=False, primitives=False)
+    text = task.read_text()
+    if side == "right":
+        text = text.replace(TOOL_LINE, f"      tool: {tool}\n")
+    else:
+        anchor = "    - name: grasp_eggplant\n"
+        text = text.replace(anchor, anchor + f"      tool: {tool}\n")
+    task.write_text(text)
+    with pytest.raises(TaskFileError, match=rf"arms\.{side}\[{index}\]\.tool: the {side} hand does not hold '{tool}' here"):
+        load_task(task)

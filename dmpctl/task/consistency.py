@@ -210,6 +210,12 @@ class _Rules:
             self._check_frame(step.goal.frame, loc + ("goal", "frame"), problems)
             if step.tool is not None and step.tool not in self.task.scene.objects:
                 problems.append((loc + ("tool",), f"unknown object {step.tool!r} (known: {', '.join(self.task.scene.objects)})"))
+            elif step.tool is not None:
+                held = getattr(self.task.initial_posture, side).holding
+                taken = {s.goal.frame for s in steps[:index]}  # what an earlier step of this arm went to (a grasp)
+                if step.tool != held and step.tool not in taken:
+                    problems.append((loc + ("tool",), f"the {side} hand does not hold {step.tool!r} here: a tool is what the arm "
+                                     f"holds from the start (initial_posture.{side}.holding) or took in an earlier step (its goal frame)"))
             if step.speed is not None and step.duration is not None:
                 problems.append((loc + ("duration",), "give either speed or duration, not both"))
             for axis, value in zip("xyz", step.goal.offset.position):

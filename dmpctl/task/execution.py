@@ -39,7 +39,7 @@ from dmpctl import __version__
 from dmpctl.errors import DmpctlError, OutputError
 from dmpctl.fileio import _umask, atomic_write_text
 from dmpctl.maths import quat_angle
-from dmpctl.robot.contract import CONTROL_RATE_HZ, SIDES
+from dmpctl.robot.contract import CONTROL_PERIOD, CONTROL_RATE_HZ, SIDES
 from dmpctl.task.frames import WORLD, Pose, frame_pose
 from dmpctl.task.learned import LearnedStep
 from dmpctl.task.loading import TaskFile
@@ -509,7 +509,7 @@ def execute(
         currents = [c for c in running.values() if c is not None]
         following = any(c.frame is not None or c.motion.held is not None for c in currents)
         boundary = min([c.recorder.last_tick for c in currents] + [deadline if settle_end is None else settle_end]
-                       + ([sim.tick + FOLLOW_EVERY] if following else []))
+                       + ([sim.tick + FOLLOW_EVERY - 1] if following else []))  # the boundary tick itself is stepped too
         try:
             for _ in range(boundary - sim.tick):  # the ticks before the boundary
                 step()
@@ -579,7 +579,7 @@ def parse_nudge(text: str, task_file: TaskFile) -> Any:
     from dmpctl.sim.push import Push
 
     objects = task_file.task.scene.objects
-    shape = "--nudge OBJ=DX,DY[,YAWdeg]@T (metres, degrees, simulated seconds), e.g. board=0.03,0@14"
+    shape = "--nudge OBJ=DX,DY[,YAWdeg]@T (metres, degrees, simulated seconds), e.g. board=0.03,0@13"
     name, equals, rest = text.partition("=")
     move, _, when = rest.partition("@")
     if not equals:
@@ -656,7 +656,7 @@ def run_task(
         say(f"placing {p}")
     placement.prepare(task_file, learned, sim, placements, speed)
     for push, text in zip(pushes, nudge):
-        if push.start < sim.time:
+        if push.start < sim.time - 0.5 * CONTROL_PERIOD:  # the start is 5 s to rounding
             raise DmpctlError(f"--nudge {text!r}: the run starts at {sim.time:.1f} s of simulated time (the hands take hold of what "
                               f"they hold first): bump at T >= {sim.time:.1f}, or put the object elsewhere with --place")
     if on_start is not None:
