@@ -11,8 +11,8 @@ import sys
 import mujoco
 import numpy as np
 import pytest
-
 from conftest import REPO_ROOT, SHIPPED_RECORDINGS, SHIPPED_TASK, copy_shipped_task
+
 from dmpctl.maths import quat_angle, quat_exp, quat_multiply
 from dmpctl.task.learning import demo_samples, dmp_settings, learn_step
 from dmpctl.task.loading import load_task

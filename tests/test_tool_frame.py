@@ -11,8 +11,8 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import REPO_ROOT, SHIPPED_RECORDINGS, copy_shipped_task
+
 from dmpctl.errors import DmpctlError, TaskFileError
 from dmpctl.maths import quat_angle
 from dmpctl.task.frames import Pose, as_pose, compose, inverse

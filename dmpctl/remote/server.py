@@ -38,7 +38,16 @@ import numpy as np
 
 from dmpctl.dmp.io import from_parts
 from dmpctl.errors import OutputError, UsageError
-from dmpctl.maths.rotations import canonical, carry_motion, matrix_from_quat, quat_conjugate, quat_log, quat_multiply, quat_normalize, quat_slerp
+from dmpctl.maths.rotations import (
+    canonical,
+    carry_motion,
+    matrix_from_quat,
+    quat_conjugate,
+    quat_log,
+    quat_multiply,
+    quat_normalize,
+    quat_slerp,
+)
 from dmpctl.remote import protocol
 from dmpctl.remote.protocol import COMMAND_NAMES, ProtocolError
 from dmpctl.robot.contract import CONTROL_PERIOD, SIDES
@@ -909,6 +918,7 @@ def rollout_reference(primitive: Any, start: np.ndarray, start_velocity: np.ndar
         offset_position, offset_quaternion = held[:3], quat_normalize(held[3:])
         position, quaternion, velocity = carry_motion(start[:3], start[3:7], start_velocity, offset_position, offset_quaternion)
         tool = rollout_reference(primitive, np.concatenate([position, quaternion, start[7:]]), velocity, goal, duration, frame)
+        assert tool.velocity is not None  # a rollout's reference carries its velocity
         back_quaternion = quat_conjugate(offset_quaternion)
         back_position = -matrix_from_quat(back_quaternion) @ offset_position
         position, quaternion, velocity = carry_motion(tool.position, tool.quaternion, tool.velocity, back_position, back_quaternion)

@@ -28,10 +28,6 @@ import numpy as np
 from dmpctl.robot.contract import FINGERS
 from dmpctl.robot.index import RobotIndex
 
-#: Columns of a hand's wrench.
-WRENCH_COLUMNS = ("fx", "fy", "fz", "tx", "ty", "tz")
-
-
 #: The kernel's one signature, any layout ('A'): MuJoCo's contact fields are strided views into its
 #: contact structs, contiguous only when there are none, and a second compilation for those would
 #: stall the 1 kHz loop of ``dmpctl serve`` at its first recorded tick (half a second, measured).
@@ -111,7 +107,6 @@ class HandContactSensor:
         self._geom_body = model.geom_bodyid.copy()
         self.wrench = np.zeros((n_sides, 6))
         self.finger_force = np.zeros((n_sides, len(FINGERS)))
-        self._force = np.zeros(6)
 
     def measure(self, data: mujoco.MjData) -> None:
         """Fill :attr:`wrench` (sides, 6) and :attr:`finger_force` (sides, 5) from ``data``'s contacts."""
@@ -145,8 +140,8 @@ class HandContactSensor:
             side = hand[rows[mine], end]
             on_hand = sign * on_second[mine]
             lever = contacts.pos[rows[mine]] - tcp[side]
-            np.add.at(self.wrench, (side, slice(0, 3)), -on_hand)
-            np.add.at(self.wrench, (side, slice(3, 6)), -np.cross(lever, on_hand))
+            np.add.at(self.wrench[:, :3], side, -on_hand)  # views: the sums land in self.wrench
+            np.add.at(self.wrench[:, 3:], side, -np.cross(lever, on_hand))
             finger = self._finger_of[bodies[rows[mine], end]]
             on_finger = finger >= 0
             np.add.at(self.finger_force, (side[on_finger], finger[on_finger]), np.abs(local[mine, 0][on_finger]))

@@ -466,7 +466,7 @@ def execute(
             slipped = float(np.linalg.norm(held.position - current.motion.held.position))
             twisted = float(quat_angle(held.quaternion, current.motion.held.quaternion))
         k = sim.tick - current.recorder.tick_start
-        if max(moved, slipped) < FOLLOW_POSITION and max(turned, twisted) < FOLLOW_ANGLE or not 0 < k < len(current.motion) - 1:
+        if (max(moved, slipped) < FOLLOW_POSITION and max(turned, twisted) < FOLLOW_ANGLE) or not 0 < k < len(current.motion) - 1:
             return
         t0 = wallclock.perf_counter()
         settings = ExecutionSettings.of_step(task, side, current.planned.step, speed=speed)

@@ -236,7 +236,7 @@ def learn_step(task_file: TaskFile, arm: str, step_name: str) -> LearnedStep:
         filled=dict(recording.filled),
         demo_fingers=finger_source(recording),
         fit_seconds=fit_seconds,
-        taught_press=float("nan") if held is None else held_press(recording.hand_wrench, recording.rate_hz),
+        taught_press=float("nan") if held is None or recording.hand_wrench is None else held_press(recording.hand_wrench, recording.rate_hz),
     )
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from dmpctl.task.frames import Pose, compose, inverse
+from dmpctl.task.frames import Pose, to_frame
 from dmpctl.task.schema import Task
 
 if TYPE_CHECKING:
@@ -44,5 +44,4 @@ def tracked_poses(task: Task, sim: Simulation, capture: bool = False) -> dict[st
 
 def tool_in_hand(sim: Simulation, side: str, tool: Pose) -> Pose:
     """Where a held tool sits in the hand now: its tracked pose ``tool`` in the measured TCP's frame."""
-    position, quaternion = sim.tcp_pose(side)
-    return compose(inverse(Pose(position, quaternion)), tool)
+    return to_frame(tool, Pose(*sim.tcp_pose(side)))

@@ -201,8 +201,8 @@ def record_on_server(
             recording = Recording(
                 task=task.name, step=name, arm=side, t=np.arange(n) / CONTROL_RATE_HZ,
                 arm_q=data["joint_position"], hand_q=data["fingers"], hand_target=data["finger_targets"],
-                hand_wrench=data["hand_wrench"] if "hand_wrench" in data else None,
-                finger_force=data["finger_force"] if "finger_force" in data else None,
+                hand_wrench=data.get("hand_wrench"),
+                finger_force=data.get("finger_force"),
                 tcp_pos=data["tcp_position"], tcp_quat=data["tcp_quaternion"], objects=data["objects"][:, pick],
                 object_names=tuple(bodies), rate_hz=CONTROL_RATE_HZ, source="simulated",
                 created_by=f"dmpctl {__version__} record --server", state_start=np.asarray(data["state_start"], float),

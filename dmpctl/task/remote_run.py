@@ -30,7 +30,7 @@ from dmpctl.fileio import atomic_write_text
 from dmpctl.maths import quat_angle
 from dmpctl.robot.contract import CONTROL_RATE_HZ, SIDES
 from dmpctl.task.execution import SETTLE_AFTER, RunResult, _finite, _json_default, check_run_output, run_directory, staged_directory
-from dmpctl.task.frames import WORLD, Pose, compose, frame_pose, inverse
+from dmpctl.task.frames import WORLD, Pose, compose, frame_pose, inverse, to_frame
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.outcome import check_now, evaluate_run
 from dmpctl.task.paths import execution_file
@@ -126,8 +126,7 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
             duration = execution_duration(step, settings)
             held = None
             if step.tool is not None:  # where the tool sits in the hand now (motion capture and the arm's pose in status)
-                tcp = Pose(np.asarray(arm["tcp_position"]), np.asarray(arm["tcp_quaternion"]))
-                in_hand = compose(inverse(tcp), objects[step.tool])
+                in_hand = to_frame(objects[step.tool], (np.asarray(arm["tcp_position"]), np.asarray(arm["tcp_quaternion"])))
                 held = np.concatenate([in_hand.position, in_hand.quaternion])
             reply = client.execute(side, step.primitive, np.concatenate([plain.position, plain.quaternion, plain_fingers]),
                                    duration, offset=goal.position - plain.position, finger_offset=goal_fingers - plain_fingers,
