@@ -485,7 +485,9 @@ def _echo_execution(log) -> None:
     waited = "" if log.waited_from is None else f" after waiting {log.start - log.waited_from:.2f} s"
     until = "" if log.until is None else (f"; '{log.until['check']}' {'holds' if log.until['held'] else 'not yet'}: "
                                           f"{log.until['detail']}")
-    typer.echo(f"  {log.label}: {log.start:.3f}-{log.end:.3f} s{waited}, ends {log.goal_error_mm:.1f} mm / {log.goal_error_deg:.1f}° from its goal{until}")
+    replanned = log.replanning()
+    typer.echo(f"  {log.label}: {log.start:.3f}-{log.end:.3f} s{waited}, ends {log.goal_error_mm:.1f} mm / {log.goal_error_deg:.1f}° from its goal"
+               f"{'; ' + replanned if replanned else ''}{until}")
 
 
 def _echo_outcome(result) -> None:

@@ -115,9 +115,11 @@ def _cut(task, *args: str) -> dict:
 
 @pytest.mark.slow
 def test_a_knife_lower_in_the_hand_still_meets_the_cut_in_the_knife_frame(tmp_path):
-    """The knife started 1 cm lower in the hand (along the TCP's z): the palm-relative stroke
-    misses the flesh (0 mm in two strokes), the knife-relative one cuts (measured: 29 mm). Both
-    fail to cut through: the lowered grip lets the knife turn in the hand under the press."""
+    """The knife started 1 cm toward the wrist (the TCP's -z): the closing fingers push the handle
+    out of the palm and turn the knife by about 80 degrees in the hand. The palm-relative stroke
+    then misses the flesh (0 mm in two strokes); the knife-relative one turns the hand to hold the
+    blade as taught and cuts (measured: 29 mm). Neither gets through: with that grip the hand's
+    little finger meets the board before the edge does (docs/cut_eggplant.md)."""
     palm = _cut(_tool_task(tmp_path / "palm", repeat="2", tool=False), "--shift-held", "right=0,0,-0.01")
     knife = _cut(_tool_task(tmp_path / "knife", repeat="2"), "--shift-held", "right=0,0,-0.01")
     assert palm["depth"] < 0.005, palm["depth"]
@@ -128,6 +130,7 @@ def test_a_knife_lower_in_the_hand_still_meets_the_cut_in_the_knife_frame(tmp_pa
     runs = tmp_path / "knife" / "tasks" / "cut_eggplant" / "runs" / "latest"
     followed = [f for name in ("right-cut.npz", "right-cut-2.npz") for f in load_recording(runs / name).extra.get("followed", [])]
     assert any(f["tool_slipped"] >= 0.002 or f["tool_turned_deg"] >= 1.0 for f in followed), followed
+    assert "the tool had moved in the hand by up to" in knife["done"].stdout, knife["done"].stdout
 
 
 @pytest.mark.parametrize(("side", "index", "tool"), [("right", 1, "eggplant"), ("left", 0, "knife")])

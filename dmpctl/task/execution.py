@@ -419,6 +419,12 @@ def execute(
             **({"follow_ended": {"time": current.touched, "why": "the hand touches the goal's object"}} if current.touched is not None else {}),
         })
         log.end = current.recorder.time_start + (recording.n_samples - 1) / CONTROL_RATE_HZ
+        log.replans, log.follow_ended = len(current.followed), current.touched
+        if current.followed:
+            log.largest_moves = {"object_mm": 1e3 * max(f["moved"] for f in current.followed),
+                                 "object_deg": max(f["turned_deg"] for f in current.followed),
+                                 "tool_mm": 1e3 * max(f.get("tool_slipped", 0.0) for f in current.followed),
+                                 "tool_deg": max(f.get("tool_turned_deg", 0.0) for f in current.followed)}
         log.goal_error_mm = float(np.linalg.norm(recording.tcp_pos[-1] - current.motion.goal.position) * 1e3)
         log.goal_error_deg = float(np.degrees(quat_angle(recording.tcp_quat[-1], current.motion.goal.quaternion)))
         if directory is not None and recording.state_end is not None:

@@ -28,6 +28,26 @@ class ExecutionLog:
     #: for a step repeated until a check holds: the check's name, whether it held after this
     #: execution and what it measured (None: a fixed count)
     until: dict | None = None
+    #: how often the rest of the execution was replanned while it ran (a goal that follows its
+    #: object, a tool that moved in the hand), and the largest moves it replanned for
+    replans: int = 0
+    largest_moves: dict | None = None  # object_mm, object_deg, tool_mm, tool_deg
+    #: when the goal stopped following its object (the hand touched it; None: it never did)
+    follow_ended: float | None = None
+
+    def replanning(self) -> str:
+        """The replannings and the end of following, in words ('' when there were none)."""
+        parts = []
+        if self.replans:
+            moves = self.largest_moves or {}
+            what = [f"{label} by up to {moves[mm]:.1f} mm / {moves[deg]:.1f}°"
+                    for label, mm, deg in (("its goal's object had moved", "object_mm", "object_deg"),
+                                           ("the tool had moved in the hand", "tool_mm", "tool_deg"))
+                    if moves.get(mm, 0.0) or moves.get(deg, 0.0)]
+            parts.append(f"replanned {self.replans}x, each time {' and '.join(what)}")
+        if self.follow_ended is not None:
+            parts.append(f"its goal follows no more from {self.follow_ended:.3f} s (the hand touches the object)")
+        return "; ".join(parts)
 
     @property
     def label(self) -> str:

@@ -1,6 +1,8 @@
 """The README's figures of the behaviours beyond the paper, made from real runs of the shipped task.
 
-    python docs/beyond/make_figures.py        # about two minutes: seven runs in a scratch copy
+    python docs/beyond/make_figures.py [NAME ...]   # about three minutes: twelve runs in a scratch copy
+
+NAME: taught_forces, cut_strokes, knife_frame, follow_nudge (none: all four).
 
 - ``taught_forces.png``: what the hand pressed with at the end of the grasp, the place and during
   the cut, as taught (the demonstration's ``hand_wrench``) and as executed with the forces
@@ -8,9 +10,11 @@
 - ``cut_strokes.png``: the cut repeated until it is through (``repeat: {until: cut through}``):
   the cut's depth after each stroke with the taught press, without it (the grasp and the place
   pressing by the hand-tuned offsets of before) and without it aiming 4 mm higher.
-- ``knife_frame.png``: the knife started 1 cm lower in the hand (``--shift-held right=0,0,-0.01``):
-  the cut's depth per stroke and the knife's path in the eggplant's frame, with the stroke relative
-  to the knife (``tool: knife``) and relative to the palm.
+- ``knife_frame.png``: the knife started elsewhere in the hand (``--shift-held``): 1 cm toward
+  the wrist (``right=0,0,-0.01``, the fingers then turn it by about 80°) and 1 cm toward the
+  fingertips turned 10° (``right=0,0,0.01,10deg``, it stays turned by 18°): the cut's depth per
+  stroke and the edge's path in the eggplant's frame, with the stroke relative to the knife
+  (``tool: knife``) and relative to the palm.
 - ``follow_nudge.png``: the board bumped by 3 cm at 13 s while the left hand carries the eggplant
   over it (``run --nudge board=0.03,0@13``): the hand's path with the place step's goal following
   the board (``goal.follow``) and without, the board where it was and where it went.
@@ -117,18 +121,21 @@ TOOL_LINE = "      tool: knife"
 
 
 def knife_frame(scratch: Path) -> None:
-    """The knife started 1 cm lower in the hand (``--shift-held right=0,0,-0.01``): the cut with
-    the stroke relative to the knife (``tool: knife``, shipped) and relative to the palm."""
+    """The knife started elsewhere in the hand (``--shift-held``): the cut with the stroke relative
+    to the knife (``tool: knife``, shipped) and relative to the palm."""
     import matplotlib.pyplot as plt
 
     from dmpctl.task.frames import as_pose, to_frame
     from dmpctl.task.recording import load
 
-    lower = ("right=0,0,-0.01",)
+    wrist, turned = ("right=0,0,-0.01",), ("right=0,0,0.01,10deg",)
     palm_only = lambda text: "\n".join(line for line in text.split("\n") if not line.startswith(TOOL_LINE))  # noqa: E731
-    runs = {"knife as taught, stroke relative to the knife": (run(scratch_task(scratch / "taught"), "taught"), "k"),
-            "knife 1 cm lower, stroke relative to the knife": (run(scratch_task(scratch / "knife"), "lower", shift_held=lower), "tab:blue"),
-            "knife 1 cm lower, stroke relative to the palm": (run(scratch_task(scratch / "palm", palm_only), "lower", shift_held=lower), "tab:red")}
+    knife, palm = scratch_task(scratch / "knife"), scratch_task(scratch / "palm", palm_only)
+    runs = {"knife as taught, relative to the knife": (run(knife, "taught"), "k", "-"),
+            "1 cm toward the fingertips, 10°: relative to the knife": (run(knife, "turned", shift_held=turned), "tab:green", "-"),
+            "1 cm toward the fingertips, 10°: relative to the palm": (run(palm, "turned", shift_held=turned), "tab:olive", "--"),
+            "1 cm toward the wrist: relative to the knife": (run(knife, "wrist", shift_held=wrist), "tab:blue", "-"),
+            "1 cm toward the wrist: relative to the palm": (run(palm, "wrist", shift_held=wrist), "tab:red", "--")}
     import mujoco
 
     from dmpctl.sim import SCENE_PATH
@@ -143,23 +150,25 @@ def knife_frame(scratch: Path) -> None:
         return 1e3 * to_frame(edge, gravity_aligned(as_pose(recording.object_pose("eggplant")[0]))).position
 
     taught = load(ROOT / "recordings" / "cut_eggplant" / "right-cut.npz")
-    fig, (left, right) = plt.subplots(1, 2, figsize=(11.0, 3.8), layout="constrained")
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12.0, 4.4), layout="constrained")
     path = edge_path(taught)
     right.plot(path[:, 1], path[:, 2], color="0.6", linewidth=3, label="taught")
-    for label, (directory, colour) in runs.items():
+    for label, (directory, colour, style) in runs.items():
         summary = json.loads((directory / "run.json").read_text())
         cuts = [e for e in summary["executions"] if e["step"] == "cut"]
         depth = [1e3 * e["until"]["figures"]["depth"] for e in cuts]
         through = cuts[-1]["until"]["held"]
-        left.plot(range(1, len(depth) + 1), depth, "o-", color=colour, label=f"{label}: {'through' if through else 'not through'}")
+        left.plot(range(1, len(depth) + 1), depth, "o", linestyle=style, color=colour,
+                  label=f"{label}: {'through' if through else 'not through'}")
         edge = edge_path(load(directory / "right-cut.npz"))
-        right.plot(edge[:, 1], edge[:, 2], color=colour, linewidth=1.2, label=label)
+        right.plot(edge[:, 1], edge[:, 2], color=colour, linestyle=style, linewidth=1.2, label=label)
     left.axhline(40.0, color="0.5", linestyle="--", linewidth=1)
     left.set(xlabel="stroke", ylabel="cut depth after it (mm)", ylim=(-2, 45), xticks=range(1, 9),
              title="cut depth per stroke (at most 8)")
-    left.legend(fontsize=7, loc="center right")
+    left.legend(fontsize=7, loc="center right", framealpha=0.9)
     right.set(xlabel="along the blade: y in the eggplant frame (mm)", ylabel="height: z in the eggplant frame (mm)",
               title="the blade edge's path in the first stroke")
+    fig.suptitle("the knife started elsewhere in the hand (run --shift-held)", fontsize=10)
     right.legend(fontsize=7, loc="upper right")
     fig.savefig(HERE / "knife_frame.png", dpi=120)
 
@@ -202,12 +211,15 @@ def main() -> None:
     import matplotlib
 
     matplotlib.use("Agg")
+    figures = {"taught_forces": taught_forces, "cut_strokes": cut_strokes, "knife_frame": knife_frame, "follow_nudge": follow_nudge}
+    names = sys.argv[1:] or list(figures)
+    unknown = [name for name in names if name not in figures]
+    if unknown:
+        raise SystemExit(f"no figure {unknown[0]!r}: one of {', '.join(figures)}")
     with tempfile.TemporaryDirectory(prefix="dmpctl-figures-") as scratch:
-        taught_forces(Path(scratch) / "forces")
-        cut_strokes(Path(scratch) / "strokes")
-        knife_frame(Path(scratch) / "knife")
-        follow_nudge(Path(scratch) / "follow")
-    print(f"wrote {', '.join(str(HERE / name) for name in ('taught_forces.png', 'cut_strokes.png', 'knife_frame.png', 'follow_nudge.png'))}")
+        for name in names:
+            figures[name](Path(scratch) / name)
+    print(f"wrote {', '.join(str(HERE / f'{name}.png') for name in names)}")
 
 
 if __name__ == "__main__":
