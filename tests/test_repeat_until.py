@@ -44,8 +44,9 @@ def test_until_names_one_of_the_tasks_checks(tmp_path) -> None:
     text = SHIPPED_TASK.read_text()
     assert "repeat: {until: cut through, max: 8}" in text  # the shipped cut uses it
     line = text[:text.index("repeat: {until")].count("\n") + 1
-    cases = {"{until: cut thru}": r"arms\.right\[1\]\.repeat\.until: no check named 'cut thru' \(the task's checks: .*cut through",
-             "{untill: cut through}": r"arms\.right\[1\]\.repeat\.untill: unknown key",
+    cases = {"{until: cut thru}": r"arms\.right\[1\]\.repeat\.until: no check named 'cut thru' \(the task's checks: .*cut through.*\); "
+                                   r"did you mean 'cut through'\?",
+             "{untill: cut through}": r"arms\.right\[1\]\.repeat\.untill: unknown key 'untill' \(expected: until, max\); did you mean 'until'\?",
              "{until: cut through, max: 21}": r"arms\.right\[1\]\.repeat\.max: must be <= 20, got 21",
              "0": r"arms\.right\[1\]\.repeat: must be >= 1, got 0"}
     for value, message in cases.items():

@@ -9,6 +9,7 @@ shapes of the keys themselves are :mod:`dmpctl.task.schema`'s.
 
 from __future__ import annotations
 
+import difflib
 import math
 
 from dmpctl.robot.contract import ARM_JOINT_LIMIT_DEG, ARM_JOINTS, FINGER_JOINT_RANGE, FINGER_JOINT_ROLE, SIDES
@@ -227,8 +228,10 @@ class _Rules:
             if step.until is not None:
                 titles = [entry.title for entry in self.task.checks or []]
                 if step.until not in titles:
+                    close = difflib.get_close_matches(step.until, titles, n=1)
                     problems.append((loc + ("repeat", "until"), f"no check named {step.until!r} "
-                                     f"(the task's checks: {', '.join(titles) or 'none'})"))
+                                     f"(the task's checks: {', '.join(titles) or 'none'})"
+                                     + (f"; did you mean {close[0]!r}?" if close else "")))
             for k, awaited in enumerate(step.wait_for):
                 if awaited not in other_names:
                     own = any(s.name == awaited for s in steps)

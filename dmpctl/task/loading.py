@@ -779,6 +779,12 @@ def _annotation_at(loc: Loc) -> Any:
             annotation = typing.get_args(annotation)[0]
         elif typing.get_origin(annotation) is dict:
             annotation = typing.get_args(annotation)[1]
+        elif typing.get_origin(annotation) in (typing.Union, types.UnionType) and isinstance(part, str):
+            # pydantic's "[tag]" of a tagged union's member (a step's repeat: "[count]", "[until]")
+            tagged = [m for m in typing.get_args(annotation) if any(getattr(meta, "tag", None) == part for meta in getattr(m, "__metadata__", ()))]
+            if not tagged:
+                return None
+            annotation = tagged[0]
         else:
             return None
     return _unwrap(annotation)
@@ -817,7 +823,10 @@ def summary(task_file: TaskFile) -> str:
         for step in steps:
             timing = f"{step.duration:g} s" if step.duration is not None else f"speed {step.speed:g}x"
             path = " (path too)" if step.goal.path == "frame" and step.goal.frame != "world" else ""
-            extras = [f"goal in {step.goal.frame}{path}", timing]
+            follows = " (follows it while the step runs)" if step.goal.follow else ""
+            extras = [f"goal in {step.goal.frame}{path}{follows}", timing]
+            if step.tool is not None:
+                extras.append(f"the {step.tool}'s path, not the hand's")
             if step.until is not None:
                 extras.append(f"repeat until {step.until!r} (at most {step.repeats})")
             elif step.repeats > 1:
