@@ -509,7 +509,7 @@ def _run_on_server(task: Path, server: str, speed: float | None, out: Path | Non
 
     task_file = load_task(task)
     typer.echo(f"running {task_file.task.name} on {server} (planned here, executed there at 1 kHz on the wall clock)")
-    result = run_on_server(task_file, server, speed=speed, out=out, progress=_echo_execution, secret_file=secret_file)
+    result = run_on_server(task_file, server, speed=speed, out=out, progress=_echo_execution, secret_file=secret_file, notify=typer.echo)
     _echo_outcome(result)
     typer.echo(f"executed {result.simulated_seconds:.1f} s on the server in {result.wall_seconds:.1f} s; recordings in {result.directory}")
     if not result.succeeded:

@@ -526,3 +526,13 @@ def test_a_task_run_through_the_server_passes_the_same_checks(tmp_path) -> None:
         assert np.linalg.norm(a.tcp_pos[-1] - b.tcp_pos[-1]) < 0.01
     summary = json.loads((tmp_path / "remote" / "run.json").read_text())
     assert summary["server"].startswith("udp://127.0.0.1:")
+
+
+def test_a_server_run_says_which_goals_it_does_not_follow() -> None:
+    """Over a server each step's goal is planned once: the steps that follow their object in
+    process are named before the run (the shipped grasp and place), none for box_in_tray."""
+    from dmpctl.task.loading import load_task
+    from dmpctl.task.remote_run import planned_once_over_a_server
+
+    assert planned_once_over_a_server(load_task(REPO_ROOT / "tasks" / "cut_eggplant.yaml").task) == ["left.grasp_eggplant", "left.place_on_board"]
+    assert planned_once_over_a_server(load_task(REPO_ROOT / "tasks" / "box_in_tray.yaml").task) == []

@@ -11,6 +11,8 @@ in-process run does. The run is judged here by the task's checks on those record
 server's final state, rebuilt in this process's copy of the task's scene (contacts, the pull of
 the cut halves). Timing differs from an in-process run (a step starts at the first status after
 the previous one ended), so the recordings are not bit-identical to one; the checks are the same.
+Goals are planned once, at each step's start: ``goal.follow`` and a tool's tracking during a
+step apply in process only.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from dmpctl.task.planning import ExecutionSettings, execution_duration, step_goa
 from dmpctl.task.recording import Recording, save
 from dmpctl.task.runlog import ExecutionLog, RunStop
 from dmpctl.task.scheduler import StepScheduler, step_orders
+from dmpctl.task.schema import Task
 
 
 def check_served_scene(task_file: TaskFile, status: dict[str, Any], local: Any) -> None:
@@ -69,10 +72,17 @@ class _Remote:
     duration: float
 
 
+def planned_once_over_a_server(task: Task) -> list[str]:
+    """The steps whose goal follows its object in process (``goal.follow``) but is planned once,
+    at the step's start, over a server: the server rolls the primitive out on its own."""
+    return [f"{side}.{step.name}" for side in SIDES for step in task.steps(side) if step.goal.follow]
+
+
 def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out: str | Path | None = None,
                   progress: Callable[[ExecutionLog], None] | None = None, secret_file: str | Path | None = None,
-                  max_seconds: float = 600.0, poll: float = 0.005) -> RunResult:
-    """Run the task on a ``dmpctl serve`` of its scene (see the module docstring)."""
+                  max_seconds: float = 600.0, poll: float = 0.005, notify: Callable[[str], None] | None = None) -> RunResult:
+    """Run the task on a ``dmpctl serve`` of its scene (see the module docstring); ``notify``
+    hears what differs from an in-process run (goals that would follow their objects)."""
     import mujoco
 
     from dmpctl.remote.client import Client
@@ -88,6 +98,9 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
     bodies = {name: obj.body for name, obj in task.scene.objects.items()}
     local = load_simulation(task_file, keyframe=None)  # this process's copy of the task's scene
     check_served_scene(task_file, client.status(), local)
+    unfollowed = planned_once_over_a_server(task)
+    if unfollowed and notify is not None:
+        notify(f"note: over a server each goal is planned once, at its step's start; goal.follow applies in process only: {', '.join(unfollowed)}")
     client.reset()  # the scene as the server started it: the task's initial state
     scheduler = StepScheduler(step_orders(task))
     running: dict[str, _Remote | None] = dict.fromkeys(SIDES)
