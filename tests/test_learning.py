@@ -523,3 +523,12 @@ def test_shipped_recordings_are_learned(tmp_path: Path) -> None:
         assert item.demo_source == "simulated"
         assert item.errors.position_rmse_mm < 2.0 and item.errors.goal_position_mm < 1.0, item.name
         assert item.errors.orientation_rmse_deg < 1.0 and item.errors.finger_rmse_deg < 1.0, item.name
+
+
+def test_run_says_whether_a_step_is_learned_first_or_again(tmp_path: Path) -> None:
+    from dmpctl.task.staleness import learning_note
+
+    task_file = load_task(copy_shipped_task(tmp_path, primitives=False))
+    _, reasons = load_learned(task_file)
+    assert reasons and all(learning_note(r).startswith("learned: ") and r.endswith(": no primitives yet") for r in reasons)
+    assert learning_note("x.npz: the recording y.npz changed since it was learned") == "learned again: x.npz: the recording y.npz changed since it was learned"

@@ -95,3 +95,16 @@ def test_the_cut_is_repeated_until_it_is_through(tmp_path) -> None:
     assert len([e for e in few_summary["executions"] if e["step"] == "cut"]) == 2
     assert few_summary["repeated_until"] == {"right.cut": "'cut through' did not hold after 2 execution(s) (at most 2)"}
     assert "Traceback" not in few.stderr
+
+
+def test_an_interrupted_stroke_is_labelled_as_a_repeat_until() -> None:
+    """A stroke stopped before its check is judged (a safety stop, the deadline) keeps the label
+    of a step repeated until a check holds: '[5, at most 8]', not a fixed count's '[5/8]'."""
+    from dmpctl.task.runlog import ExecutionLog
+
+    def log(**given) -> ExecutionLog:
+        return ExecutionLog(arm="right", step="cut", repeat=5, repeats=8, start=0.0, end=1.0, waited_from=None,
+                            goal_position=[0.0] * 3, goal_quaternion=[1.0, 0.0, 0.0, 0.0], **given)
+
+    assert log(repeats_until=True).label == "right.cut [5, at most 8]"
+    assert log().label == "right.cut [5/8]"

@@ -391,7 +391,7 @@ def execute(
             arm=side, step=planned.step, repeat=planned.repeat, repeats=planned.repeats, start=sim.time,
             end=float("nan"), waited_from=planned.waited_from,
             goal_position=[float(v) for v in motion.goal.position],
-            goal_quaternion=[float(v) for v in motion.goal.quaternion],
+            goal_quaternion=[float(v) for v in motion.goal.quaternion], repeats_until=step_spec.until is not None,
         )
         running[side] = _Execution(planned, motion, recorder, log, frame)
         if on_step_start is not None:
@@ -636,7 +636,7 @@ def run_task(
     from dmpctl.task import placement
     from dmpctl.task.footprints import footprints
     from dmpctl.task.initial_state import initial_simulation
-    from dmpctl.task.staleness import load_learned
+    from dmpctl.task.staleness import learning_note, load_learned
 
     say = notify or (lambda message: None)
     if speed is not None and not (0.05 < speed <= 5.0):
@@ -652,7 +652,7 @@ def run_task(
     if learned is None:
         learned, reasons = load_learned(task_file)
         for reason in reasons:
-            say(f"learned again: {reason}")
+            say(learning_note(reason))
     sim, _ = initial_simulation(task_file, shift_held=shifts)
     if randomize_seed is not None:
         placements = placement.random_placements(

@@ -148,7 +148,8 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
                 goal = compose(goal, inverse(Pose(held[:3], held[3:])))
             log = ExecutionLog(arm=side, step=planned.step, repeat=planned.repeat, repeats=planned.repeats,
                                start=float(status["time"]), end=float("nan"), waited_from=planned.waited_from,
-                               goal_position=[float(v) for v in goal.position], goal_quaternion=[float(v) for v in goal.quaternion])
+                               goal_position=[float(v) for v in goal.position], goal_quaternion=[float(v) for v in goal.quaternion],
+                               repeats_until=task.step(side, planned.step).until is not None)
             running[side] = _Remote(log, reply["command_id"], reply["recording"], reply["samples"], goal_fingers, duration)
 
         def finish(side: str, complete: bool) -> None:

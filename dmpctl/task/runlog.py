@@ -28,6 +28,9 @@ class ExecutionLog:
     #: for a step repeated until a check holds: the check's name, whether it held after this
     #: execution and what it measured (None: a fixed count)
     until: dict | None = None
+    #: the step repeats until a check holds (labelled so even when an execution is interrupted
+    #: before its check is judged)
+    repeats_until: bool = False
     #: how often the rest of the execution was replanned while it ran (a goal that follows its
     #: object, a tool that moved in the hand), and the largest moves it replanned for
     replans: int = 0
@@ -51,7 +54,7 @@ class ExecutionLog:
 
     @property
     def label(self) -> str:
-        if self.until is not None:
+        if self.repeats_until or self.until is not None:
             return f"{self.arm}.{self.step} [{self.repeat}, at most {self.repeats}]"
         return f"{self.arm}.{self.step}" + (f" [{self.repeat}/{self.repeats}]" if self.repeats > 1 else "")
 

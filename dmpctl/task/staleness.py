@@ -16,6 +16,14 @@ from dmpctl.task.learning import dmp_settings, learn_step, select_steps
 from dmpctl.task.loading import TaskFile
 from dmpctl.task.primitives_file import load, primitives_path, save
 
+#: why a step is learned for the first time (the other reasons say why it is learned again)
+NO_PRIMITIVES_YET = "no primitives yet"
+
+
+def learning_note(reason: str) -> str:
+    """What ``run`` says when it learns a step first: learned for the first time, or again."""
+    return f"{'learned' if reason.endswith(NO_PRIMITIVES_YET) else 'learned again'}: {reason}"
+
 
 def _load_if_current(task_file: TaskFile, arm: str, step_name: str) -> tuple[LearnedStep | None, str | None]:
     """The step's primitives when they are up to date, else None and why they must be learned
@@ -30,7 +38,7 @@ def _load_if_current(task_file: TaskFile, arm: str, step_name: str) -> tuple[Lea
     """
     path = primitives_path(task_file, arm, step_name)
     if not path.exists():
-        return None, f"{path}: no primitives yet"
+        return None, f"{path}: {NO_PRIMITIVES_YET}"
     # Not a regular file (a FIFO, a device, a directory): refused, not learned again and replaced.
     regular_file(path, "primitives file", MAX_PRIMITIVES_BYTES)
     try:
