@@ -529,10 +529,12 @@ def test_a_task_run_through_the_server_passes_the_same_checks(tmp_path) -> None:
 
 
 def test_a_server_run_says_which_goals_it_does_not_follow() -> None:
-    """Over a server each step's goal is planned once: the steps that follow their object in
-    process are named before the run (the shipped grasp and place), none for box_in_tray."""
+    """Over a server each step is planned once: the steps that follow their object or track their
+    tool in process are named before the run (the shipped grasp, place and cut), none for
+    box_in_tray."""
     from dmpctl.task.loading import load_task
     from dmpctl.task.remote_run import planned_once_over_a_server
 
-    assert planned_once_over_a_server(load_task(REPO_ROOT / "tasks" / "cut_eggplant.yaml").task) == ["left.grasp_eggplant", "left.place_on_board"]
-    assert planned_once_over_a_server(load_task(REPO_ROOT / "tasks" / "box_in_tray.yaml").task) == []
+    assert planned_once_over_a_server(load_task(REPO_ROOT / "tasks" / "cut_eggplant.yaml").task) == {
+        "follow": ["left.grasp_eggplant", "left.place_on_board"], "tool": ["right.cut"]}
+    assert planned_once_over_a_server(load_task(REPO_ROOT / "tasks" / "box_in_tray.yaml").task) == {"follow": [], "tool": []}

@@ -72,10 +72,13 @@ class _Remote:
     duration: float
 
 
-def planned_once_over_a_server(task: Task) -> list[str]:
-    """The steps whose goal follows its object in process (``goal.follow``) but is planned once,
-    at the step's start, over a server: the server rolls the primitive out on its own."""
-    return [f"{side}.{step.name}" for side in SIDES for step in task.steps(side) if step.goal.follow]
+def planned_once_over_a_server(task: Task) -> dict[str, list[str]]:
+    """The steps replanned while they run in process but planned once, at the step's start, over
+    a server (the server rolls the primitive out on its own): ``follow``, those whose goal follows
+    its object; ``tool``, those whose tool is tracked in the hand."""
+    steps = [(f"{side}.{step.name}", step) for side in SIDES for step in task.steps(side)]
+    return {"follow": [name for name, step in steps if step.goal.follow],
+            "tool": [name for name, step in steps if step.tool is not None]}
 
 
 def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out: str | Path | None = None,
@@ -98,9 +101,11 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
     bodies = {name: obj.body for name, obj in task.scene.objects.items()}
     local = load_simulation(task_file, keyframe=None)  # this process's copy of the task's scene
     check_served_scene(task_file, client.status(), local)
-    unfollowed = planned_once_over_a_server(task)
-    if unfollowed and notify is not None:
-        notify(f"note: over a server each goal is planned once, at its step's start; goal.follow applies in process only: {', '.join(unfollowed)}")
+    once = planned_once_over_a_server(task)
+    if notify is not None and once["follow"]:
+        notify(f"note: over a server each goal is planned once, at its step's start (goal.follow applies in process only): {', '.join(once['follow'])}")
+    if notify is not None and once["tool"]:
+        notify(f"note: over a server a tool's pose in the hand is taken at its step's start, not tracked during it: {', '.join(once['tool'])}")
     client.reset()  # the scene as the server started it: the task's initial state
     scheduler = StepScheduler(step_orders(task))
     running: dict[str, _Remote | None] = dict.fromkeys(SIDES)
