@@ -73,9 +73,9 @@ def test_validate_prints_a_summary() -> None:
     result = run("validate", EXAMPLE)
     assert result.exit_code == 0, result.output
     assert "task 'cut_eggplant' is valid" in result.stdout
-    assert ("cut: goal in eggplant (path too); speed 2x; the knife's path, not the hand's; repeat until 'cut through' (at most 8); "
+    assert ("cut: goal in eggplant (the path turns with it); speed 2x; the knife's path, not the hand's; repeat until 'cut through' (at most 8); "
             "waits for left.place_on_board") in result.stdout
-    assert "grasp_eggplant: goal in eggplant (follows it while the step runs); speed 2x" in result.stdout
+    assert "grasp_eggplant: goal in eggplant (follows it until the hand touches it); speed 2x" in result.stdout
     assert "release: goal in board; speed 2x; waits for right.cut" in result.stdout
 
 

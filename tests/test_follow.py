@@ -81,11 +81,12 @@ def test_a_grasp_that_follows_gets_a_bumped_eggplant(tmp_path) -> None:
     assert max(times) < ended < 11.0  # the hand touched it: no following of its own push
     # the run says so, in its progress line and in run.json
     log = next(e for e in summary["executions"] if e["step"] == "grasp_eggplant")
-    assert log["replans"] == len(times) and log["follow_ended"] == pytest.approx(ended)
-    assert log["largest_moves"]["object_mm"] == pytest.approx(1e3 * max(f["moved"] for f in grasp.extra["followed"]))
+    assert log["replans"] == len(times) and log["follow_ended"] == {"time": pytest.approx(ended), "object": "eggplant"}
+    assert log["largest_moves"] == {"object_mm": pytest.approx(1e3 * max(f["moved"] for f in grasp.extra["followed"])),
+                                    "object_deg": pytest.approx(max(f["turned_deg"] for f in grasp.extra["followed"]))}
     line = next(line for line in done.stdout.splitlines() if line.startswith("  left.grasp_eggplant:"))
     assert f"replanned {len(times)}x, each time its goal's object had moved by up to" in line, line
-    assert f"its goal follows no more from {ended:.3f} s (the hand touches the object)" in line, line
+    assert f"its goal follows the eggplant no more from {ended:.3f} s (the hand touches it)" in line, line
     # the same bump with the grasp planned once: the hand closes where the eggplant was
     still = copy_shipped_task(tmp_path / "still")
     text = still.read_text()

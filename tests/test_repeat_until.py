@@ -52,8 +52,9 @@ def test_until_names_one_of_the_tasks_checks(tmp_path) -> None:
     for value, message in cases.items():
         path = tmp_path / "task.yaml"
         path.write_text(text.replace("repeat: {until: cut through, max: 8}", f"repeat: {value}"))
-        with pytest.raises(TaskFileError, match=rf"{re.escape(str(path))}:{line}: {message}"):
+        with pytest.raises(TaskFileError, match=rf"{re.escape(str(path))}:{line}: {message}") as raised:
             load_task(path)
+        assert "missing required key" not in str(raised.value)  # a misspelt until is said once, by its suggestion
 
 
 def _run_with(root: Path, offset: float, repeat: str) -> tuple[subprocess.CompletedProcess, dict]:

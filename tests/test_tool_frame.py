@@ -131,6 +131,8 @@ def test_a_knife_lower_in_the_hand_still_meets_the_cut_in_the_knife_frame(tmp_pa
     followed = [f for name in ("right-cut.npz", "right-cut-2.npz") for f in load_recording(runs / name).extra.get("followed", [])]
     assert any(f["tool_slipped"] >= 0.002 or f["tool_turned_deg"] >= 1.0 for f in followed), followed
     assert "the tool had moved in the hand by up to" in knife["done"].stdout, knife["done"].stdout
+    moves = [e["largest_moves"] for e in cuts if e["replans"]]
+    assert moves and all(set(m) == {"tool_mm", "tool_deg"} for m in moves), moves  # the cut's goal does not follow
 
 
 @pytest.mark.parametrize(("side", "index", "tool"), [("right", 1, "eggplant"), ("left", 0, "knife")])

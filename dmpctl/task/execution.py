@@ -419,12 +419,18 @@ def execute(
             **({"follow_ended": {"time": current.touched, "why": "the hand touches the goal's object"}} if current.touched is not None else {}),
         })
         log.end = current.recorder.time_start + (recording.n_samples - 1) / CONTROL_RATE_HZ
-        log.replans, log.follow_ended = len(current.followed), current.touched
+        step_spec = task.step(side, planned.step)
+        log.replans = len(current.followed)
+        if current.touched is not None:
+            log.follow_ended = {"time": current.touched, "object": step_spec.goal.frame}
         if current.followed:
-            log.largest_moves = {"object_mm": 1e3 * max(f["moved"] for f in current.followed),
-                                 "object_deg": max(f["turned_deg"] for f in current.followed),
-                                 "tool_mm": 1e3 * max(f.get("tool_slipped", 0.0) for f in current.followed),
-                                 "tool_deg": max(f.get("tool_turned_deg", 0.0) for f in current.followed)}
+            log.largest_moves = {}
+            if step_spec.goal.follow:
+                log.largest_moves.update(object_mm=1e3 * max(f["moved"] for f in current.followed),
+                                         object_deg=max(f["turned_deg"] for f in current.followed))
+            if step_spec.tool is not None:
+                log.largest_moves.update(tool_mm=1e3 * max(f["tool_slipped"] for f in current.followed),
+                                         tool_deg=max(f["tool_turned_deg"] for f in current.followed))
         log.goal_error_mm = float(np.linalg.norm(recording.tcp_pos[-1] - current.motion.goal.position) * 1e3)
         log.goal_error_deg = float(np.degrees(quat_angle(recording.tcp_quat[-1], current.motion.goal.quaternion)))
         if directory is not None and recording.state_end is not None:
@@ -435,7 +441,7 @@ def execute(
             timing["saving"] += wallclock.perf_counter() - t0
         executions.append(log)
         recordings.append(recording)
-        until = task.step(side, planned.step).until
+        until = step_spec.until
         satisfied = False
         if until is not None and complete:
             check = check_now(task_file, until, recordings, executions, sim)

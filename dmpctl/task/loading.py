@@ -122,7 +122,7 @@ def load_task(path: str | Path, check_scene: bool = False) -> TaskFile:
         errors = error.errors(include_url=False)
         # Described and located: the first MAX_DESCRIBED (a file with thousands of wrong keys is
         # reported as fast as one with a few); the report shows MAX_REPORTED and counts the rest.
-        problems = list(dict.fromkeys(_problem(e) for e in errors[:MAX_DESCRIBED]))
+        problems = list(dict.fromkeys(_problem(e) for e in _said_once(errors[:MAX_DESCRIBED])))
         raise TaskFileError(_report(path, root, problems, more=max(len(errors) - MAX_DESCRIBED, 0))) from None
     except TaskConsistencyError as error:
         raise TaskFileError(_report(path, root, error.problems)) from None
@@ -660,6 +660,14 @@ def _report(path: Path, root: yaml.Node, problems: list[tuple[Loc, str]], more: 
     return "\n".join(text)
 
 
+def _said_once(errors: list[Any]) -> list[Any]:
+    """The errors less each missing key that an unknown key beside it is a misspelling of
+    (``{untl: ..}``: "did you mean 'until'?" says it; "missing required key 'until'" would again)."""
+    suggested = {(tuple(e["loc"][:-1]), close[0]) for e in errors if e["type"] == "extra_forbidden"
+                 for close in [difflib.get_close_matches(str(e["loc"][-1]), _fields_at(tuple(e["loc"][:-1])), n=1)] if close}
+    return [e for e in errors if not (e["type"] == "missing" and (tuple(e["loc"][:-1]), str(e["loc"][-1])) in suggested)]
+
+
 def _problem(error: Mapping[str, Any]) -> tuple[Loc, str]:
     """(where, what) of a pydantic error; a missing key is reported at its parent, which exists."""
     loc = tuple(error["loc"])
@@ -822,8 +830,8 @@ def summary(task_file: TaskFile) -> str:
         lines.append(f"  {side} arm, {len(steps)} step(s):")
         for step in steps:
             timing = f"{step.duration:g} s" if step.duration is not None else f"speed {step.speed:g}x"
-            path = " (path too)" if step.goal.path == "frame" and step.goal.frame != "world" else ""
-            follows = " (follows it while the step runs)" if step.goal.follow else ""
+            path = " (the path turns with it)" if step.goal.path == "frame" and step.goal.frame != "world" else ""
+            follows = " (follows it until the hand touches it)" if step.goal.follow else ""
             extras = [f"goal in {step.goal.frame}{path}{follows}", timing]
             if step.tool is not None:
                 extras.append(f"the {step.tool}'s path, not the hand's")

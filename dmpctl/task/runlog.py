@@ -34,9 +34,9 @@ class ExecutionLog:
     #: how often the rest of the execution was replanned while it ran (a goal that follows its
     #: object, a tool that moved in the hand), and the largest moves it replanned for
     replans: int = 0
-    largest_moves: dict | None = None  # object_mm, object_deg, tool_mm, tool_deg
-    #: when the goal stopped following its object (the hand touched it; None: it never did)
-    follow_ended: float | None = None
+    largest_moves: dict | None = None  # object_mm, object_deg (a following goal); tool_mm, tool_deg (a tool step)
+    #: when the goal stopped following its object, and which (the hand touched it; None: it never did)
+    follow_ended: dict | None = None  # time (simulated s), object (the goal's frame)
 
     def replanning(self) -> str:
         """The replannings and the end of following, in words ('' when there were none)."""
@@ -49,7 +49,8 @@ class ExecutionLog:
                     if moves.get(mm, 0.0) or moves.get(deg, 0.0)]
             parts.append(f"replanned {self.replans}x, each time {' and '.join(what)}")
         if self.follow_ended is not None:
-            parts.append(f"its goal follows no more from {self.follow_ended:.3f} s (the hand touches the object)")
+            ended = self.follow_ended
+            parts.append(f"its goal follows the {ended['object']} no more from {ended['time']:.3f} s (the hand touches it)")
         return "; ".join(parts)
 
     @property

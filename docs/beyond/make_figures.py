@@ -12,7 +12,7 @@ NAME: taught_forces, cut_strokes, knife_frame, follow_nudge (none: all four).
   pressing by the hand-tuned offsets of before) and without it aiming 4 mm higher.
 - ``knife_frame.png``: the knife started elsewhere in the hand (``--shift-held``): 1 cm toward
   the wrist (``right=0,0,-0.01``, the fingers then turn it by about 80°) and 1 cm toward the
-  fingertips turned 10° (``right=0,0,0.01,10deg``, it stays turned by 18°): the cut's depth per
+  fingertips turned 10° (``right=0,0,0.01,10deg``, turned back by the cut): the cut's depth per
   stroke and the edge's path in the eggplant's frame, with the stroke relative to the knife
   (``tool: knife``) and relative to the palm.
 - ``follow_nudge.png``: the board bumped by 3 cm at 13 s while the left hand carries the eggplant
