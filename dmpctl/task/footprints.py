@@ -11,7 +11,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from dmpctl.maths import matrix_from_quat
-from dmpctl.task.bodies import object_bodies
 from dmpctl.task.frames import Pose
 from dmpctl.task.schema import Task
 
@@ -75,7 +74,7 @@ def footprints(task: Task, sim: Simulation) -> dict[str, Footprint]:
     result = {}
     for name, obj in task.scene.objects.items():
         corners = []
-        for body in object_bodies(sim, obj.body):
+        for body in sim.welded_bodies(obj.body):
             for g in range(m.body_geomadr[body], m.body_geomadr[body] + m.body_geomnum[body]):
                 if m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0:
                     continue  # visual only

@@ -32,8 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dmpctl.errors import PlacementRefused, UsageError
-from dmpctl.maths import matrix_from_quat, quat_multiply, quat_normalize
-from dmpctl.task.bodies import object_bodies
+from dmpctl.maths import quat_multiply, quat_normalize
 from dmpctl.task.footprints import CLEARANCE, Footprint, footprints, overlaps
 from dmpctl.task.frames import Pose, as_pose
 from dmpctl.task.objects import simulated_poses
@@ -180,26 +179,18 @@ def _overlap(placements: Mapping[str, ObjectPlacement], footprints: Mapping[str,
 
 def apply_placements(task: Task, sim: Simulation, placements: Mapping[str, ObjectPlacement],
                      settle: float = SETTLE_SECONDS) -> None:
-    """Move the objects' free joints (with every body welded to them), then let them settle."""
-    import mujoco
-
+    """Move the objects (each with every body welded to it: ``Simulation.place_body``), then let
+    them settle."""
     if not placements:
         return
     m, d = sim.model, sim.data
     for placement in placements.values():
         body = task.scene.objects[placement.name].body
-        old = Pose(d.xpos[m.body(body).id].copy(), d.xquat[m.body(body).id].copy())
-        new = placed_pose(placement, old)
-        rotation = matrix_from_quat(new.quaternion) @ matrix_from_quat(old.quaternion).T
-        turn = quat_normalize(quat_multiply(new.quaternion, np.array([1.0, -1, -1, -1]) * old.quaternion))
-        for b in object_bodies(sim, body):
-            joint = m.body_jntadr[b]
-            if m.body_jntnum[b] != 1 or m.jnt_type[joint] != mujoco.mjtJoint.mjJNT_FREE:
-                raise UsageError(f"--place {placement.name}: body {m.body(b).name!r} has no free joint: it cannot be moved")
-            q, v = m.jnt_qposadr[joint], m.jnt_dofadr[joint]
-            d.qpos[q:q + 3] = new.position + rotation @ (d.qpos[q:q + 3] - old.position)
-            d.qpos[q + 3:q + 7] = quat_normalize(quat_multiply(turn, d.qpos[q + 3:q + 7]))
-            d.qvel[v:v + 6] = 0.0
+        new = placed_pose(placement, Pose(d.xpos[m.body(body).id].copy(), d.xquat[m.body(body).id].copy()))
+        try:
+            sim.place_body(body, new.position, new.quaternion)
+        except ValueError as error:
+            raise UsageError(f"--place {placement.name}: {error}") from None
     state = sim.get_state()
     sim.set_state(state, finger_targets=sim.controller.finger_target.copy())  # the arms hold, grips keep squeezing
     sim.run(settle)
