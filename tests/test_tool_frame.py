@@ -15,7 +15,7 @@ from conftest import REPO_ROOT, SHIPPED_RECORDINGS, copy_shipped_task
 
 from dmpctl.errors import DmpctlError, TaskFileError
 from dmpctl.maths import quat_angle
-from dmpctl.task.frames import Pose, as_pose, compose, inverse
+from dmpctl.task.frames import Pose, as_pose, compose, inverse, to_frame
 from dmpctl.task.learning import demo_samples, learn_step
 from dmpctl.task.loading import load_task
 from dmpctl.task.planning import ArmState, ExecutionSettings, continue_step, plan_step
@@ -133,6 +133,27 @@ def test_a_knife_lower_in_the_hand_still_meets_the_cut_in_the_knife_frame(tmp_pa
     assert "the tool had moved in the hand by up to" in knife["done"].stdout, knife["done"].stdout
     moves = [e["largest_moves"] for e in cuts if e["replans"]]
     assert moves and all(set(m) == {"tool_mm", "tool_deg"} for m in moves), moves  # the cut's goal does not follow
+
+
+def _knife_in_hand_at_the_start(recording) -> Pose:
+    return to_frame(as_pose(recording.object_pose("knife")[0]), as_pose((recording.tcp_pos[0], recording.tcp_quat[0])))
+
+
+@pytest.mark.slow
+def test_what_the_grip_keeps_the_palm_relative_cut_survives(tmp_path):
+    """Asked 1 cm along the blade (the TCP's -y) and 10°: when the cut begins the knife still sits
+    14 mm along the blade, but turned under 1° (the fingers square the handle up); the stroke
+    relative to the palm cuts through in one stroke all the same (docs/cut_eggplant.md's table:
+    the model has no shift the grip keeps that the palm-relative cut does not survive)."""
+    palm = _cut(_tool_task(tmp_path / "palm", repeat="2", tool=False), "--shift-held", "right=0,-0.01,0,10deg")
+    runs = tmp_path / "palm" / "tasks" / "cut_eggplant" / "runs" / "latest"
+    taught = _knife_in_hand_at_the_start(load_recording(SHIPPED_RECORDINGS / "right-cut.npz"))
+    now = _knife_in_hand_at_the_start(load_recording(runs / "right-cut.npz"))
+    along, across = (now.position - taught.position)[1], np.delete(now.position - taught.position, 1)
+    assert -0.016 < along < -0.010 and np.abs(across).max() < 0.008, now.position - taught.position
+    assert np.degrees(quat_angle(now.quaternion, taught.quaternion)) < 2.0
+    assert palm["done"].returncode == 0 and palm["depth"] >= 0.0399, palm["done"].stdout
+    assert len([e for e in palm["summary"]["executions"] if e["step"] == "cut"]) == 1
 
 
 @pytest.mark.parametrize(("side", "index", "tool"), [("right", 1, "eggplant"), ("left", 0, "knife")])
