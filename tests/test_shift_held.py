@@ -5,6 +5,7 @@ always, so the object ends where the fingers put it, near the asked shift."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -50,5 +51,10 @@ def test_the_knife_starts_elsewhere_in_the_hand(tmp_path) -> None:
     (p0, _), (p1, _) = _knife_in_hand(runs / "plain"), _knife_in_hand(runs / "moved")
     assert 0.005 < p1[1] - p0[1] < 0.012  # moved along the TCP's y by about the centimetre asked
     assert np.linalg.norm(p1 - p0) < 0.015
+    # run.json says what was asked and where the knife sat when the run began
+    held = json.loads((runs / "moved" / "run.json").read_text())["held"]["right"]
+    assert held["object"] == "knife" and held["shift"] == {"position": [0.0, 0.01, 0.0], "angle_deg": pytest.approx(10.0)}
+    np.testing.assert_allclose(held["in_hand"]["position"], p1, atol=1e-4)
+    assert json.loads((runs / "plain" / "run.json").read_text())["held"]["right"]["shift"] is None
     # (the 10 degrees about the blade do not survive the grip: the closing fingers square the
     # handle up again, measured 0.4 degrees; docs/cut_eggplant.md)

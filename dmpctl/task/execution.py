@@ -86,6 +86,9 @@ class RunResult:
     directory: Path | None = None
     profile: dict[str, float] = field(default_factory=dict)
     nudges: list[dict[str, Any]] = field(default_factory=list)  # the bumps (--nudge) and where they moved their objects
+    #: per side that holds an object from the start: which, the shift asked (--shift-held) and
+    #: where it sat in the hand when the run began (the TCP's frame)
+    held: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def succeeded(self) -> bool:
@@ -108,6 +111,7 @@ class RunResult:
             ],
             "repeated_until": repeated_until(self.executions),
             "nudges": self.nudges,
+            "held": self.held,
             "outcome": None if self.outcome is None else self.outcome.to_json(),
             "succeeded": self.succeeded,
             "profile": self.profile,
@@ -586,6 +590,23 @@ def parse_shift_held(text: str) -> tuple[str, tuple[float, float, float, float]]
     return side, (dx, dy, dz, math.radians(angle))
 
 
+def held_at_start(task_file: TaskFile, sim: Simulation, shifts: dict[str, tuple[float, float, float, float]]) -> dict[str, dict[str, Any]]:
+    """What each hand holds from the start, the shift asked for it and where it sits in the hand
+    now (the fingers put it where they can hold it: not necessarily where it was asked)."""
+    poses = tracked_poses(task_file.task, sim)
+    out = {}
+    for side in SIDES:
+        name = getattr(task_file.task.initial_posture, side).holding
+        if name is None:
+            continue
+        in_hand = tool_in_hand(sim, side, poses[name])
+        shift = shifts.get(side)
+        out[side] = {"object": name,
+                     "shift": None if shift is None else {"position": list(shift[:3]), "angle_deg": math.degrees(shift[3])},
+                     "in_hand": {"position": [float(v) for v in in_hand.position], "quaternion": [float(v) for v in in_hand.quaternion]}}
+    return out
+
+
 def parse_nudge(text: str, task_file: TaskFile) -> Any:
     """``OBJ=DX,DY[,YAWdeg]@T`` (m, m, degrees, simulated s) as a :class:`dmpctl.sim.push.Push`."""
     from dmpctl.sim.push import Push
@@ -671,6 +692,7 @@ def run_task(
         if push.start < sim.time - 0.5 * CONTROL_PERIOD:  # the start is 5 s to rounding
             raise DmpctlError(f"--nudge {text!r}: the run starts at {sim.time:.1f} s of simulated time (the hands take hold of what "
                               f"they hold first): bump at T >= {sim.time:.1f}, or put the object elsewhere with --place")
+    held = held_at_start(task_file, sim, shifts)
     if on_start is not None:
         on_start(sim)
     if pushes:
@@ -686,6 +708,7 @@ def run_task(
         result = execute(task_file, learned, sim, speed=speed, directory=staging, progress=progress, on_tick=on_tick,
                          on_step_start=on_step_start)
         result.placements = {name: p.to_json() for name, p in placements.items()}
+        result.held = held
         for push in pushes:
             if push.began is None:
                 say(f"note: the nudge of {push.body} at {push.start:g} s did not happen: the run ended at {sim.time:.1f} s")
