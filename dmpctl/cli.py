@@ -268,10 +268,10 @@ def record(
         rec, lag = result.recording, result.lag
         lag_text = f", TCP {lag['mean_mm']:.1f} mm behind the teacher on average" if lag else ""
         if rec.hand_wrench is not None:  # what the demonstration ends pressing with (learn turns it into the aim)
-            from dmpctl.task.taught_forces import held_press
+            from dmpctl.task.taught_forces import PRESS_SHOWN_N, held_press
 
             press = held_press(rec.hand_wrench, rec.rate_hz)
-            lag_text += f", ends pressing with {press:.1f} N" if press >= 1.0 else ""
+            lag_text += f", ends pressing with {press:.1f} N" if press >= PRESS_SHOWN_N else ""
         events = rec.extra.get("safety_events") or []
         typer.echo(
             f"{rec.arm}.{rec.step}: {rec.duration:.2f} s, {rec.n_samples} samples{lag_text} -> {result.path} "
@@ -485,9 +485,12 @@ def _echo_execution(log) -> None:
     waited = "" if log.waited_from is None else f" after waiting {log.start - log.waited_from:.2f} s"
     until = "" if log.until is None else (f"; '{log.until['check']}' {'holds' if log.until['held'] else 'not yet'}: "
                                           f"{log.until['detail']}")
+    from dmpctl.task.taught_forces import PRESS_SHOWN_N
+
     replanned = log.replanning()
+    pressing = f", press {log.press_n:.1f} N" if log.press_n is not None and log.press_n >= PRESS_SHOWN_N else ""  # as learn's press N
     typer.echo(f"  {log.label}: {log.start:.3f}-{log.end:.3f} s{waited}, ends {log.goal_error_mm:.1f} mm / {log.goal_error_deg:.1f}° from its goal"
-               f"{'; ' + replanned if replanned else ''}{until}")
+               f"{pressing}{'; ' + replanned if replanned else ''}{until}")
 
 
 def _echo_outcome(result) -> None:

@@ -85,6 +85,7 @@ def test_a_grasp_that_follows_gets_a_bumped_eggplant(tmp_path) -> None:
     assert log["largest_moves"] == {"object_mm": pytest.approx(1e3 * max(f["moved"] for f in grasp.extra["followed"])),
                                     "object_deg": pytest.approx(max(f["turned_deg"] for f in grasp.extra["followed"]))}
     line = next(line for line in done.stdout.splitlines() if line.startswith("  left.grasp_eggplant:"))
+    assert log["press_n"] > 10.0 and f"from its goal, press {log['press_n']:.1f} N; replanned" in line, line  # the grasp presses (about 20 N)
     assert f"replanned {len(times)}x, each time its goal's object had moved by up to" in line, line
     assert f"its goal follows the eggplant no more from {ended:.3f} s (the hand touches it)" in line, line
     # the same bump with the grasp planned once: the hand closes where the eggplant was

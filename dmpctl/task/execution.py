@@ -50,6 +50,7 @@ from dmpctl.task.planning import ArmState, ExecutionSettings, PlannedMotion, con
 from dmpctl.task.recording import Recording, save
 from dmpctl.task.runlog import ExecutionLog, RunStop, repeated_until
 from dmpctl.task.scheduler import PlannedExecution, StepScheduler, step_orders
+from dmpctl.task.taught_forces import held_press
 
 if TYPE_CHECKING:
     from dmpctl.sim import Simulation
@@ -437,6 +438,8 @@ def execute(
                                          tool_deg=max(f["tool_turned_deg"] for f in current.followed))
         log.goal_error_mm = float(np.linalg.norm(recording.tcp_pos[-1] - current.motion.goal.position) * 1e3)
         log.goal_error_deg = float(np.degrees(quat_angle(recording.tcp_quat[-1], current.motion.goal.quaternion)))
+        if recording.hand_wrench is not None:
+            log.press_n = held_press(recording.hand_wrench, recording.rate_hz)
         if directory is not None and recording.state_end is not None:
             t0 = wallclock.perf_counter()
             path = execution_file(directory, side, planned.step, planned.repeat)

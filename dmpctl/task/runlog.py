@@ -35,6 +35,9 @@ class ExecutionLog:
     #: object, a tool that moved in the hand), and the largest moves it replanned for
     replans: int = 0
     largest_moves: dict | None = None  # object_mm, object_deg (a following goal); tool_mm, tool_deg (a tool step)
+    #: how hard the hand ended pressing (N, its contact force held at the end, as ``learn``'s
+    #: ``press N``; None: not measured): a step that presses ends short of its goal
+    press_n: float | None = None
     #: when the goal stopped following its object, and which (the hand touched it; None: it never did)
     follow_ended: dict | None = None  # time (simulated s), object (the goal's frame)
 

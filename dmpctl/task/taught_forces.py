@@ -41,6 +41,8 @@ FORCE_MODES = ("path", "goal", "none")
 CUTOFF_HZ = 1.0
 #: s: the end of a demonstration over which the held force is averaged (``goal`` mode).
 HOLD_WINDOW = 0.3
+#: N: a press below this is not reported (a resting contact's noise, a hand barely touching)
+PRESS_SHOWN_N = 1.0
 
 
 @dataclass(frozen=True)
