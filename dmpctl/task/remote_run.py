@@ -41,6 +41,7 @@ from dmpctl.task.recording import Recording, save
 from dmpctl.task.runlog import ExecutionLog, RunStop
 from dmpctl.task.scheduler import StepScheduler, step_orders
 from dmpctl.task.schema import Task
+from dmpctl.task.taught_forces import held_press
 
 
 def check_served_scene(task_file: TaskFile, status: dict[str, Any], local: Any) -> None:
@@ -188,6 +189,8 @@ def run_on_server(task_file: TaskFile, url: str, speed: float | None = None, out
             log.end = log.start + (n - 1) / CONTROL_RATE_HZ
             log.goal_error_mm = float(np.linalg.norm(recording.tcp_pos[-1] - np.array(log.goal_position)) * 1e3)
             log.goal_error_deg = float(np.degrees(quat_angle(recording.tcp_quat[-1], np.array(log.goal_quaternion))))
+            if recording.hand_wrench is not None:
+                log.press_n = held_press(recording.hand_wrench, recording.rate_hz)
             path = execution_file(staging, side, log.step, log.repeat)
             save(recording, path, compress=False)
             log.path = path.name
