@@ -54,6 +54,7 @@ hand_shapes:
   preshape:   {thumb: [0.26, 0.60, 0.20], index: [-0.26, 0.30, 0.27], middle: [0, 0.30, 0.27], ring: [0.13, 0.30, 0.27], little: [0.26, 0.30, 0.27]}
   wrap:       {thumb: [-0.26, 0.70, 0.40], index: [0.0, 1.3, 1.1], middle: [0, 0.5, 0.5], ring: [-0.13, 0.5, 0.5], little: [-0.26, 1.3, 1.1]}
   knife_grip: {thumb: [0.15, 0.95, 0.75], index: [0, 1.20, 0.95], middle: [0, 1.25, 1.0], ring: [0, 1.25, 1.0], little: [0, 1.20, 0.95]}
+  let_go:     {thumb: [-0.26, 0, 0], index: [0, 0, 0], middle: [-0.26, 0, 0], ring: [0.26, 0, 0], little: [-0.26, 0, 0]}   # open, middle and ring spread
 
 # Applied to every step that does not say otherwise.
 defaults:
@@ -98,7 +99,7 @@ arms:
         frame: board
       teach:
         waypoints:
-          - {position: [0.0, 0.08, 0.005], hand: open, duration: 2.0, dwell: 0.5}
+          - {position: [0.0, 0.08, 0.04], hand: let_go, duration: 2.0, dwell: 0.5}    # open where the place aimed: the eggplant stays
           - {position: [0.0, 0.10, 0.15], duration: 5.0, dwell: 1.0}
           - {position: [-0.02, 0.25, 0.20], duration: 3.0, dwell: 0.5}
 
@@ -159,5 +160,7 @@ checks:
     cut_through: {pull: true}
   - name: knife still in hand
     in_hand: {object: knife, arm: right, position: 0.02, angle_deg: 15}
+  - name: eggplant left on the board
+    resting_on: {object: eggplant, support: board}
   - name: arms at the final posture
     at_goal: {steps: [left.final, right.final], position: 0.02, angle_deg: 10}

@@ -35,9 +35,9 @@ def shipped() -> dict[str, CheckEntry]:
     return {entry.title: entry for entry in entries}
 
 
-def test_the_shipped_task_declares_its_seven_checks_with_the_limits_of_its_design(shipped) -> None:
+def test_the_shipped_task_declares_its_eight_checks_with_the_limits_of_its_design(shipped) -> None:
     assert list(shipped) == ["grasped and lifted", "placed on the board", "held still during the cut", "cut through",
-                             "knife still in hand", "arms at the final posture"]
+                             "knife still in hand", "eggplant left on the board", "arms at the final posture"]
     assert shipped["grasped and lifted"].lifted.height == 0.03 and shipped["grasped and lifted"].lifted.slip == 0.03
 
 
@@ -252,7 +252,7 @@ def test_a_missing_final_step_and_a_safety_stop_fail(shipped) -> None:
 
 def test_nothing_executed_fails_every_check(shipped) -> None:
     outcome = judge(shipped, C.RunFacts([], [], None, {}, None))
-    assert [c.passed for c in outcome.checks] == [False] * 6 + [True]
+    assert [c.passed for c in outcome.checks] == [False] * 7 + [True]
 
 
 # -- the kinds the shipped task does not use -------------------------------------------------

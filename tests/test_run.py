@@ -40,7 +40,7 @@ def test_full_run_prints_steps_and_outcome_and_exit_code_follows_it(full_run) ->
     assert f"right.cut: {len(cuts)} execution(s) until 'cut through' held" in run.output
     assert ("task succeeded" if summary["succeeded"] else "task FAILED") in run.output
     for name in ("grasped and lifted", "placed on the board", "held still during the cut", "cut through",
-                 "knife still in hand", "arms at the final posture", "no safety stop"):
+                 "knife still in hand", "eggplant left on the board", "arms at the final posture", "no safety stop"):
         assert name in run.output
     assert summary["speed"] is None and summary["stop"] is None
 
@@ -227,3 +227,28 @@ def test_each_execution_records_the_cut_depth_after_it(full_run) -> None:
     strokes = [depth[stem] for stem in sorted(depth) if stem.startswith("right-cut")]
     assert strokes == sorted(strokes) and strokes[-1] == pytest.approx(0.04, abs=1e-9)
     assert depth["left-final"] == strokes[-1]
+
+
+def test_a_release_that_only_opens_the_hand_carries_the_eggplant_away(tmp_path) -> None:
+    """The eggplant ends wedged between the middle and ring fingers of the left hand; opening the
+    hand (all joints 0) leaves it squeezed there by the fingers' abduction, and the hand lifts it off
+    the board (measured: 19 cm, the arm at its final posture carrying it). The shipped release
+    spreads the fingers (``let_go``) and the eggplant stays on the board, which its check says."""
+    from conftest import copy_shipped_task
+
+    from dmpctl.task.execution import run_task
+
+    task = copy_shipped_task(tmp_path)
+    text = task.read_text()
+    assert text.count("hand: let_go,") == 1
+    task.write_text(text.replace("hand: let_go,", "hand: open,"))
+    for step in ("release", "final"):  # taught again with the hand only opening
+        done = CliRunner().invoke(app, ["record", str(task), "--arm", "left", "--step", step, "--force"])
+        assert done.exit_code == 0, done.output
+    result = run_task(load_task(task), out=tmp_path / "out")
+    assert result.outcome is not None and not result.succeeded
+    failed = [c.name for c in result.outcome.checks if not c.passed]
+    assert failed == ["eggplant left on the board"], result.outcome.table()
+    final = load(tmp_path / "out" / "left-final.npz")
+    board_top = final.object_pose("board")[-1, 2] + 0.01
+    assert final.object_pose("eggplant")[-1, 2] - board_top > 0.1  # carried away in the open hand

@@ -41,7 +41,7 @@
     <body name="cutting_board" pos="0.55 -0.05 0.76">
       <freejoint name="cutting_board"/>
       <inertial pos="0 0 0" mass="0.9" diaginertia="0.00472 0.00922 0.01388"/>
-      <geom name="cutting_board" class="object" type="box" size="0.175 0.125 0.01" mass="0.9"
+      <geom name="cutting_board" class="object" type="box" size="0.175 0.125 0.01" mass="0.9" condim="6" friction="1 0.005 0.002"
             material="board" contype="3" conaffinity="3"/>
       <site name="cutting_board_top" pos="0 0 0.01" size="0.005" rgba="1 0 0 1"/>
     </body>
