@@ -517,8 +517,8 @@ def test_a_task_run_through_the_server_passes_the_same_checks(tmp_path) -> None:
     assert [(c.name, c.passed) for c in remote.outcome.checks] == [(c.name, c.passed) for c in local.outcome.checks]
     assert remote.succeeded and remote.stop is None
     assert [e.label for e in remote.executions] == [e.label for e in local.executions]
-    for a, b in zip(remote.executions, local.executions):  # the same press, measured there and here (measured: within 0.04 N)
-        assert a.press_n is not None and b.press_n is not None and abs(a.press_n - b.press_n) < 0.2, (a.label, a.press_n, b.press_n)
+    for there, here in zip(remote.executions, local.executions):  # the same press, measured there and here (measured: within 0.04 N)
+        assert there.press_n is not None and here.press_n is not None and abs(there.press_n - here.press_n) < 0.2, (there.label, there.press_n, here.press_n)
     files = sorted(p.name for p in (tmp_path / "remote").glob("*.npz"))
     assert files == sorted(p.name for p in (tmp_path / "local").glob("*.npz"))
     for name in files:  # the same layout as an in-process run's, within a few mm of it
