@@ -207,3 +207,36 @@ def test_only_the_sliding_part_of_the_edges_motion_cuts() -> None:
     assert sliding_speed(-0.3 * normal, normal) == pytest.approx(0.0, abs=1e-15)
     assert sliding_speed(0.25 * tangent, normal) == pytest.approx(0.25)
     assert sliding_speed(0.3 * tangent - 0.4 * normal, normal) == pytest.approx(0.3)
+
+
+@pytest.mark.parametrize("rolls", [False, True], ids=["shipped", "without rolling friction"])
+def test_a_cut_eggplant_set_rolling_on_the_board_stops(rolls) -> None:
+    """The eggplant is a capsule: under condim 3 a push sets it rolling on (33 mm in a second from
+    0.05 m/s; the released eggplant rolled off the board in 9 of 50 placements). The board's
+    rolling friction (condim 6, 0.002 m) stops it within v^2 / 2a = 1.4 mm (a = 0.002 g / r,
+    0.9 m/s^2; measured 1.3 mm)."""
+    import mujoco
+
+    sim = load_shipped()
+    m, d = sim.model, sim.data
+    board = m.geom("cutting_board").id
+    if rolls:
+        m.geom_condim[board], m.geom_friction[board, 2] = 3, 0.0001
+    top = d.geom_xpos[board][2] + m.geom_size[board][2]
+    radius = m.geom_size[m.geom("eggplant_body").id][0]
+    start = np.array([*d.xpos[m.body("cutting_board").id][:2], top + radius])
+    sim.place_body("eggplant", start, d.xquat[m.body("eggplant").id].copy())  # its axis along the world's y
+    sim.run(0.3)  # settle
+    speed = 0.05
+    for body in sim.welded_bodies("eggplant"):  # rolling along x, without slip: omega_y = v / r
+        dof = m.jnt_dofadr[m.body_jntadr[body]]
+        d.qvel[dof:dof + 6] = [speed, 0.0, 0.0, 0.0, speed / radius, 0.0]
+    mujoco.mj_forward(m, d)
+    x0 = d.xpos[m.body("eggplant").id][0]
+    sim.run(1.0)
+    travelled = d.xpos[m.body("eggplant").id][0] - x0
+    if rolls:
+        assert travelled > 0.025, travelled
+    else:
+        assert 0.0 < travelled < 0.0014, travelled  # v^2 / 2a; at 0.0017 m it rolls 1.44 mm
+        assert abs(d.qvel[m.jnt_dofadr[m.body_jntadr[m.body("eggplant").id]]]) < 1e-3
