@@ -663,8 +663,11 @@ def _report(path: Path, root: yaml.Node, problems: list[tuple[Loc, str]], more: 
 def _said_once(errors: list[Any]) -> list[Any]:
     """The errors less each missing key that an unknown key beside it is a misspelling of
     (``{untl: ..}``: "did you mean 'until'?" says it; "missing required key 'until'" would again)."""
-    suggested = {(tuple(e["loc"][:-1]), close[0]) for e in errors if e["type"] == "extra_forbidden"
-                 for close in [difflib.get_close_matches(str(e["loc"][-1]), _fields_at(tuple(e["loc"][:-1])), n=1)] if close}
+    suggested = set()  # (parent loc, the key suggested there)
+    for e in errors:
+        if e["type"] == "extra_forbidden":
+            parent = tuple(e["loc"][:-1])
+            suggested.update((parent, key) for key in difflib.get_close_matches(str(e["loc"][-1]), _fields_at(parent), n=1))
     return [e for e in errors if not (e["type"] == "missing" and (tuple(e["loc"][:-1]), str(e["loc"][-1])) in suggested)]
 
 
