@@ -663,7 +663,7 @@ def _report(path: Path, root: yaml.Node, problems: list[tuple[Loc, str]], more: 
 def _said_once(errors: list[Any]) -> list[Any]:
     """The errors less each missing key that an unknown key beside it is a misspelling of
     (``{untl: ..}``: "did you mean 'until'?" says it; "missing required key 'until'" would again)."""
-    suggested = set()  # (parent loc, the key suggested there)
+    suggested: set[tuple[Loc, str]] = set()  # (parent loc, the key suggested there)
     for e in errors:
         if e["type"] == "extra_forbidden":
             parent = tuple(e["loc"][:-1])
